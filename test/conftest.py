@@ -57,7 +57,8 @@ def ros_env(**extra: str) -> dict[str, str]:
     """Environment for a subprocess: this process's DDS settings plus the sourced install tree."""
     env = dict(os.environ)
     prefix = install_prefix()
-    site = prefix / 'stable_vf_ros' / 'lib' / f'python{sys.version_info.major}.{sys.version_info.minor}' / 'site-packages'
+    python = f'python{sys.version_info.major}.{sys.version_info.minor}'
+    site = prefix / 'stable_vf_ros' / 'lib' / python / 'site-packages'
     env['AMENT_PREFIX_PATH'] = os.pathsep.join(
         p for p in (str(prefix / 'stable_vf_ros'), env.get('AMENT_PREFIX_PATH', '')) if p)
     env['PYTHONPATH'] = os.pathsep.join(p for p in (str(site), env.get('PYTHONPATH', '')) if p)

@@ -34,7 +34,8 @@ def test_ament_index_finds_the_share_directory() -> None:
 
 
 def test_installed_package_imports_from_the_install_tree() -> None:
-    script = 'import stable_vf_ros, sys; print(stable_vf_ros.__file__); print("rclpy" in sys.modules)'
+    script = ('import stable_vf_ros, sys; print(stable_vf_ros.__file__); '
+              'print("rclpy" in sys.modules)')
     result = subprocess.run([sys.executable, '-c', script], env=ros_env(), capture_output=True,
                             text=True, timeout=60, check=False, cwd='/')
     assert result.returncode == 0, result.stderr

@@ -1,0 +1,74 @@
+"""Smoke run of ``test/benchmark_lasa.py`` (one shape, one seed) so the script cannot rot."""
+
+from __future__ import annotations
+
+import json
+
+import benchmark_lasa
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+import stable_vf_ros
+
+
+def test_the_26_single_pattern_shapes_are_listed():
+    shapes = benchmark_lasa.single_pattern_shapes()
+    assert len(shapes) == 26
+    assert 'Sshape' in shapes and not any(s.startswith('Multi_Models') for s in shapes)
+
+
+def test_lpv_metrics_match_their_definitions():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(50, 2))
+    v = rng.normal(size=(50, 2))
+    v[-1] = 0.0  # a demonstration's last sample: the cosine is undefined and skipped
+    exact = benchmark_lasa.lpv_errors(lambda _: v, x, v)
+    assert_allclose([exact['rmse'], exact['e_dot']], [0.0, 0.0], atol=1e-12)
+    doubled = benchmark_lasa.lpv_errors(lambda _: 2 * v, x, v)
+    assert_allclose(doubled['rmse'], np.mean(np.sqrt(np.mean(v**2, axis=1))))
+    assert_allclose(doubled['e_dot'], 0.0, atol=1e-12)
+    reversed_field = benchmark_lasa.lpv_errors(lambda _: -v, x, v)
+    assert_allclose(reversed_field['e_dot'], 2.0)
+
+
+def test_benchmark_runs_on_one_shape_and_one_seed(tmp_path, capsys):
+    output = tmp_path / 'lasa.md'
+    assert benchmark_lasa.main(['--quick', '--shapes', 'Sshape', '--seeds', '1', '--quiet',
+                                '--output', str(output)]) == 0
+    table = output.read_text()
+    assert table in capsys.readouterr().out  # printed and written alike
+    for heading in ('## Time per 2-D model', '## Paper protocol, S-shape (Tab. 1)',
+                    '## LPV-DS protocol'):
+        assert heading in table
+    assert '| LPV-DS (PC-GMM, O2), best of Figueroa & Billard 2018 | 5.19 | 0.062 |' in table
+    assert '| -4 | with |' in table and '| -4 | without |' in table
+    records = json.loads(output.with_suffix('.json').read_text())
+    assert [r['protocol'] for r in records] == ['paper', 'lpv']
+    for record in records:
+        assert record['shape'] == 'Sshape' and record['seed'] == 0
+        assert 0 < record['ridge_seconds'] < record['fit_seconds']
+        assert 0 <= record['S_over_Ns'] <= 1
+        assert record['certificate_seconds'] > 0
+        assert isinstance(record['certified'], bool)
+        assert record['certified'] <= record['dense_passed']  # certified implies dense ok
+    paper, lpv = records
+    assert paper['eps'] == 1e-4 and paper['n_U1'] >= 0
+    assert lpv['test_rmse'] > 0 and 0 <= lpv['test_e_dot'] <= 2
+
+
+def test_unknown_shape_is_rejected():
+    with pytest.raises(SystemExit):
+        benchmark_lasa.parse_arguments(['--shapes', 'NoSuchShape'])
+
+
+def test_a_model_that_cannot_be_trained_is_recorded_not_fatal():
+    def failing():
+        raise stable_vf_ros.TrainingError('Alg. 1 did not converge')
+
+    kept, lines = [], []
+    benchmark_lasa.run([({'protocol': 'lpv', 'shape': 'Sshape', 'seed': 3}, failing)],
+                       kept.append, lines.append)
+    assert kept == [{'protocol': 'lpv', 'shape': 'Sshape', 'seed': 3,
+                     'error': 'TrainingError: Alg. 1 did not converge'}]
+    assert 'TRAINING FAILED' in lines[0]
