@@ -229,6 +229,12 @@ def plot_report(path: str | pathlib.Path, model: Any, data: TrainingData,
             axes.plot(item.path[:, i], item.path[:, j], color='tab:red', linestyle='--',
                       linewidth=1.5, label='reproductions' if number == 0 else None)
             axes.plot(item.path[0, i], item.path[0, j], 'o', color='tab:red', markersize=4)
+        for key, colour, label in (('U1_points', 'tab:green', 'U₁ (L̇ < 0 constraints)'),
+                                   ('U2_points', 'tab:red', 'U₂ (border constraints)')):
+            constraint_points = np.asarray(model.report.get(key) or [], dtype=float)
+            if constraint_points.size:
+                axes.plot(constraint_points[:, i], constraint_points[:, j], '+', color=colour,
+                          markersize=7, markeredgewidth=1.5, label=label if index == 0 else None)
         axes.plot(goal[i], goal[j], '*', color='tab:orange', markersize=14,
                   markeredgecolor='black', label='goal x*')
         # A little room around Omega so its dashed outline stays visible.

@@ -15,7 +15,6 @@ ROSDEP_KEY_OF_IMPORT = {
     'rclpy': 'rclpy',
     'rcl_interfaces': 'rcl_interfaces',
     'ament_index_python': 'ament_index_python',
-    'builtin_interfaces': 'builtin_interfaces',
     'geometry_msgs': 'geometry_msgs',
     'std_msgs': 'std_msgs',
     'std_srvs': 'std_srvs',

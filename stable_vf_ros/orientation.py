@@ -1,0 +1,217 @@
+"""Unit-quaternion helpers for the generator's orientation law (no rclpy).
+
+Quaternions are arrays of shape (4,) in ROS order ``(x, y, z, w)``. Rotation vectors
+(axis times angle, radians) are arrays of shape (3,).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+IDENTITY_QUATERNION: FloatArray = np.array([0.0, 0.0, 0.0, 1.0])
+
+# Below this rotation angle exp/log use their series so that tiny errors do not divide by ~0.
+_SMALL_ANGLE = 1e-8
+
+
+def is_valid_quaternion(quaternion: ArrayLike, *, tolerance: float = 1e-3) -> bool:
+    """Return whether ``quaternion`` is finite and of unit norm within ``tolerance``.
+
+    Parameters
+    ----------
+    quaternion : array, shape (4,)
+        Candidate quaternion ``(x, y, z, w)``.
+    tolerance : float
+        Allowed deviation of the norm from 1 (ROS publishers round their values).
+
+    Returns
+    -------
+    bool
+        True when the quaternion can be used as an orientation.
+    """
+    q = np.asarray(quaternion, dtype=float)
+    if q.shape != (4,) or not np.all(np.isfinite(q)):
+        return False
+    return abs(float(np.linalg.norm(q)) - 1.0) <= tolerance
+
+
+def normalized(quaternion: ArrayLike) -> FloatArray:
+    """Return ``quaternion`` scaled to unit norm with ``w >= 0`` (one of the two equivalents).
+
+    Parameters
+    ----------
+    quaternion : array, shape (4,)
+        Non-zero quaternion ``(x, y, z, w)``.
+
+    Returns
+    -------
+    array, shape (4,)
+        Unit quaternion with non-negative scalar part.
+    """
+    q = np.asarray(quaternion, dtype=float)
+    norm = float(np.linalg.norm(q))
+    if not math.isfinite(norm) or norm == 0.0:
+        raise ValueError(f'cannot normalize quaternion {q.tolist()}')
+    q = q / norm
+    return -q if q[3] < 0.0 else q
+
+
+def multiply(first: ArrayLike, second: ArrayLike) -> FloatArray:
+    """Return the Hamilton product ``first * second`` (apply ``second``, then ``first``).
+
+    Parameters
+    ----------
+    first, second : array, shape (4,)
+        Quaternions ``(x, y, z, w)``.
+
+    Returns
+    -------
+    array, shape (4,)
+        The product quaternion.
+    """
+    x1, y1, z1, w1 = (float(c) for c in np.asarray(first, dtype=float))
+    x2, y2, z2, w2 = (float(c) for c in np.asarray(second, dtype=float))
+    return np.array([
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+    ])
+
+
+def conjugate(quaternion: ArrayLike) -> FloatArray:
+    """Return the conjugate (the inverse of a unit quaternion).
+
+    Parameters
+    ----------
+    quaternion : array, shape (4,)
+        Quaternion ``(x, y, z, w)``.
+
+    Returns
+    -------
+    array, shape (4,)
+        ``(-x, -y, -z, w)``.
+    """
+    q = np.asarray(quaternion, dtype=float)
+    return np.array([-q[0], -q[1], -q[2], q[3]])
+
+
+def log_map(quaternion: ArrayLike) -> FloatArray:
+    """Return the rotation vector of a unit quaternion (shortest rotation, angle in [0, pi]).
+
+    Parameters
+    ----------
+    quaternion : array, shape (4,)
+        Unit quaternion ``(x, y, z, w)``.
+
+    Returns
+    -------
+    array, shape (3,)
+        Axis times angle in radians.
+    """
+    q = normalized(quaternion)
+    vector = q[:3]
+    sin_half = float(np.linalg.norm(vector))
+    if sin_half < _SMALL_ANGLE:
+        return 2.0 * vector
+    angle = 2.0 * math.atan2(sin_half, float(q[3]))
+    return vector * (angle / sin_half)
+
+
+def exp_map(rotation_vector: ArrayLike) -> FloatArray:
+    """Return the unit quaternion of a rotation vector (inverse of :func:`log_map`).
+
+    Parameters
+    ----------
+    rotation_vector : array, shape (3,)
+        Axis times angle in radians.
+
+    Returns
+    -------
+    array, shape (4,)
+        Unit quaternion ``(x, y, z, w)``.
+    """
+    r = np.asarray(rotation_vector, dtype=float)
+    angle = float(np.linalg.norm(r))
+    if angle < _SMALL_ANGLE:
+        return normalized(np.array([0.5 * r[0], 0.5 * r[1], 0.5 * r[2], 1.0]))
+    axis_scale = math.sin(0.5 * angle) / angle
+    return np.array([r[0] * axis_scale, r[1] * axis_scale, r[2] * axis_scale,
+                     math.cos(0.5 * angle)])
+
+
+def world_error(current: ArrayLike, goal: ArrayLike) -> FloatArray:
+    """Return the rotation vector that takes ``goal`` to ``current``, in the world frame.
+
+    This is ``log(current * goal^-1)``, equal to ``R(goal) log(goal^-1 * current)``.
+
+    Parameters
+    ----------
+    current, goal : array, shape (4,)
+        Unit quaternions ``(x, y, z, w)`` in the same frame.
+
+    Returns
+    -------
+    array, shape (3,)
+        Rotation vector (radians) expressed in the frame the quaternions are given in.
+    """
+    c, g = current, goal
+    return np.array(world_error_scalar(float(c[0]), float(c[1]), float(c[2]), float(c[3]),
+                                       float(g[0]), float(g[1]), float(g[2]), float(g[3])))
+
+
+def world_error_scalar(cx: float, cy: float, cz: float, cw: float,
+                       gx: float, gy: float, gz: float, gw: float) -> tuple[float, float, float]:
+    """:func:`world_error` on plain floats (the generator's per-tick path, no allocation).
+
+    Parameters
+    ----------
+    cx, cy, cz, cw : float
+        Current unit quaternion.
+    gx, gy, gz, gw : float
+        Goal unit quaternion.
+
+    Returns
+    -------
+    tuple of 3 float
+        Rotation vector of ``current * goal^-1`` (shortest rotation).
+    """
+    # current * conjugate(goal), Hamilton product with (-gx, -gy, -gz, gw).
+    rx = -cw * gx + cx * gw - cy * gz + cz * gy
+    ry = -cw * gy + cx * gz + cy * gw - cz * gx
+    rz = -cw * gz - cx * gy + cy * gx + cz * gw
+    rw = cw * gw + cx * gx + cy * gy + cz * gz
+    if rw < 0.0:  # q and -q are one rotation: take the short way
+        rx, ry, rz, rw = -rx, -ry, -rz, -rw
+    sin_half = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if sin_half < _SMALL_ANGLE:
+        return 2.0 * rx, 2.0 * ry, 2.0 * rz
+    scale = 2.0 * math.atan2(sin_half, rw) / sin_half
+    return rx * scale, ry * scale, rz * scale
+
+
+def converge(current: ArrayLike, goal: ArrayLike, decay: float) -> FloatArray:
+    """Return the orientation after the first-order law has shrunk the error to ``decay``.
+
+    With ``omega = -k log(q q_goal^-1)`` the error angle decays as ``exp(-k t)`` about a fixed
+    axis, so the state after ``t`` is ``exp(decay * log(q q_goal^-1)) q_goal`` with
+    ``decay = exp(-k t)``.
+
+    Parameters
+    ----------
+    current, goal : array, shape (4,)
+        Unit quaternions ``(x, y, z, w)``.
+    decay : float
+        Remaining fraction of the error angle, in [0, 1] (1 keeps ``current``).
+
+    Returns
+    -------
+    array, shape (4,)
+        Unit quaternion between ``goal`` (decay 0) and ``current`` (decay 1).
+    """
+    return normalized(multiply(exp_map(decay * world_error(current, goal)), goal))
