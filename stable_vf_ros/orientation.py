@@ -1,6 +1,8 @@
-"""Unit-quaternion helpers for the generator's orientation law (no rclpy).
+"""Unit-quaternion helpers (no rclpy).
 
-Quaternions are arrays of shape (4,) in ROS order ``(x, y, z, w)``. Rotation vectors
+Quaternions are arrays of shape (4,) (or (n, 4) where a function says so) in ROS order
+``(x, y, z, w)``. The one quaternion module of the package: TF composition, demonstration
+averaging and the generator's orientation law all use it. Rotation vectors
 (axis times angle, radians) are arrays of shape (3,).
 """
 
@@ -66,22 +68,20 @@ def multiply(first: ArrayLike, second: ArrayLike) -> FloatArray:
 
     Parameters
     ----------
-    first, second : array, shape (4,)
-        Quaternions ``(x, y, z, w)``.
+    first, second : array, shape (4,) or (n, 4)
+        Quaternions ``(x, y, z, w)``; broadcast against each other.
 
     Returns
     -------
-    array, shape (4,)
-        The product quaternion.
+    array, shape (4,) or (n, 4)
+        The product quaternions.
     """
-    x1, y1, z1, w1 = (float(c) for c in np.asarray(first, dtype=float))
-    x2, y2, z2, w2 = (float(c) for c in np.asarray(second, dtype=float))
-    return np.array([
-        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-    ])
+    ax, ay, az, aw = np.moveaxis(np.asarray(first, dtype=float), -1, 0)
+    bx, by, bz, bw = np.moveaxis(np.asarray(second, dtype=float), -1, 0)
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz], axis=-1)
 
 
 def conjugate(quaternion: ArrayLike) -> FloatArray:
@@ -89,16 +89,87 @@ def conjugate(quaternion: ArrayLike) -> FloatArray:
 
     Parameters
     ----------
-    quaternion : array, shape (4,)
-        Quaternion ``(x, y, z, w)``.
+    quaternion : array, shape (4,) or (n, 4)
+        Quaternions ``(x, y, z, w)``.
 
     Returns
     -------
-    array, shape (4,)
+    array, shape (4,) or (n, 4)
         ``(-x, -y, -z, w)``.
     """
+    return np.asarray(quaternion, dtype=float) * np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def rotate(quaternion: ArrayLike, vectors: ArrayLike) -> FloatArray:
+    """Rotate ``vectors`` by unit quaternions.
+
+    Parameters
+    ----------
+    quaternion : array, shape (4,) or (n, 4)
+        Unit quaternions ``(x, y, z, w)``.
+    vectors : array, shape (3,) or (n, 3)
+        Vectors to rotate.
+
+    Returns
+    -------
+    array, shape (3,) or (n, 3)
+        The rotated vectors.
+    """
     q = np.asarray(quaternion, dtype=float)
-    return np.array([-q[0], -q[1], -q[2], q[3]])
+    v = np.asarray(vectors, dtype=float)
+    u, w = q[..., :3], q[..., 3:4]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def normalize_quaternions(quaternions: ArrayLike) -> FloatArray:
+    """Scale quaternions to unit norm, tolerantly (for round-off, not for validation).
+
+    Parameters
+    ----------
+    quaternions : array, shape (n, 4)
+        Quaternions ``(x, y, z, w)``; (near-)zero ones become the identity.
+
+    Returns
+    -------
+    array, shape (n, 4)
+        Unit quaternions (sign kept, unlike :func:`normalized`).
+    """
+    q = np.asarray(quaternions, dtype=float)
+    norms = np.linalg.norm(q, axis=-1, keepdims=True)
+    out = np.where(norms > 1e-12, q / np.where(norms > 1e-12, norms, 1.0), 0.0)
+    out[..., 3] = np.where(norms[..., 0] > 1e-12, out[..., 3], 1.0)
+    return out
+
+
+def slerp(first: ArrayLike, second: ArrayLike, fraction: ArrayLike) -> FloatArray:
+    """Interpolate spherically between unit quaternions, the short way round.
+
+    Parameters
+    ----------
+    first, second : array, shape (n, 4)
+        Unit quaternions at fraction 0 and 1.
+    fraction : array, shape (n,)
+        Where to interpolate, in [0, 1].
+
+    Returns
+    -------
+    array, shape (n, 4)
+        Unit quaternions.
+    """
+    q0 = np.asarray(first, dtype=float)
+    q1 = np.asarray(second, dtype=float)
+    t = np.asarray(fraction, dtype=float)
+    dot = np.sum(q0 * q1, axis=-1)
+    # q and -q are the same rotation: take the short way round.
+    q1 = np.where(dot[:, None] < 0.0, -q1, q1)
+    theta = np.arccos(np.clip(np.abs(dot), -1.0, 1.0))
+    sin_theta = np.sin(theta)
+    near = sin_theta < 1e-9
+    safe = np.where(near, 1.0, sin_theta)
+    w0 = np.where(near, 1.0 - t, np.sin((1.0 - t) * theta) / safe)
+    w1 = np.where(near, t, np.sin(t * theta) / safe)
+    return normalize_quaternions(w0[:, None] * q0 + w1[:, None] * q1)
 
 
 def log_map(quaternion: ArrayLike) -> FloatArray:

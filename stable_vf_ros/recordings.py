@@ -29,6 +29,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from stable_vf_ros import mcap_fast, tf_chain
+from stable_vf_ros.orientation import normalize_quaternions
 from stable_vf_ros.pose_samples import (
     CleanPoses,
     FieldNames,
@@ -373,7 +374,7 @@ def _read_tf(path: Path, reader: AnyReader, types: dict[str, set[str]], tf_topic
         poses = cleaned[key]
         link = tf_chain.LinkSamples(key[0], key[1], key not in dynamic,
                                     (poses.stamps_ns - origin_ns) / 1e9, poses.positions,
-                                    tf_chain.normalize_quaternions(poses.orientations))
+                                    normalize_quaternions(poses.orientations))
         resolved.append(tf_chain.ChainStep(link, step.inverted))
     try:
         composed = tf_chain.compose(resolved)

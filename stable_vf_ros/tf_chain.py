@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stable_vf_ros.orientation import conjugate, multiply, normalize_quaternions, rotate, slerp
+
 
 class TfChainError(ValueError):
     """The requested frames are not connected, or the tree is ambiguous."""
@@ -75,52 +77,6 @@ class ComposedTrack:
     positions: np.ndarray
     orientations: np.ndarray
     notes: tuple[str, ...]
-
-
-def quaternion_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Return the Hamilton products ``a * b``, arrays of shape (n, 4) in x, y, z, w order."""
-    ax, ay, az, aw = np.moveaxis(a, -1, 0)
-    bx, by, bz, bw = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz], axis=-1)
-
-
-def quaternion_conjugate(q: np.ndarray) -> np.ndarray:
-    """Return the conjugates (inverse rotations of unit quaternions), shape (n, 4)."""
-    return q * np.array([-1.0, -1.0, -1.0, 1.0])
-
-
-def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vectors ``v`` (n, 3) by unit quaternions ``q`` (n, 4); returns (n, 3)."""
-    u = q[..., :3]
-    w = q[..., 3:4]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
-
-
-def normalize_quaternions(q: np.ndarray) -> np.ndarray:
-    """Return ``q`` (n, 4) scaled to unit norm; zero quaternions become the identity."""
-    norms = np.linalg.norm(q, axis=-1, keepdims=True)
-    out = np.where(norms > 1e-12, q / np.where(norms > 1e-12, norms, 1.0), 0.0)
-    out[..., 3] = np.where(norms[..., 0] > 1e-12, out[..., 3], 1.0)
-    return out
-
-
-def slerp(q0: np.ndarray, q1: np.ndarray, fraction: np.ndarray) -> np.ndarray:
-    """Spherical interpolation between unit quaternions q0, q1 (n, 4) at ``fraction`` (n,)."""
-    dot = np.sum(q0 * q1, axis=-1)
-    # q and -q are the same rotation: take the short way round.
-    q1 = np.where(dot[:, None] < 0.0, -q1, q1)
-    dot = np.abs(dot)
-    theta = np.arccos(np.clip(dot, -1.0, 1.0))
-    sin_theta = np.sin(theta)
-    near = sin_theta < 1e-9
-    safe = np.where(near, 1.0, sin_theta)
-    w0 = np.where(near, 1.0 - fraction, np.sin((1.0 - fraction) * theta) / safe)
-    w1 = np.where(near, fraction, np.sin(fraction * theta) / safe)
-    return normalize_quaternions(w0[:, None] * q0 + w1[:, None] * q1)
 
 
 def find_chain(links: Mapping[str, list[LinkSamples]], source: str,
@@ -210,11 +166,11 @@ def compose(steps: list[ChainStep]) -> ComposedTrack:
         t_link, q_link, ok = _evaluate(step.link, times)
         valid &= ok
         if step.inverted:
-            q_link = quaternion_conjugate(q_link)
+            q_link = conjugate(q_link)
             t_link = -rotate(q_link, t_link)
         # (R, t) * (R_link, t_link) = (R R_link, t + R t_link)
         translation = translation + rotate(rotation, t_link)
-        rotation = normalize_quaternions(quaternion_multiply(rotation, q_link))
+        rotation = normalize_quaternions(multiply(rotation, q_link))
     notes = [f'TF chain {names}: stamps from {driving.name} ({len(times)} transforms)']
     others = [s.link.name for _, s in dynamic if s.link is not driving]
     if others:

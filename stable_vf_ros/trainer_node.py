@@ -105,6 +105,9 @@ def main(args: Sequence[str] | None = None) -> int:
     # The node never spins: training runs in this thread, so SIGINT / SIGTERM must raise
     # KeyboardInterrupt here (rclpy's own handler would only shut the context down and let
     # training run on). Staged outputs are removed on the way out.
+    # SIGINT explicitly too: a shell without job control starts background jobs with SIGINT
+    # ignored, and Python then installs no handler of its own.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)

@@ -7,17 +7,13 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.spatial.transform import Rotation, Slerp
 
+from stable_vf_ros.orientation import conjugate, multiply, normalize_quaternions, rotate, slerp
 from stable_vf_ros.tf_chain import (
     ChainStep,
     LinkSamples,
     TfChainError,
     compose,
     find_chain,
-    normalize_quaternions,
-    quaternion_conjugate,
-    quaternion_multiply,
-    rotate,
-    slerp,
 )
 
 RNG_SEED = 7
@@ -49,9 +45,9 @@ def _by_child(*links: LinkSamples) -> dict[str, list[LinkSamples]]:
 def test_quaternion_helpers_match_scipy() -> None:
     a, b = _random_rotations(50, 1), _random_rotations(50, 2)
     vectors = np.random.default_rng(3).normal(size=(50, 3))
-    assert_same_rotation(quaternion_multiply(a.as_quat(), b.as_quat()), (a * b).as_quat())
+    assert_same_rotation(multiply(a.as_quat(), b.as_quat()), (a * b).as_quat())
     assert_allclose(rotate(a.as_quat(), vectors), a.apply(vectors), atol=1e-12)
-    assert_allclose(rotate(quaternion_conjugate(a.as_quat()), a.apply(vectors)), vectors,
+    assert_allclose(rotate(conjugate(a.as_quat()), a.apply(vectors)), vectors,
                     atol=1e-12)
 
 
