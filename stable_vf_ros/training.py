@@ -418,7 +418,6 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
     sampling: dict[str, Any] = {}
     state: _SamplingState | None = None
     certificate: dict[str, Any] | None = None
-    dense: dict[str, Any] = {}
     timings['certificate'] = 0.0
     for certificate_round in range(settings.certificate_rounds + 1):
         try:
@@ -436,8 +435,7 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
         tick = time.perf_counter()
         candidate = StableVectorField(elm, lyapunov.P, target, space, report={},
                                       **model_metadata)
-        certificate, dense = _certify(candidate, lyapunov, settings, seed,
-                                      sampling['exclusion_radius'])
+        certificate = _certify(candidate, lyapunov, settings)
         timings['certificate'] += time.perf_counter() - tick
         if progress is not None:
             progress(str(certificate.get('statement', f"certified: {certificate['certified']}")))
@@ -474,9 +472,17 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
         report['convergence'] = convergence
         report['S_over_Ns'] = convergence['success_ratio']
     if certificate is not None:
+        from stable_vf_ros.certificate import dense_check
+
+        tick = time.perf_counter()
         model.certificate = certificate
         report['certified'] = model.certified
-        report['dense_check'] = dense
+        # Once, on the final field: an independent sampled check next to the proof.
+        report['dense_check'] = dict(dense_check(
+            model.velocity, lyapunov.P, lyapunov.goal, space.low, space.high,
+            n_points=settings.dense_check_points, seed=seed,
+            exclusion_radius=sampling['exclusion_radius']))
+        timings['dense_check'] = time.perf_counter() - tick
     timings['total'] = time.perf_counter() - started
     report['timings'] = timings
     model.report = report
@@ -509,10 +515,10 @@ def _add_counterexamples(state: _SamplingState, builder: ConstraintBuilder,
     return bool(interior.shape[0] or border.shape[0])
 
 
-def _certify(model: StableVectorField, lyapunov: QuadraticLyapunov, settings: FitOptions,
-             seed: int, exclusion_radius: float) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Run the rigorous certificate and the dense check; returns both as plain dicts."""
-    from stable_vf_ros.certificate import certify_field, dense_check
+def _certify(model: StableVectorField, lyapunov: QuadraticLyapunov,
+             settings: FitOptions) -> dict[str, Any]:
+    """Run the rigorous certificate; returns it as a plain dict."""
+    from stable_vf_ros.certificate import certify_field
 
     a_matrix, b_vector, c_matrix = model.elm.affine_form()
     space = model.workspace
@@ -521,7 +527,4 @@ def _certify(model: StableVectorField, lyapunov: QuadraticLyapunov, settings: Fi
                            axis_names=model.axes)
     certificate = dict(result.to_dict())
     certificate['certified'] = bool(result.certified)
-    dense = dense_check(model.velocity, lyapunov.P, lyapunov.goal, space.low, space.high,
-                        n_points=settings.dense_check_points, seed=seed,
-                        exclusion_radius=exclusion_radius)
-    return certificate, dict(dense)
+    return certificate

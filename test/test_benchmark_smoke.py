@@ -47,7 +47,8 @@ def test_benchmark_runs_on_one_shape_and_one_seed(tmp_path, capsys):
     assert [r['protocol'] for r in records] == ['paper', 'lpv']
     for record in records:
         assert record['shape'] == 'Sshape' and record['seed'] == 0
-        assert 0 < record['ridge_seconds'] < record['fit_seconds']
+        # timings are reported, not compared: a loaded machine reorders them
+        assert record['ridge_seconds'] > 0 and record['fit_seconds'] > 0
         assert 0 <= record['S_over_Ns'] <= 1
         assert record['certificate_seconds'] > 0
         assert isinstance(record['certified'], bool)
