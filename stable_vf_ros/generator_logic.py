@@ -91,6 +91,8 @@ class StopReason(StrEnum):
     STALE_POSE = 'stale_pose'
     INVALID_POSE = 'invalid_pose'
     DISABLED = 'disabled'
+    SHUTDOWN = 'shutdown'
+    FAULT = 'fault'
 
 
 class PoseVerdict(StrEnum):
@@ -485,16 +487,17 @@ class GeneratorLogic:
     def on_omega_exit(self, value: bool, sent_at: float | None = None) -> None:
         """Take a message from the ``omega_exit`` topic (anyone's, including our own).
 
-        ``true`` stops a generator that is not stopped yet (reason ``watchdog``), except a
-        ``true`` sent before the last reset/enable: the reset acknowledged it (this also
-        keeps our own ``true`` that arrives after a quick reset from stopping us again).
+        ``true`` stops a generator that is not stopped yet (reason ``watchdog``), except our
+        own ``true`` sent before the last reset/enable: the reset acknowledged it, so its
+        late arrival must not stop us again. The node passes ``sent_at`` only for its own
+        samples; another node's ``true`` always stops.
 
         Parameters
         ----------
         value : bool
             The message's data.
         sent_at : float or None
-            Send time in this logic's clock, when known.
+            Send time in this logic's clock, given only for this generator's own samples.
         """
         if not value or self.state is GeneratorState.STOPPED:
             return
@@ -557,6 +560,28 @@ class GeneratorLogic:
         return True, 'running'
 
     # ----------------------------------------------------------------------------- output
+    def stop(self, reason: StopReason, detail: str) -> Command | None:
+        """Stop now (shutdown, an internal fault) and return the stop command to publish.
+
+        Parameters
+        ----------
+        reason : StopReason
+            Why.
+        detail : str
+            For the log.
+
+        Returns
+        -------
+        Command or None
+            One zero twist, or the last safe pose; None when already stopped (the stop
+            command went out then) or when pose mode never had a safe pose.
+        """
+        if self.state is GeneratorState.STOPPED and not self._stop_command_pending:
+            return None
+        if self.state is not GeneratorState.STOPPED:
+            self._stop(reason, detail)
+        return self._stop_command()
+
     def tick(self) -> Command | None:
         """Advance the watchdogs and return the command to publish now, or None for silence.
 

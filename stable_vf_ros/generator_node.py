@@ -12,6 +12,7 @@ services ``~/reset`` (std_srvs/Trigger) and ``~/enable`` (std_srvs/SetBool).
 
 from __future__ import annotations
 
+import signal
 import sys
 import threading
 import time
@@ -33,6 +34,7 @@ from rclpy.qos import (
     QoSProfile,
     ReliabilityPolicy,
 )
+from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 
@@ -42,10 +44,14 @@ from stable_vf_ros.generator_logic import (
     GeneratorConfigError,
     GeneratorLogic,
     GeneratorState,
+    StopReason,
     describe_certificate,
 )
 
 NODE_NAME = 'stable_vf_generator'
+OWN_TRUE_WINDOWS_KEPT = 8
+OWN_STAMP_SLACK_NS = 1_000_000
+SPIN_TIMEOUT_S = 0.1
 TIMER_MODES = ('executor', 'thread')
 
 #: Parameter name -> (default, description). ``config/generator.yaml`` mirrors the defaults.
@@ -122,6 +128,7 @@ class GeneratorNode(Node):
         self._loop_thread: threading.Thread | None = None
         self._loop_takes_poses = False
         self._running = threading.Event()
+        self.fault = ''  # set when the command loop failed: main() then exits non-zero
         #: (start, duration) of every tick's logic (field + state machine), monotonic ns; the
         #: benchmark switches it on by assigning a list.
         self.tick_log: list[tuple[int, int]] | None = None
@@ -167,6 +174,7 @@ class GeneratorNode(Node):
             callback_group=_LoopOwnedCallbackGroup() if timer_mode == 'thread' else None)
         self._goal_sub = self.create_subscription(PoseStamped, 'goal', self._on_goal, 10)
         self._omega_pub = self.create_publisher(Bool, 'omega_exit', _omega_exit_qos())
+        self._own_true_windows: list[tuple[int, int]] = []
         # Transient local hears latched values; volatile also hears default-QoS publishers.
         self._omega_subs = [
             self.create_subscription(Bool, 'omega_exit', self._on_omega_exit, _omega_exit_qos()),
@@ -271,14 +279,20 @@ class GeneratorNode(Node):
             self.get_logger().warning(message)
 
     def _on_omega_exit(self, msg: Bool, info: Any) -> None:
-        sent_at = None
         source = info.get('source_timestamp') if isinstance(info, dict) else None
-        if source:
-            # Source stamps are wall time; the logic runs on the monotonic clock.
+        sent_at = None
+        if source and self._is_own_true(int(source)):
+            # Only our own sample is matched against the reset time: it was stamped by our
+            # clock. Another node's true always stops us, whatever its clock says.
             sent_at = time.monotonic() - (time.time_ns() - int(source)) * 1e-9
         with self._lock:
             self.logic.on_omega_exit(bool(msg.data), sent_at)
             self._flush_events()
+
+    def _is_own_true(self, source_ns: int) -> bool:
+        slack = OWN_STAMP_SLACK_NS  # DDS time has its own rounding
+        return any(before - slack <= source_ns <= after + slack
+                   for before, after in self._own_true_windows)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Any:
         with self._lock:
@@ -334,7 +348,12 @@ class GeneratorNode(Node):
         logger = self.get_logger()
         for event in self.logic.drain_events():
             if event.omega_exit is not None:
+                before = time.time_ns()
                 self._omega_pub.publish(Bool(data=event.omega_exit))
+                if event.omega_exit:
+                    # The source stamp of our own sample lies in this window (same clock).
+                    self._own_true_windows.append((before, time.time_ns()))
+                    del self._own_true_windows[:-OWN_TRUE_WINDOWS_KEPT]
             if event.level == 'error':
                 logger.error(event.message)
             elif event.level == 'warn':
@@ -405,16 +424,31 @@ class GeneratorNode(Node):
                 break
             try:
                 self._tick()
-            except Exception as error:  # the context may be shut down under us
+            except Exception as error:
                 if self.context.ok():
-                    raise
-                del error
+                    # Never leave the robot with the last command and a dead loop: stop it,
+                    # say why, and end the process (main() returns non-zero).
+                    self.fault = f'command loop failed: {error!r}'
+                    self.get_logger().fatal(self.fault)
+                    self.publish_stop(StopReason.FAULT, self.fault)
+                    self.context.try_shutdown()
                 break
             deadline += period_ns
             now = time.monotonic_ns()
             if now - deadline > period_ns:
                 # More than a period behind (e.g. suspended): skip ticks instead of bursting.
                 deadline = now + period_ns - (now - deadline) % period_ns
+
+    def publish_stop(self, reason: StopReason, detail: str) -> None:
+        """Stop the logic and publish its stop command while the context is still up."""
+        try:
+            with self._lock:
+                command = self.logic.stop(reason, detail)
+                if command is not None and self.context.ok():
+                    self._publish_command(command)
+                self._flush_events()
+        except Exception as error:  # shutting down anyway: report, do not mask the cause
+            self.get_logger().error(f'could not publish the stop command: {error!r}')
 
     def _stop_loop(self) -> None:
         self._running.clear()
@@ -442,21 +476,30 @@ def main(args: Sequence[str] | None = None) -> int:
     int
         0 after a clean shutdown, 1 when the node could not start.
     """
-    rclpy.init(args=args)
+    # Ctrl-C / SIGTERM raise KeyboardInterrupt here instead of rclpy shutting the context
+    # down first, so that the stop command still goes out before the node is destroyed.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: GeneratorNode | None = None
     exit_code = 0
     try:
         node = GeneratorNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        # Short waits: with rclpy's signal handlers off, Ctrl-C is seen between waits.
+        while node.context.ok():
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
     except GeneratorStartupError as error:
         rclpy.logging.get_logger(NODE_NAME).error(str(error))
         exit_code = 1
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        if node is not None:
+            node.publish_stop(StopReason.SHUTDOWN, 'the node is shutting down')
     finally:
         if node is not None:
+            if node.fault:
+                exit_code = 1
             node.destroy_node()
         rclpy.try_shutdown()
     return exit_code

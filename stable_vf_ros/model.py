@@ -29,6 +29,9 @@ from stable_vf_ros.workspace import Workspace
 
 FORMAT_TAG = 'stable_vf_ros/model'
 FORMAT_VERSION = 1
+FIELD_DEFINING_KEYS = ('n_dims', 'n_hidden', 'goal', 'workspace', 'normalisation', 'elm',
+                       'lyapunov')
+"""Content keys a certificate is about (its ``field_digest`` covers exactly these)."""
 DEFAULT_AXES = ('x', 'y', 'z')
 
 
@@ -140,8 +143,23 @@ class StableVectorField:
 
     @property
     def certified(self) -> bool:
-        """True only if the stored certificate says the field is certified stable on Omega."""
-        return bool(self.certificate is not None and self.certificate.get('certified') is True)
+        """True only if the stored certificate proves *this* field stable on Omega.
+
+        The certificate carries the digest of the field it proved (:meth:`field_digest`): a
+        file whose weights, P, goal or Omega were edited afterwards is not certified, whatever
+        its flag says.
+        """
+        certificate = self.certificate
+        return bool(isinstance(certificate, dict) and certificate.get('certified') is True
+                    and certificate.get('field_digest') == self.field_digest())
+
+    def field_digest(self) -> str:
+        """Return the sha256 of everything that defines the field, P, x* and Omega."""
+        content = self.to_content()
+        defining = {key: content[key] for key in FIELD_DEFINING_KEYS}
+        canonical = json.dumps(defining, sort_keys=True, separators=(',', ':'),
+                               allow_nan=False)
+        return hashlib.sha256(canonical.encode('utf-8')).hexdigest()
 
     def _points(self, x: ArrayLike) -> tuple[NDArray[np.float64], bool]:
         points = np.asarray(x, dtype=float)
@@ -277,12 +295,15 @@ class StableVectorField:
             output_weights=arrays['elm.output_weights'],
             output_scale=_positive(norm['output_scale'], 'normalisation.output_scale'))
         orientation = content.get('goal_orientation')
+        certificate = content.get('certificate')
+        if certificate is not None and not isinstance(certificate, dict):
+            raise ValueError(f'certificate must be an object, got {type(certificate).__name__}')
         return cls(elm, arrays['lyapunov.P'], arrays['goal'],
                    Workspace(arrays['workspace.low'], arrays['workspace.high']),
                    frame_id=content['frame_id'], units=content['units'], axes=content['axes'],
                    goal_orientation=None if orientation is None else _array(
                        orientation, (4,), 'goal_orientation'),
-                   report=content.get('report') or {}, certificate=content.get('certificate'))
+                   report=content.get('report') or {}, certificate=certificate)
 
 
 def _document(content: dict[str, Any]) -> dict[str, Any]:

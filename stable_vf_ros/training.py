@@ -475,6 +475,7 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
         from stable_vf_ros.certificate import dense_check
 
         tick = time.perf_counter()
+        certificate['field_digest'] = model.field_digest()  # the proof is about this field
         model.certificate = certificate
         report['certified'] = model.certified
         # Once, on the final field: an independent sampled check next to the proof.

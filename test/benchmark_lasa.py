@@ -158,6 +158,27 @@ def certify(model: Any, seed: int) -> dict[str, Any]:
             'dense_violations': dense['lyapunov_violations'] + dense['border_violations']}
 
 
+def refine_if_uncertified(record: dict[str, Any], x: np.ndarray, v: np.ndarray, seed: int,
+                          regularization: float) -> None:
+    """Add what the product path, ``fit(certify=True)``, makes of a model the first proof refused.
+
+    ``fit(certify=True)`` turns the certificate's counterexamples into constraints and resumes
+    Alg. 1 (``certificate_rounds``). With the same seed it draws the same samples as
+    ``fit(certify=False)``, so a model certified at once is the same model: only the refused
+    ones are refitted.
+    """
+    record['certified_by_fit'] = record['certified']
+    record['certificate_rounds'] = 0
+    if record['certified']:
+        return
+    refit = stable_vf_ros.fit(x, v, np.zeros(2), seed=seed, certify=True, evaluation_starts=0,
+                              regularization=regularization)
+    record['certified_by_fit'] = refit.certified
+    record['certificate_rounds'] = refit.report['certificate_rounds']
+    record['refit_seconds'] = refit.report['timings']['total']
+    record['refit_statement'] = refit.certificate['statement']
+
+
 def convergence(velocity: Callable[[np.ndarray], np.ndarray], model: Any,
                 seed: int) -> dict[str, Any]:
     """S/N_s, mean final distance of the converged starts (``dist``), starts that left Omega.
@@ -207,6 +228,7 @@ def paper_record(shape: str, x: np.ndarray, v: np.ndarray, eps: float,
     ridge = convergence(trained.ridge_velocity, model, seed)
     record.update({f'ridge_{k}': value for k, value in ridge.items()})
     record.update(certify(model, seed))
+    refine_if_uncertified(record, x, v, seed, eps)
     record['velocity_at_seconds'] = single_point_seconds(model)
     return record
 
@@ -230,6 +252,7 @@ def lpv_record(shape: str, demos: Demos, seed: int) -> dict[str, Any]:
     }
     record.update(convergence(model.velocity, model, seed))
     record.update(certify(model, seed))
+    refine_if_uncertified(record, x, v, seed, stable_vf_ros.FitOptions().regularization)
     record['velocity_at_seconds'] = single_point_seconds(model)
     return record
 
@@ -452,7 +475,8 @@ def timing_table(records: list[dict[str, Any]], point_seconds: float | None) -> 
     lines = ['## Time per 2-D model (R = 100) on this machine', '',
              ('| protocol | models | fit median [s] | fit max [s] | ridge median [s] | '
              'fit / ridge (median) | certificate median [s] | certificate max [s] | '
-             'certified | dense check ok | S/N_s = 1 | left Ω |'), '|' + '---|' * 12]
+             'certified at once | certified by fit(certify=True) | dense check ok | '
+             'S/N_s = 1 | left Ω |'), '|' + '---|' * 13]
     for protocol in ('paper', 'lpv'):
         rows = [r for r in records if r['protocol'] == protocol]
         if not rows:
@@ -465,19 +489,25 @@ def timing_table(records: list[dict[str, Any]], point_seconds: float | None) -> 
             f'{np.median(ridge):.4f}', f'{np.median(fit) / np.median(ridge):.0f}×',
             f'{np.median(cert):.3f}', f'{np.max(cert):.3f}',
             f'{sum(r["certified"] for r in rows)}/{len(rows)}',
+            f'{sum(r.get("certified_by_fit", r["certified"]) for r in rows)}/{len(rows)}',
             f'{sum(r["dense_passed"] for r in rows)}/{len(rows)}',
             f'{sum(r["S_over_Ns"] == 1.0 for r in rows)}/{len(rows)}',
             str(sum(r['left_workspace'] for r in rows))]) + ' |')
-    lines += ['', 'Targets: fit median < 0.1 s, max < 0.5 s; certificate < 2 s.']
+    lines += ['', 'Targets: fit median < 0.1 s, max < 0.5 s; certificate < 2 s. "certified at '
+              'once": the proof of the `fit(certify=False)` model; "by fit(certify=True)": after '
+              'the certificate-guided rounds the trainer runs.']
     if point_seconds is not None:
         lines.append(f'One `velocity_at` call: {point_seconds * 1e6:.2f} µs, median over the '
                      'models (target < 10 µs).')
     failed = [r for r in records if not r['certified']]
     if failed:
-        lines += ['', 'Not certified:', '']
+        lines += ['', 'Not certified at once (then by fit(certify=True)):', '']
         lines += [f'- {r["protocol"]} {r["shape"]} seed {r["seed"]}'
                   + (f' eps {r["eps"]:g}' if 'eps' in r else '')
-                  + f': {r["certificate_statement"]}' for r in failed[:40]]
+                  + f': {r["certificate_statement"]}'
+                  + (f' → after {r["certificate_rounds"]} round(s): '
+                     f'{"certified" if r["certified_by_fit"] else r.get("refit_statement", "")}'
+                     if 'certified_by_fit' in r else '') for r in failed[:40]]
         if len(failed) > 40:
             lines.append(f'- ... and {len(failed) - 40} more (see the .json file)')
     lines.append('')

@@ -309,6 +309,25 @@ def test_watchdog_true_sent_before_reset_is_acknowledged(clock_step: float = 0.0
     assert logic.stop_reason is StopReason.WATCHDOG
 
 
+def test_a_foreign_true_after_a_reset_always_stops() -> None:
+    logic, _ = running_logic()
+    logic.on_omega_exit(True)
+    assert logic.reset()[0]
+    # no sent_at: not our own sample, so its sender's clock is never compared with ours
+    logic.on_omega_exit(True)
+    assert logic.stop_reason is StopReason.WATCHDOG
+
+
+def test_stop_for_shutdown_returns_one_stop_command() -> None:
+    logic, _ = running_logic()
+    command = logic.stop(StopReason.SHUTDOWN, 'shutting down')
+    assert command is not None and command.is_stop
+    assert_allclose(command.linear, 0.0)
+    assert logic.stop_reason is StopReason.SHUTDOWN
+    assert logic.stop(StopReason.SHUTDOWN, 'again') is None  # already sent
+    assert logic.tick() is None
+
+
 def test_stale_pose_stops() -> None:
     logic, clock = running_logic(pose_timeout=0.1)
     clock.advance(0.09)

@@ -333,6 +333,22 @@ def test_omega_exit_latched_zero_twist_silence_and_reset_rules(
     assert log.count('stopped (omega_exit)') == 1, log
 
 
+def test_shutdown_sends_a_zero_twist_last(ros: Any, trained: dict[str, Any],
+                                           tmp_path: pathlib.Path) -> None:
+    robot = Robot(ros)
+    # a long pose_timeout, so that the shutdown and not a stale pose is what stops it
+    with generator_process(trained['path'], tmp_path / 'gen.log', pose_timeout=5.0) as process:
+        robot.wait_ready(process)
+        robot.stream_pose((0.0, 0.0), 0.3)
+        assert np.linalg.norm(linear(robot.commands[-1][1])) > 0.0
+        process.send_signal(signal.SIGINT)
+        assert robot.ros.spin_until(lambda: process.poll() is not None, 10.0)
+        # a consumer that holds the last command must be left with zero
+        assert robot.ros.spin_until(lambda: not np.any(linear(robot.commands[-1][1])), 5.0)
+    assert process.returncode == 0
+    assert 'shutdown' in (tmp_path / 'gen.log').read_text()
+
+
 def test_another_nodes_true_stops_it_and_enable_rules(
         ros: Any, trained: dict[str, Any], tmp_path: pathlib.Path) -> None:
     from std_msgs.msg import Bool

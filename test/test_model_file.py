@@ -28,10 +28,24 @@ def make_model(n_dims: int = 3, n_hidden: int = 100, seed: int = 0) -> StableVec
     elm.output_weights = rng.normal(size=(n_dims, n_hidden))
     report = {'seed': seed, 'timings': {'total': 0.1}, 'nested': [1, 2.5, None],
               'infinite': float('inf'), 'array': np.arange(3.0)}
-    return StableVectorField(elm, np.diag(np.linspace(0.1, 1.0, n_dims)), np.zeros(n_dims),
-                             space, frame_id='base_link', units='m',
-                             goal_orientation=[0.0, 0.0, 0.0, 2.0], report=report,
-                             certificate={'certified': True, 'radius': 1e-3})
+    model = StableVectorField(elm, np.diag(np.linspace(0.1, 1.0, n_dims)), np.zeros(n_dims),
+                              space, frame_id='base_link', units='m',
+                              goal_orientation=[0.0, 0.0, 0.0, 2.0], report=report,
+                              certificate={'certified': True, 'radius': 1e-3})
+    model.certificate['field_digest'] = model.field_digest()
+    return model
+
+
+@pytest.mark.parametrize('edit', [
+    lambda document: document['content']['elm']['output_weights'][0].__setitem__(0, 5.0),
+    lambda document: document['content']['workspace']['high'].__setitem__(0, 50.0),
+    lambda document: document['content']['lyapunov']['P'][0].__setitem__(0, 0.5),
+])
+def test_an_edited_field_loses_its_certificate(tmp_path: pathlib.Path, edit: object) -> None:
+    path = make_model().save(tmp_path / 'model.json')
+    assert load_model(path).certified
+    rewrite(path, edit, fix_checksum=True)  # a consistent file, but not the field proved
+    assert not load_model(path).certified
 
 
 def test_round_trip_is_bit_exact(tmp_path: pathlib.Path) -> None:
