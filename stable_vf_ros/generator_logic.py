@@ -406,6 +406,10 @@ class GeneratorLogic:
         p = self._position
         p[0], p[1], p[2] = px, py, pz
         norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+        if norm == 0.0 and self.config.orientation_gain == 0.0:
+            # Position-only publishers leave the quaternion zero: with orientation free
+            # it is not used, so read it as the identity instead of an invalid pose.
+            qw = norm = 1.0
         # math.isfinite on the sums: one NaN/inf anywhere makes them non-finite.
         self._pose_valid = (math.isfinite(px + py + pz) and math.isfinite(norm)
                             and abs(norm - 1.0) <= _QUATERNION_TOLERANCE)

@@ -468,10 +468,12 @@ def _staged(paths: OutputPaths, overwrite: bool) -> Iterator[dict[pathlib.Path, 
 
     Without ``overwrite`` an output that appeared meanwhile is not replaced (hard link, which
     fails on an existing name). If anything fails, every temporary file and every output
-    already moved in this call is removed.
+    already moved in this call is removed, and with ``overwrite`` the files they replaced are
+    put back (kept as hard-linked backups until the end).
     """
     staged: dict[pathlib.Path, pathlib.Path] = {}
     committed: list[pathlib.Path] = []
+    backups: dict[pathlib.Path, pathlib.Path] = {}
     try:
         for path in paths.all():
             handle, name = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp',
@@ -480,6 +482,8 @@ def _staged(paths: OutputPaths, overwrite: bool) -> Iterator[dict[pathlib.Path, 
             staged[path] = pathlib.Path(name)
         yield staged
         mode = _default_file_mode()
+        if overwrite:
+            backups = _back_up(staged)
         for path, temporary in staged.items():
             # mkstemp makes 0600 files; outputs get the permissions open() would give them.
             os.chmod(temporary, mode)
@@ -488,10 +492,26 @@ def _staged(paths: OutputPaths, overwrite: bool) -> Iterator[dict[pathlib.Path, 
     except BaseException:
         for path in committed:
             path.unlink(missing_ok=True)
+        for path, backup in backups.items():
+            # rename() between two links of one file does nothing: that output was never
+            # replaced, so the backup is simply dropped (in finally).
+            if not (path.exists() and os.path.samefile(path, backup)):
+                os.replace(backup, path)  # what the user had comes back
         raise
     finally:
-        for temporary in staged.values():
+        for temporary in [*staged.values(), *backups.values()]:
             temporary.unlink(missing_ok=True)
+
+
+def _back_up(staged: dict[pathlib.Path, pathlib.Path]) -> dict[pathlib.Path, pathlib.Path]:
+    """Hard-link every existing output to a backup name beside it (cheap, same inode)."""
+    backups: dict[pathlib.Path, pathlib.Path] = {}
+    for path, temporary in staged.items():
+        if path.exists():
+            backup = temporary.with_name(temporary.name + '.previous')
+            os.link(path, backup)
+            backups[path] = backup
+    return backups
 
 
 def _commit(temporary: pathlib.Path, path: pathlib.Path, overwrite: bool) -> None:

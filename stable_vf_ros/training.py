@@ -484,6 +484,13 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
             n_points=settings.dense_check_points, seed=seed,
             exclusion_radius=sampling['exclusion_radius']))
         timings['dense_check'] = time.perf_counter() - tick
+        if certificate['certified'] and not report['dense_check'].get('passed', False):
+            # A sound proof implies a clean dense check; disagreement means a bug: refuse.
+            certificate['certified'] = False
+            certificate['statement'] = ('not certified: the dense check found violations the '
+                                        'proof missed (please report this as a bug): '
+                                        + str(certificate.get('statement', '')))
+            report['certified'] = False
     timings['total'] = time.perf_counter() - started
     report['timings'] = timings
     model.report = report

@@ -328,6 +328,17 @@ def test_stop_for_shutdown_returns_one_stop_command() -> None:
     assert logic.tick() is None
 
 
+def test_a_zero_quaternion_is_invalid_unless_orientation_is_free() -> None:
+    logic, _ = running_logic()
+    logic.on_pose('world', (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0))
+    assert logic.stop_reason is StopReason.INVALID_POSE
+    free, _ = running_logic(orientation_gain=0.0)
+    free.on_pose('world', (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0))
+    assert free.state is GeneratorState.RUNNING
+    free.on_pose('world', (0.0, 0.0, float('nan')), (0.0, 0.0, 0.0, 0.0))
+    assert free.stop_reason is StopReason.INVALID_POSE
+
+
 def test_stale_pose_stops() -> None:
     logic, clock = running_logic(pose_timeout=0.1)
     clock.advance(0.09)

@@ -144,6 +144,30 @@ def test_a_failure_while_writing_leaves_nothing_behind(demo_bag: pathlib.Path,
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_failed_overwrite_puts_back_what_the_user_had(demo_bag: pathlib.Path,
+                                                        tmp_path: pathlib.Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    output = tmp_path / 'model.json'
+    output.write_text('old model')
+    (tmp_path / 'model_report.yaml').write_text('old report')
+    real_commit = pipeline._commit
+    calls: list[pathlib.Path] = []
+
+    def commit_then_fail(temporary: pathlib.Path, path: pathlib.Path, overwrite: bool) -> None:
+        calls.append(path)
+        if len(calls) == 2:  # the model is already replaced when the report fails
+            raise OSError('disk full while moving the report')
+        real_commit(temporary, path, overwrite)
+
+    monkeypatch.setattr(pipeline, '_commit', commit_then_fail)
+    with pytest.raises(OSError, match='disk full'):
+        train(demo_bag, output, overwrite=True, plot=False)
+    assert len(calls) == 2
+    assert output.read_text() == 'old model'
+    assert (tmp_path / 'model_report.yaml').read_text() == 'old report'
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['model.json', 'model_report.yaml']
+
+
 def test_a_failed_certificate_writes_nothing(demo_bag: pathlib.Path, tmp_path: pathlib.Path,
                                              monkeypatch: pytest.MonkeyPatch) -> None:
     real_fit_model = pipeline.fit_model

@@ -174,9 +174,15 @@ def bad_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, ob
         process = subprocess.Popen(command, env=ros_env(), stdout=subprocess.PIPE,
                                    stderr=subprocess.STDOUT, text=True)
         runs[case] = {'process': process, 'out': out, 'words': words}
-    for run in runs.values():
-        run['log'], _ = run['process'].communicate(timeout=120)
-        run['returncode'] = run['process'].returncode
+    try:
+        for run in runs.values():
+            run['log'], _ = run['process'].communicate(timeout=120)
+            run['returncode'] = run['process'].returncode
+    finally:  # a timeout must not leave the other trainers running
+        for run in runs.values():
+            if run['process'].poll() is None:
+                run['process'].kill()
+                run['process'].wait()
     return runs
 
 

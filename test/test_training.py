@@ -127,8 +127,12 @@ def test_certificate_is_attached_and_decides_certified(
     model = fit(x, v, np.zeros(2), seed=0, certify=True, evaluation_starts=0,
                 dense_check_points=20_000)
     assert isinstance(model.certificate, dict)
-    assert model.certified is bool(model.certificate['certified'])
-    assert model.report['certified'] is model.certified
+    # the S-shape at the defaults is provable: the proof went through for this very field
+    assert model.certified, model.certificate['statement']
+    assert model.certificate['certified'] is True
+    assert model.certificate['field_digest'] == model.field_digest()
+    assert model.certificate['statement'].startswith('certified')
+    assert model.report['certified'] is True
     assert 'dense_check' in model.report
     assert model.report['dense_check']['lyapunov_violations'] == 0
 
