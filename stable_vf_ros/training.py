@@ -438,7 +438,8 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
         certificate = _certify(candidate, lyapunov, settings)
         timings['certificate'] += time.perf_counter() - tick
         if progress is not None:
-            progress(str(certificate.get('statement', f"certified: {certificate['certified']}")))
+            progress(f'certificate (round {certificate_round}): '
+                     + str(certificate.get('statement', f"certified: {certificate['certified']}")))
         if certificate['certified'] or certificate_round == settings.certificate_rounds:
             break
         if not _add_counterexamples(state, builder, certificate):

@@ -174,20 +174,13 @@ def run_generator(model_path: str, rate_hz: float, timer_mode: str, run_s: float
 # ------------------------------------------------------------------------------ observer
 def train_model(path: pathlib.Path) -> Any:
     """A 2-D model (R = 100, no certificate: it does not change the tick cost)."""
+    from spiral_demos import SPIRAL_GOAL, SPIRAL_WORKSPACE, spiral_demonstrations
+
     import stable_vf_ros
 
-    goal = np.array([0.4, 0.3])
-    gain = np.array([[-1.0, -2.0], [2.0, -1.0]])
-    positions, velocities = [], []
-    for start in ((-0.2, 0.8), (0.9, -0.1), (0.0, -0.2)):
-        x = np.array(start, dtype=float)
-        for _ in range(300):
-            v = gain @ (x - goal)
-            positions.append(x.copy())
-            velocities.append(v)
-            x = x + 0.005 * v
-    model = stable_vf_ros.fit(np.array(positions), np.array(velocities), goal,
-                              workspace=stable_vf_ros.Workspace([-0.5, -0.5], [1.2, 1.2]),
+    positions, velocities = spiral_demonstrations()
+    model = stable_vf_ros.fit(positions, velocities, SPIRAL_GOAL,
+                              workspace=stable_vf_ros.Workspace(*SPIRAL_WORKSPACE),
                               seed=0, certify=False, frame_id='world')
     model.save(path)
     return stable_vf_ros.load_model(path)

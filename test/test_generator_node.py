@@ -20,6 +20,7 @@ import pytest
 import yaml
 from conftest import REPO_ROOT, install_prefix, installed_executable, ros_env, wait_for
 from numpy.testing import assert_allclose
+from spiral_demos import spiral_demonstrations
 
 pytestmark = pytest.mark.ros
 
@@ -32,16 +33,7 @@ IDENTITY = (0.0, 0.0, 0.0, 1.0)
 
 def synthetic_demonstrations() -> tuple[np.ndarray, np.ndarray]:
     """Three demonstrations of a stable spiral towards GOAL (positions, velocities)."""
-    gain = np.array([[-1.0, -2.0], [2.0, -1.0]])
-    positions, velocities = [], []
-    for start in ((-0.2, 0.8), (0.9, -0.1), (0.0, -0.2)):
-        x = np.array(start, dtype=float)
-        for _ in range(300):
-            v = gain @ (x - GOAL)
-            positions.append(x.copy())
-            velocities.append(v)
-            x = x + 0.005 * v
-    return np.array(positions), np.array(velocities)
+    return spiral_demonstrations(GOAL)
 
 
 @pytest.fixture(scope='module')
