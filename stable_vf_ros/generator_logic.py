@@ -303,7 +303,9 @@ class GeneratorLogic:
         self.model = model
         self.config = config
         self._clock = clock
-        if not bool(model.certified) and not config.allow_uncertified:
+        # Checked once: verifying a certificate hashes the field, no work for the 1 Hz path.
+        self.certified = bool(model.certified)
+        if not self.certified and not config.allow_uncertified:
             raise GeneratorConfigError(
                 'the model has no stability certificate: refusing to run it (set '
                 'allow_uncertified:=true to run it anyway, without the stability guarantee)')
@@ -710,7 +712,7 @@ class GeneratorLogic:
             'workspace_high': str(self._high.tolist()),
             'pose_age_s': f'{age:.3f}' if math.isfinite(age) else 'never',
             'rejected_wrong_frame': str(self._wrong_frame_count),
-            'certified': str(bool(self.model.certified)).lower(),
+            'certified': str(self.certified).lower(),
         }
 
     @property

@@ -29,9 +29,6 @@ from stable_vf_ros.workspace import Workspace
 
 FORMAT_TAG = 'stable_vf_ros/model'
 FORMAT_VERSION = 1
-FIELD_DEFINING_KEYS = ('n_dims', 'n_hidden', 'goal', 'workspace', 'normalisation', 'elm',
-                       'lyapunov')
-"""Content keys a certificate is about (its ``field_digest`` covers exactly these)."""
 DEFAULT_AXES = ('x', 'y', 'z')
 
 
@@ -155,9 +152,7 @@ class StableVectorField:
 
     def field_digest(self) -> str:
         """Return the sha256 of everything that defines the field, P, x* and Omega."""
-        content = self.to_content()
-        defining = {key: content[key] for key in FIELD_DEFINING_KEYS}
-        canonical = json.dumps(defining, sort_keys=True, separators=(',', ':'),
+        canonical = json.dumps(self._field_content(), sort_keys=True, separators=(',', ':'),
                                allow_nan=False)
         return hashlib.sha256(canonical.encode('utf-8')).hexdigest()
 
@@ -221,26 +216,34 @@ class StableVectorField:
         return values[0] if single else values
 
     # --- file -----------------------------------------------------------------------------
-    def to_content(self) -> dict[str, Any]:
-        """Return the ``content`` object of the model file (plain Python types)."""
+    def _field_content(self) -> dict[str, Any]:
+        """Return the content defining the field, P, x* and Omega (what a certificate proves)."""
         elm = self.elm
         return to_plain({
             'n_dims': self.n_dims,
             'n_hidden': elm.n_hidden,
-            'frame_id': self.frame_id,
-            'units': self.units,
-            'axes': list(self.axes),
             'goal': self.goal,
-            'goal_orientation': self.goal_orientation,
             'workspace': self.workspace.to_dict(),
             'normalisation': {'input_offset': elm.input_offset, 'input_scale': elm.input_scale,
                               'output_scale': elm.output_scale},
             'elm': {'activation': 'logistic', 'input_weights': elm.input_weights,
                     'biases': elm.biases, 'output_weights': elm.output_weights},
             'lyapunov': {'type': 'quadratic', 'P': self.lyapunov_matrix},
-            'report': self.report,
-            'certificate': self.certificate,
         })
+
+    def to_content(self) -> dict[str, Any]:
+        """Return the ``content`` object of the model file (plain Python types)."""
+        return {
+            **self._field_content(),
+            **to_plain({
+                'frame_id': self.frame_id,
+                'units': self.units,
+                'axes': list(self.axes),
+                'goal_orientation': self.goal_orientation,
+                'report': self.report,
+                'certificate': self.certificate,
+            }),
+        }
 
     def save(self, path: str | os.PathLike[str], *, overwrite: bool = False) -> pathlib.Path:
         """Write the model file atomically (temp file in the same directory, then rename).
