@@ -215,13 +215,14 @@ def paper_record(shape: str, x: np.ndarray, v: np.ndarray, eps: float,
     """One paper-protocol model: constrained and ridge metrics, certificate."""
     trained = train(x, v, np.zeros(2), seed, eps)
     model = trained.model
+    errors = training_error(model.velocity, x, v)
     record: dict[str, Any] = {
         'protocol': 'paper', 'shape': shape, 'eps': eps, 'seed': seed,
         'fit_seconds': trained.fit_seconds, 'ridge_seconds': trained.ridge_seconds,
         'n_U1': model.report.get('n_U1'), 'n_U2': model.report.get('n_U2'),
         'M_identity': model.report.get('M_identity'), 'M_fitted': model.report.get('M_fitted'),
-        'E_tr': training_error(model.velocity, x, v)['rmse'],
-        'E_tr_relative': training_error(model.velocity, x, v)['relative'],
+        'E_tr': errors['rmse'],
+        'E_tr_relative': errors['relative'],
         'ridge_E_tr': training_error(trained.ridge_velocity, x, v)['rmse'],
     }
     record.update(convergence(model.velocity, model, seed))
