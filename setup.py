@@ -26,10 +26,10 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'trainer = stable_vf_ros.trainer_node:main',
-            'generator = stable_vf_ros.generator_node:main',
-            'replay = stable_vf_ros.replay:main',
-            'make_example_bag = stable_vf_ros.example_bag:main',
+            'trainer = stable_vf_ros.ros.trainer_node:main',
+            'generator = stable_vf_ros.ros.generator_node:main',
+            'replay = stable_vf_ros.ros.replay:main',
+            'make_example_bag = stable_vf_ros.recordings.example_bag:main',
         ],
     },
 )

@@ -1,8 +1,21 @@
 """stable_vf_ros: stable vector fields learned from demonstrations (Lemme et al. 2014).
 
-The learner layer (this package's top level) imports no rclpy. Loading and running a model
-needs numpy only; the training API (``fit``, ``FitOptions``, ``TrainingError``) pulls in scipy
-and osqp on first use, so ``import stable_vf_ros`` stays cheap for the generator.
+Layers, lowest first; a layer imports only the layers below it, and only ``ros`` imports rclpy
+(``test/package/test_layers.py`` checks both):
+
+``core``
+    Learner and model: workspace, ELM, Lyapunov candidates, constraints, read-out QP, Alg. 1,
+    certificate, evaluation, the one integrator, the one quaternion convention, model file.
+``recordings``
+    Bag readers (rosbag2 sqlite3/mcap, bare MCAP, ROS 1), TF chains, the MCAP writer.
+``trainer`` and ``runtime``
+    The two pipelines over one model: recordings to model file and report; model to commands
+    (generator settings, command law, supervisor, offline replay).
+``ros``
+    The nodes and the live replay.
+
+This top level re-exports the public API. Loading and running a model needs numpy only; the
+training API (``fit``, ``FitOptions``, ``TrainingError``) pulls in scipy and osqp on first use.
 """
 
 from __future__ import annotations
@@ -10,12 +23,12 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from stable_vf_ros.model import ModelFileError, StableVectorField, load_model
-from stable_vf_ros.rollout import rollout
-from stable_vf_ros.workspace import Workspace
+from stable_vf_ros.core.integrate import rollout
+from stable_vf_ros.core.model import ModelFileError, StableVectorField, load_model
+from stable_vf_ros.core.workspace import Workspace
 
 if TYPE_CHECKING:
-    from stable_vf_ros.training import FitOptions, TrainingError, fit
+    from stable_vf_ros.core.training import FitOptions, TrainingError, fit
 
 _TRAINING_NAMES = ('FitOptions', 'TrainingError', 'fit')
 
@@ -34,5 +47,5 @@ __all__ = [
 def __getattr__(name: str) -> Any:
     """Import the training API on first access (PEP 562)."""
     if name in _TRAINING_NAMES:
-        return getattr(importlib.import_module('stable_vf_ros.training'), name)
+        return getattr(importlib.import_module('stable_vf_ros.core.training'), name)
     raise AttributeError(f'module {__name__!r} has no attribute {name!r}')

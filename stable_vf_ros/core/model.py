@@ -1,0 +1,415 @@
+"""The learned model: a stable vector field with its metadata, and its JSON model file.
+
+File format (``"format": "stable_vf_ros/model"``, ``"version": 1``): one JSON object
+``{"format", "version", "sha256", "content"}``. ``content`` holds every array as nested lists
+of Python floats (``repr`` round-trips bit-exactly), the metadata (frame id, units, axes, goal,
+goal orientation, workspace), the normalisation, the ELM weights, the Lyapunov matrix P, the
+training report and the certificate. ``sha256`` is the hex digest of the canonical JSON
+(sorted keys, no whitespace) of ``{"format", "version", "content"}``, so any corruption or
+truncation is detected on load. No pickle anywhere.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import os
+import pathlib
+import tempfile
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from stable_vf_ros.core.elm import ExtremeLearningMachine
+from stable_vf_ros.core.workspace import Workspace
+
+FORMAT_TAG = 'stable_vf_ros/model'
+FORMAT_VERSION = 1
+DEFAULT_AXES = ('x', 'y', 'z')
+
+
+class ModelFileError(ValueError):
+    """A model file is missing, corrupt, truncated, foreign, of another version or inconsistent."""
+
+
+def to_plain(value: Any) -> Any:
+    """Convert numpy scalars/arrays, tuples and non-finite floats to plain JSON-able values.
+
+    Non-finite floats become the strings ``'inf'``, ``'-inf'``, ``'nan'`` (JSON has none).
+    """
+    if isinstance(value, dict):
+        return {str(key): to_plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_plain(item) for item in value]
+    if isinstance(value, np.ndarray):
+        return to_plain(value.tolist())
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        number = float(value)
+        return number if math.isfinite(number) else str(number)
+    if value is None or isinstance(value, str):
+        return value
+    return str(value)
+
+
+def default_axes(n_dims: int) -> tuple[str, ...]:
+    """``('x', 'y', 'z')[:d]`` for d <= 3, else ``('q0', ..., 'q{d-1}')`` (joint space)."""
+    return DEFAULT_AXES[:n_dims] if n_dims <= 3 else tuple(f'q{i}' for i in range(n_dims))
+
+
+class StableVectorField:
+    """A vector field v(x) learned with stability constraints, plus what a user needs to run it.
+
+    Parameters
+    ----------
+    elm : ExtremeLearningMachine
+        Trained network.
+    lyapunov_matrix : array_like, shape (n_dims, n_dims)
+        P of the quadratic Lyapunov candidate used in training.
+    goal : array_like, shape (n_dims,)
+        Attractor x*.
+    workspace : Workspace
+        Omega.
+    frame_id, units : str
+        Frame and length unit of positions (velocities are ``units`` per second).
+    axes : sequence of str, optional
+        Name of each dimension; default :func:`default_axes`.
+    goal_orientation : array_like, shape (4,), optional
+        Quaternion (x, y, z, w) to hold at the goal; stored normalised.
+    report : dict, optional
+        Training report.
+    certificate : dict, optional
+        Certificate as a dict; ``certified`` is True only if it says so.
+    """
+
+    def __init__(self, elm: ExtremeLearningMachine, lyapunov_matrix: ArrayLike,
+                 goal: ArrayLike, workspace: Workspace, *, frame_id: str = '',
+                 units: str = 'm', axes: Sequence[str] | None = None,
+                 goal_orientation: ArrayLike | None = None,
+                 report: dict[str, Any] | None = None,
+                 certificate: dict[str, Any] | None = None) -> None:
+        self.elm = elm
+        n_dims = elm.n_dims
+        self.goal = np.array(goal, dtype=float).reshape(-1)
+        self.lyapunov_matrix = np.array(lyapunov_matrix, dtype=float)
+        if self.goal.shape != (n_dims,) or workspace.n_dims != n_dims:
+            raise ValueError(f'goal {self.goal.shape} and workspace ({workspace.n_dims}-D) '
+                             f'must match the {n_dims}-D network')
+        if self.lyapunov_matrix.shape != (n_dims, n_dims):
+            raise ValueError(f'P must have shape ({n_dims}, {n_dims}), '
+                             f'got {self.lyapunov_matrix.shape}')
+        self.workspace = workspace
+        self.frame_id = str(frame_id)
+        self.units = str(units)
+        self.axes, self.goal_orientation = validated_metadata(n_dims, axes, goal_orientation)
+        self.report: dict[str, Any] = dict(report or {})
+        self.certificate = certificate
+        self._prepare_fast_path()
+
+    # --- evaluation -----------------------------------------------------------------------
+    def _prepare_fast_path(self) -> None:
+        """Precompute v(x) = c0 + C/2 tanh(A/2 x + b/2), the sigmoid folded into tanh."""
+        a_matrix, b_vector, c_matrix = self.elm.affine_form()
+        self._a_half = np.ascontiguousarray(0.5 * a_matrix)
+        self._b_half = np.ascontiguousarray(0.5 * b_vector)
+        self._c_half = np.ascontiguousarray(0.5 * c_matrix)
+        self._c_offset = self._c_half.sum(axis=1)
+        self._hidden_buffer = np.empty(self.elm.n_hidden)
+
+    @property
+    def n_dims(self) -> int:
+        """Dimension d of the state."""
+        return self.elm.n_dims
+
+    @property
+    def workspace_low(self) -> NDArray[np.float64]:
+        """Lower corner of Omega, shape (n_dims,)."""
+        return self.workspace.low
+
+    @property
+    def workspace_high(self) -> NDArray[np.float64]:
+        """Upper corner of Omega, shape (n_dims,)."""
+        return self.workspace.high
+
+    @property
+    def certified(self) -> bool:
+        """True only if the stored certificate proves *this* field stable on Omega.
+
+        The certificate carries the digest of the field it proved (:meth:`field_digest`): a
+        file whose weights, P, goal or Omega were edited afterwards is not certified, whatever
+        its flag says.
+        """
+        certificate = self.certificate
+        return bool(isinstance(certificate, dict) and certificate.get('certified') is True
+                    and certificate.get('field_digest') == self.field_digest())
+
+    def field_digest(self) -> str:
+        """Return the sha256 of everything that defines the field, P, x* and Omega."""
+        canonical = json.dumps(self._field_content(), sort_keys=True, separators=(',', ':'),
+                               allow_nan=False)
+        return hashlib.sha256(canonical.encode('utf-8')).hexdigest()
+
+    def _points(self, x: ArrayLike) -> tuple[NDArray[np.float64], bool]:
+        points = np.asarray(x, dtype=float)
+        single = points.ndim == 1
+        if single:
+            points = points[None, :]
+        if points.ndim != 2 or points.shape[1] != self.n_dims:
+            raise ValueError(f'expected points of shape ({self.n_dims},) or (n, {self.n_dims}), '
+                             f'got {np.shape(x)}')
+        return points, single
+
+    def velocity(self, x: ArrayLike) -> NDArray[np.float64]:
+        """v(x) in ``units`` per second.
+
+        Parameters
+        ----------
+        x : array_like, shape (n, n_dims) or (n_dims,)
+
+        Returns
+        -------
+        ndarray, shape (n, n_dims) or (n_dims,)
+        """
+        points, single = self._points(x)
+        hidden = np.tanh(points @ self._a_half.T + self._b_half)
+        result = hidden @ self._c_half.T + self._c_offset
+        return result[0] if single else result
+
+    def velocity_at(self, point: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Fast v(x) for one point of shape (n_dims,) (float array, not validated).
+
+        Uses a preallocated hidden buffer: not thread-safe, a few microseconds per call.
+        """
+        buffer = self._hidden_buffer
+        np.dot(self._a_half, point, out=buffer)
+        buffer += self._b_half
+        np.tanh(buffer, out=buffer)
+        return np.dot(self._c_half, buffer) + self._c_offset
+
+    def jacobian(self, x: ArrayLike) -> NDArray[np.float64]:
+        """dv/dx.
+
+        Parameters
+        ----------
+        x : array_like, shape (n, n_dims) or (n_dims,)
+
+        Returns
+        -------
+        ndarray, shape (n, n_dims, n_dims) or (n_dims, n_dims)
+        """
+        points, single = self._points(x)
+        result = self.elm.jacobian(points)
+        return result[0] if single else result
+
+    def lyapunov_value(self, x: ArrayLike) -> NDArray[np.float64]:
+        """L_P(x) = 1/2 (x - x*)^T P (x - x*), shape (n,) or scalar array."""
+        points, single = self._points(x)
+        e = points - self.goal
+        values = 0.5 * np.einsum('ni,ij,nj->n', e, self.lyapunov_matrix, e)
+        return values[0] if single else values
+
+    # --- file -----------------------------------------------------------------------------
+    def _field_content(self) -> dict[str, Any]:
+        """Return the content defining the field, P, x* and Omega (what a certificate proves)."""
+        elm = self.elm
+        return to_plain({
+            'n_dims': self.n_dims,
+            'n_hidden': elm.n_hidden,
+            'goal': self.goal,
+            'workspace': self.workspace.to_dict(),
+            'normalisation': {'input_offset': elm.input_offset, 'input_scale': elm.input_scale,
+                              'output_scale': elm.output_scale},
+            'elm': {'activation': 'logistic', 'input_weights': elm.input_weights,
+                    'biases': elm.biases, 'output_weights': elm.output_weights},
+            'lyapunov': {'type': 'quadratic', 'P': self.lyapunov_matrix},
+        })
+
+    def to_content(self) -> dict[str, Any]:
+        """Return the ``content`` object of the model file (plain Python types)."""
+        return {
+            **self._field_content(),
+            **to_plain({
+                'frame_id': self.frame_id,
+                'units': self.units,
+                'axes': list(self.axes),
+                'goal_orientation': self.goal_orientation,
+                'report': self.report,
+                'certificate': self.certificate,
+            }),
+        }
+
+    def save(self, path: str | os.PathLike[str], *, overwrite: bool = False) -> pathlib.Path:
+        """Write the model file atomically (temp file in the same directory, then rename).
+
+        Raises
+        ------
+        FileExistsError
+            If ``path`` exists and ``overwrite`` is False.
+        """
+        target = pathlib.Path(path)
+        if target.exists() and not overwrite:
+            raise FileExistsError(f'{target} exists; pass overwrite=True to replace it')
+        text = json.dumps(_document(self.to_content()), sort_keys=True, allow_nan=False)
+        descriptor, temp_name = tempfile.mkstemp(prefix=f'.{target.name}.', suffix='.tmp',
+                                                 dir=target.parent if str(target.parent) else '.')
+        try:
+            with os.fdopen(descriptor, 'w', encoding='utf-8') as stream:
+                stream.write(text)
+                stream.flush()
+                os.fsync(stream.fileno())
+            if overwrite:
+                os.replace(temp_name, target)
+            else:
+                os.link(temp_name, target)  # fails instead of clobbering a file made meanwhile
+                os.unlink(temp_name)
+        except BaseException:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(temp_name)
+            raise
+        return target
+
+    @classmethod
+    def from_content(cls, content: dict[str, Any]) -> StableVectorField:
+        """Rebuild a model from a file's ``content`` (raises ValueError/KeyError if malformed)."""
+        n_dims, n_hidden = int(content['n_dims']), int(content['n_hidden'])
+        norm, weights = content['normalisation'], content['elm']
+        expected = {
+            'goal': (content['goal'], (n_dims,)),
+            'workspace.low': (content['workspace']['low'], (n_dims,)),
+            'workspace.high': (content['workspace']['high'], (n_dims,)),
+            'normalisation.input_offset': (norm['input_offset'], (n_dims,)),
+            'elm.input_weights': (weights['input_weights'], (n_hidden, n_dims)),
+            'elm.biases': (weights['biases'], (n_hidden,)),
+            'elm.output_weights': (weights['output_weights'], (n_dims, n_hidden)),
+            'lyapunov.P': (content['lyapunov']['P'], (n_dims, n_dims)),
+        }
+        arrays = {name: _array(value, shape, name) for name, (value, shape) in expected.items()}
+        elm = ExtremeLearningMachine(
+            input_offset=arrays['normalisation.input_offset'],
+            input_scale=_positive(norm['input_scale'], 'normalisation.input_scale'),
+            input_weights=arrays['elm.input_weights'], biases=arrays['elm.biases'],
+            output_weights=arrays['elm.output_weights'],
+            output_scale=_positive(norm['output_scale'], 'normalisation.output_scale'))
+        orientation = content.get('goal_orientation')
+        certificate = content.get('certificate')
+        if certificate is not None and not isinstance(certificate, dict):
+            raise ValueError(f'certificate must be an object, got {type(certificate).__name__}')
+        return cls(elm, arrays['lyapunov.P'], arrays['goal'],
+                   Workspace(arrays['workspace.low'], arrays['workspace.high']),
+                   frame_id=content['frame_id'], units=content['units'], axes=content['axes'],
+                   goal_orientation=None if orientation is None else _array(
+                       orientation, (4,), 'goal_orientation'),
+                   report=content.get('report') or {}, certificate=certificate)
+
+
+def _document(content: dict[str, Any]) -> dict[str, Any]:
+    """Return the whole file object, checksum included."""
+    return {'format': FORMAT_TAG, 'version': FORMAT_VERSION, 'content': content,
+            'sha256': _checksum(FORMAT_TAG, FORMAT_VERSION, content)}
+
+
+def _checksum(tag: Any, version: Any, content: Any) -> str:
+    canonical = json.dumps({'format': tag, 'version': version, 'content': content},
+                           sort_keys=True, separators=(',', ':'), allow_nan=False)
+    return hashlib.sha256(canonical.encode('utf-8')).hexdigest()
+
+
+def _array(value: Any, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
+    try:
+        array = np.array(value, dtype=float)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f'field {name} is not a numeric array: {error}') from None
+    if array.shape != shape:
+        raise ValueError(f'field {name} has shape {array.shape}, expected {shape}')
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f'field {name} has non-finite entries')
+    return array
+
+
+def _positive(value: Any, name: str) -> float:
+    number = float(value)
+    if not (math.isfinite(number) and number > 0):
+        raise ValueError(f'field {name} must be a positive number, got {value!r}')
+    return number
+
+
+def validated_metadata(n_dims: int, axes: Sequence[str] | None,
+                       goal_orientation: ArrayLike | None) -> tuple[
+                           tuple[str, ...], NDArray[np.float64] | None]:
+    """Check axis names and goal orientation; return them with defaults applied.
+
+    Returns
+    -------
+    axes : tuple of str, length n_dims
+        ``axes`` or :func:`default_axes`.
+    goal_orientation : ndarray, shape (4,), or None
+        The quaternion (x, y, z, w) normalised to unit length.
+
+    Raises
+    ------
+    ValueError
+        If the axes are not ``n_dims`` distinct names or the quaternion is not a non-zero
+        finite 4-vector.
+    """
+    names = default_axes(n_dims) if axes is None else tuple(str(a) for a in axes)
+    if len(names) != n_dims or len(set(names)) != n_dims:
+        raise ValueError(f'axes must be {n_dims} distinct names, got {names}')
+    if goal_orientation is None:
+        return names, None
+    quaternion = np.array(goal_orientation, dtype=float).reshape(-1)
+    norm = float(np.linalg.norm(quaternion)) if quaternion.shape == (4,) else 0.0
+    if not (math.isfinite(norm) and norm > 0):
+        raise ValueError(f'goal_orientation must be a non-zero finite quaternion (x, y, z, w), '
+                         f'got {goal_orientation!r}')
+    return names, quaternion / norm
+
+
+def load_model(path: str | os.PathLike[str]) -> StableVectorField:
+    """Read a model file written by :meth:`StableVectorField.save`.
+
+    Raises
+    ------
+    ModelFileError
+        Naming the file, if it is missing, not JSON (e.g. truncated), not a stable_vf_ros model
+        file, of another version, fails its checksum, or has inconsistent fields or shapes.
+    """
+    source = pathlib.Path(path)
+    try:
+        text = source.read_text(encoding='utf-8')
+    except FileNotFoundError:
+        raise ModelFileError(f'{source}: model file does not exist') from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise ModelFileError(f'{source}: cannot read model file: {error}') from None
+    try:
+        document = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise ModelFileError(f'{source}: not valid JSON (truncated or corrupt?): {error}') from None
+    if not isinstance(document, dict) or document.get('format') != FORMAT_TAG:
+        found = document.get('format') if isinstance(document, dict) else type(document).__name__
+        raise ModelFileError(f'{source}: not a stable_vf_ros model file (format tag {found!r}, '
+                             f'expected {FORMAT_TAG!r}): a file from elsewhere?')
+    if document.get('version') != FORMAT_VERSION:
+        raise ModelFileError(f'{source}: model file version {document.get("version")!r}, this '
+                             f'software reads version {FORMAT_VERSION}')
+    content = document.get('content')
+    if not isinstance(content, dict):
+        raise ModelFileError(f'{source}: model file has no content object')
+    try:
+        checksum = _checksum(document['format'], document['version'], content)
+    except ValueError as error:
+        raise ModelFileError(f'{source}: content is not canonical JSON: {error}') from None
+    if document.get('sha256') != checksum:
+        raise ModelFileError(f'{source}: checksum mismatch (file corrupt or edited): stored '
+                             f'{document.get("sha256")!r}, computed {checksum!r}')
+    try:
+        return StableVectorField.from_content(content)
+    except (KeyError, TypeError, ValueError) as error:
+        detail = f'missing field {error}' if isinstance(error, KeyError) else str(error)
+        raise ModelFileError(f'{source}: inconsistent model file: {detail}') from None

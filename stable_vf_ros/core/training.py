@@ -1,0 +1,539 @@
+"""``fit``: ELM + fitted quadratic Lyapunov candidate + constrained read-out, sampled by Alg. 1.
+
+Alg. 1 as implemented: after a first solve with the equality v(x*) = 0 and the Jacobian rows at
+x*, each iteration draws N_C fresh uniform samples in Omega (minus the excluded ball around x*)
+and N_C on its border. A sample satisfies a condition when it holds with half of its margin
+(constraints are imposed with the full margin, so accepted samples keep some slack); the
+corners of Omega, where the border condition fails first, are part of every border draw. If
+fewer than the fraction p satisfy a condition, up to ``violators_per_iteration`` of the most
+violating, mutually well-separated samples of that condition are added and the QP is re-solved.
+After ``clean_draws`` consecutive draws in which all conditions (and the Jacobian condition at
+x*) hold, one final draw of ``final_check_points`` must hold too (cheap next to a QP solve, and
+it catches violating regions of ~1e-4 of Omega that two draws of 1000 miss); otherwise its
+violators are added and sampling continues. After ``max_iterations`` re-solves TrainingError
+names the failing condition and its count.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from threadpoolctl import threadpool_limits
+
+from stable_vf_ros.core.constraints import (
+    ConstraintBuilder,
+    ConstraintSet,
+    initial_jacobian_directions,
+)
+from stable_vf_ros.core.elm import ExtremeLearningMachine, ridge_readout
+from stable_vf_ros.core.evaluation import convergence_from_random_starts, training_error
+from stable_vf_ros.core.lyapunov import QuadraticLyapunov, fit_quadratic_lyapunov
+from stable_vf_ros.core.model import StableVectorField, validated_metadata
+from stable_vf_ros.core.readout import SOLVERS, ConstrainedReadout, ReadoutError
+from stable_vf_ros.core.workspace import Workspace
+
+MIN_SAMPLES = 10
+"""Fewest training samples accepted."""
+
+
+class TrainingError(ValueError):
+    """Training cannot produce a model from these inputs (bad data or an infeasible QP)."""
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """Hyperparameters of :func:`fit` (keyword ``**options`` of ``fit`` map onto these)."""
+
+    hidden_neurons: int = 100
+    """R, number of hidden sigmoid neurons."""
+    regularization: float = 1.0
+    """epsilon of Eq. 4/7 (on dimensionless velocities)."""
+    input_gain: float = 6.0
+    """Scale of the U[-1, 1] input weights and biases on the normalised inputs."""
+    lyapunov_alpha: float = 0.1
+    """Lower bound of P's eigenvalues (the largest is 1)."""
+    lyapunov_restarts: int = 2
+    """Random restarts of the P fit besides P = I."""
+    n_candidates: int = 1000
+    """N_C, fresh samples per iteration in Omega and on its border (each)."""
+    success_fraction: float = 1.0
+    """p, fraction of a draw that must satisfy each condition."""
+    clean_draws: int = 2
+    """Consecutive satisfying draws of N_C needed before the final check."""
+    final_check_points: int = 10_000
+    """Size of the final draw (in Omega and on its border) that must also be clean to stop."""
+    max_iterations: int = 100
+    """Cap on Alg. 1 iterations."""
+    violators_per_iteration: int = 10
+    """Most violating, well-separated samples added per condition and iteration."""
+    violator_separation: float = 0.05
+    """Minimum distance between violators added together (fraction of the diagonal)."""
+    decay_margin: float = 0.05
+    """kappa: L-dot <= -2 kappa (s / l) L and the same rate for the Jacobian at x*."""
+    border_margin: float = 1e-3
+    """Inward speed required on the border, as a fraction of the speed scale s."""
+    exclusion_radius: float = 0.005
+    """Radius of the ball around x* without L-dot samples (fraction of the diagonal)."""
+    workspace_margin: float = 0.1
+    """Relative margin of the automatic workspace around the data."""
+    solver: str = 'osqp'
+    """Read-out QP solver: 'osqp' (polished ADMM) or 'nnls' (exact active set, ~15 % faster)."""
+    solver_eps: float = 1e-4
+    """OSQP tolerance of the first attempt (polishing makes it exact; tightened if needed)."""
+    evaluation_starts: int = 100
+    """N_s random starts for the S/N_s report (0 skips the evaluation)."""
+    certificate_time_budget: float = 10.0
+    """Seconds the rigorous certificate may take."""
+    dense_check_points: int = 100_000
+    """Points of the dense check run with the certificate."""
+    certificate_rounds: int = 5
+    """When the certificate fails, rounds of adding its counterexamples (failing cell centres)
+    as constraints and resuming Alg. 1 before giving up (0: report the first verdict)."""
+
+    def __post_init__(self) -> None:
+        positive = ('hidden_neurons', 'regularization', 'input_gain', 'n_candidates',
+                    'clean_draws', 'final_check_points', 'max_iterations',
+                    'violators_per_iteration', 'decay_margin',
+                    'exclusion_radius', 'workspace_margin', 'solver_eps',
+                    'certificate_time_budget', 'dense_check_points')
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise TrainingError(f'option {name} must be a positive number, got {value!r}')
+        if not 0 < self.lyapunov_alpha <= 1:
+            raise TrainingError(f'option lyapunov_alpha must be in (0, 1], '
+                                f'got {self.lyapunov_alpha!r}')
+        if not 0 < self.success_fraction <= 1:
+            raise TrainingError(f'option success_fraction must be in (0, 1], '
+                                f'got {self.success_fraction!r}')
+        if self.solver not in SOLVERS:
+            raise TrainingError(f'option solver must be one of {SOLVERS}, got {self.solver!r}')
+        if (self.border_margin < 0 or self.violator_separation < 0
+                or self.evaluation_starts < 0 or self.certificate_rounds < 0):
+            raise TrainingError('options border_margin, violator_separation, '
+                                'evaluation_starts and certificate_rounds must be >= 0')
+
+    @classmethod
+    def from_options(cls, options: dict[str, Any]) -> FitOptions:
+        """Build from keyword options, naming any unknown one."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(options) - known)
+        if unknown:
+            raise TrainingError(f'unknown fit option(s) {unknown}; known: {sorted(known)}')
+        return cls(**options)
+
+
+def _validated_data(x: ArrayLike, v: ArrayLike,
+                    goal: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                              NDArray[np.float64]]:
+    try:
+        positions = np.array(x, dtype=float)
+        velocities = np.array(v, dtype=float)
+        target = np.array(goal, dtype=float)
+    except (TypeError, ValueError) as error:
+        raise TrainingError(f'x, v and goal must be numeric arrays: {error}') from None
+    if positions.ndim != 2 or positions.shape[1] == 0:
+        raise TrainingError(f'x must have shape (n_samples, n_dims), got {positions.shape}')
+    n_samples, n_dims = positions.shape
+    if velocities.shape != positions.shape:
+        raise TrainingError(f'v must have the shape of x {positions.shape}, got '
+                            f'{velocities.shape}')
+    if target.shape != (n_dims,):
+        raise TrainingError(f'goal must have shape ({n_dims},) to match x, got {target.shape}')
+    if n_samples < MIN_SAMPLES:
+        raise TrainingError(f'too few samples: {n_samples}, need at least {MIN_SAMPLES}')
+    for name, array in (('x', positions), ('v', velocities), ('goal', target)):
+        bad = ~np.isfinite(array)
+        if np.any(bad):
+            raise TrainingError(f'{name} contains {np.count_nonzero(bad)} NaN/inf value(s)')
+    if not np.any(velocities != 0):
+        raise TrainingError('all velocities are zero: nothing to learn')
+    return positions, velocities, target
+
+
+def _workspace(workspace: Workspace | None, positions: NDArray[np.float64],
+               target: NDArray[np.float64], margin: float) -> Workspace:
+    try:
+        if workspace is None:
+            return Workspace.around(positions, target, margin)
+        if not isinstance(workspace, Workspace):
+            workspace = Workspace(*workspace)
+        if workspace.n_dims != target.size:
+            raise ValueError(f'workspace is {workspace.n_dims}-D, the data are {target.size}-D')
+        workspace.require_inside(target, 'goal')
+    except (TypeError, ValueError) as error:
+        raise TrainingError(f'bad workspace: {error}') from None
+    return workspace
+
+
+def _spread_violators(points: NDArray[np.float64], slack: NDArray[np.float64], count: int,
+                      separation: float) -> NDArray[np.int64]:
+    """Pick up to ``count`` most violating points (slack < 0), pairwise >= separation apart."""
+    candidates = np.flatnonzero(slack < 0)
+    candidates = candidates[np.argsort(slack[candidates])]
+    chosen: list[int] = []
+    while candidates.size and len(chosen) < count:
+        best = int(candidates[0])
+        chosen.append(best)
+        far = np.linalg.norm(points[candidates] - points[best], axis=1) >= separation
+        candidates = candidates[far]
+    return np.array(chosen, dtype=np.int64)
+
+
+MAX_CORNER_DIMS = 10
+"""Corners are checked explicitly up to this dimension (2^d d rows per draw)."""
+
+
+def _corner_samples(workspace: Workspace) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Every corner once per adjacent face, with that face's outward normal.
+
+    Returns
+    -------
+    points, normals : ndarray, shape (2^d d, n_dims) each (empty above MAX_CORNER_DIMS)
+    """
+    n_dims = workspace.n_dims
+    if n_dims > MAX_CORNER_DIMS:
+        return np.zeros((0, n_dims)), np.zeros((0, n_dims))
+    upper = (np.arange(2**n_dims)[:, None] >> np.arange(n_dims)) & 1
+    corners = np.where(upper == 1, workspace.high, workspace.low)
+    points = np.repeat(corners, n_dims, axis=0)
+    normals = np.tile(np.eye(n_dims), (corners.shape[0], 1))
+    normals *= np.where(np.repeat(upper, n_dims, axis=0) == 1, 1.0, -1.0)
+    return points, normals
+
+
+@dataclass
+class _SamplingState:
+    """The constraint pools of Alg. 1, kept as one set in insertion order.
+
+    Appending keeps the rows of earlier solves in place, so their duals warm-start the next one.
+    """
+
+    inequalities: ConstraintSet
+    n_lyapunov: int = 0
+    n_border: int = 0
+    n_jacobian: int = 0
+    points: dict[str, list[NDArray[np.float64]]] = dataclasses.field(
+        default_factory=lambda: {'lyapunov': [], 'border': []})
+
+    def add(self, rows: ConstraintSet, kind: str,
+            points: NDArray[np.float64] | None = None) -> None:
+        self.inequalities = self.inequalities.concatenate(rows)
+        setattr(self, f'n_{kind}', getattr(self, f'n_{kind}') + len(rows))
+        if points is not None:
+            self.points[kind].append(points)
+
+    def point_lists(self, kind: str) -> list[list[float]]:
+        """Return the constraint points of one pool, shape (n, n_dims), as plain lists."""
+        return [list(map(float, row)) for block in self.points[kind] for row in block]
+
+
+def _sample_constraints(builder: ConstraintBuilder, readout: ConstrainedReadout,
+                        workspace: Workspace, options: FitOptions,
+                        rng: np.random.Generator,
+                        progress: Callable[[str], None] | None = None,
+                        state: _SamplingState | None = None,
+                        ) -> tuple[NDArray[np.float64], dict[str, Any], _SamplingState]:
+    """Alg. 1: returns the read-out W (n_dims, n_hidden), the sampling statistics and the pools.
+
+    With ``state`` (the pools of an earlier call, possibly grown since), sampling resumes from
+    them instead of starting from the goal's rows alone.
+    """
+    n_dims = builder.elm.n_dims
+    goal = builder.lyapunov.goal
+    diagonal = workspace.diagonal
+    exclusion = options.exclusion_radius * diagonal
+    separation = options.violator_separation * diagonal
+    equalities = builder.goal_equilibrium()
+    if state is None:
+        directions = initial_jacobian_directions(n_dims)
+        state = _SamplingState(builder.goal_jacobian(directions),
+                               n_jacobian=directions.shape[0])
+    weights, info = readout.solve(state.inequalities, equalities)
+    solves, solver_seconds, worst_eps = 1, info.seconds, info.eps
+    corners, corner_normals = _corner_samples(workspace)
+    clean, iteration, final_checks = 0, 0, 0
+    last: dict[str, Any] = {}
+    while True:
+        # After clean_draws clean draws, one larger final draw must be clean as well.
+        final = clean >= options.clean_draws
+        final_checks += int(final)
+        size = options.final_check_points if final else options.n_candidates
+        interior = workspace.sample_interior(rng, size)
+        interior = interior[np.linalg.norm(interior - goal, axis=1) > exclusion]
+        border, normals = workspace.sample_border(rng, size)
+        # Corners are where the border fails first (two faces' conditions meet): always check.
+        border, normals = np.vstack([corners, border]), np.vstack([corner_normals, normals])
+        decrease = builder.lyapunov_decrease(interior)
+        inward = builder.border(border, normals)
+        # A sample satisfies its condition with half the imposed margin (see module docstring).
+        slack_decrease = 0.5 * decrease.bounds - decrease.values(weights)
+        slack_border = 0.5 * inward.bounds - inward.values(weights)
+        worst_jacobian, worst_direction = builder.goal_jacobian_worst(weights, 0.5)
+        bad_decrease = int(np.count_nonzero(slack_decrease < 0))
+        bad_border = int(np.count_nonzero(slack_border < 0))
+        fail_decrease = bad_decrease > (1.0 - options.success_fraction) * interior.shape[0]
+        fail_border = bad_border > (1.0 - options.success_fraction) * border.shape[0]
+        fail_jacobian = worst_jacobian > 0
+        last = {'decrease_violations': bad_decrease, 'border_violations': bad_border,
+                'jacobian_worst': worst_jacobian}
+        if not (fail_decrease or fail_border or fail_jacobian):
+            if final:
+                break
+            clean += 1
+            continue
+        clean = 0
+        iteration += 1
+        if progress is not None:
+            progress(f'Alg. 1 iteration {iteration}: {bad_decrease} L-dot and {bad_border} '
+                     f'border violations in the draw'
+                     + (', Jacobian at the goal not yet negative' if fail_jacobian else '')
+                     + f'; {len(state.inequalities)} constraints so far')
+        if iteration > options.max_iterations:
+            failing = [f'L-dot < 0 ({bad_decrease} of {interior.shape[0]} samples violate)'
+                       if fail_decrease else '',
+                       f'border n.v <= 0 ({bad_border} of {border.shape[0]} samples violate)'
+                       if fail_border else '',
+                       f'Jacobian at the goal (worst {worst_jacobian:.3g})'
+                       if fail_jacobian else '']
+            raise TrainingError(f'Alg. 1 did not converge in {options.max_iterations} '
+                                f'iterations: ' + '; '.join(f for f in failing if f))
+        if fail_decrease:
+            pick = _spread_violators(interior, slack_decrease, options.violators_per_iteration,
+                                     separation)
+            state.add(builder.lyapunov_decrease(interior[pick]), 'lyapunov', interior[pick])
+        if fail_border:
+            pick = _spread_violators(border, slack_border, options.violators_per_iteration,
+                                     separation)
+            state.add(builder.border(border[pick], normals[pick]), 'border', border[pick])
+        if fail_jacobian:
+            state.add(builder.goal_jacobian(worst_direction[None, :]), 'jacobian')
+        weights, info = readout.solve(state.inequalities, equalities)
+        solves += 1
+        solver_seconds += info.seconds
+        worst_eps = min(worst_eps, info.eps)
+    stats = {'n_U1': state.n_lyapunov, 'n_U2': state.n_border,
+             'n_jacobian_directions': state.n_jacobian, 'iterations': iteration,
+             'final_checks': final_checks, 'qp_solves': solves,
+             'qp_seconds': solver_seconds, 'qp_smallest_eps': worst_eps,
+             'last_draw': last, 'exclusion_radius': exclusion,
+             'U1_points': state.point_lists('lyapunov'), 'U2_points': state.point_lists('border')}
+    return weights, stats, state
+
+
+def fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | None = None,
+        seed: int = 0, certify: bool = True, frame_id: str = '', units: str = 'm',
+        axes: Sequence[str] | None = None, goal_orientation: ArrayLike | None = None,
+        progress: Callable[[str], None] | None = None, **options: Any) -> StableVectorField:
+    """Learn a vector field with v(x*) = 0 that is asymptotically stable on the workspace.
+
+    Parameters
+    ----------
+    x, v : array_like, shape (n_samples, n_dims)
+        Demonstrated positions and velocities (``units`` and ``units`` per second).
+    goal : array_like, shape (n_dims,)
+        Attractor x*.
+    workspace : Workspace, optional
+        Omega; default: the data's bounding box plus ``workspace_margin``.
+    seed : int
+        Seeds the network, the P fit, Alg. 1 sampling and the evaluation.
+    certify : bool
+        Run the rigorous certificate and the dense check (``model.certified`` is True only
+        if the certificate succeeds; with False it is always False).
+    frame_id, units, axes, goal_orientation
+        Metadata stored with the model.
+    progress : callable, optional
+        Receives one line per Alg. 1 iteration (violations left, constraints so far) and per
+        stage; the trainer node passes its logger.
+    **options
+        Fields of :class:`FitOptions`.
+
+    Returns
+    -------
+    StableVectorField
+
+    Raises
+    ------
+    TrainingError
+        Bad input (too few samples, NaN/inf, all-zero velocities, goal outside Omega, shape
+        mismatch, unknown option) or no constrained solution.
+    """
+    # BLAS threads only fight each other on these small matrices (measured: ~8x slower fits
+    # with two OpenBLAS threads on two busy cores), so the whole fit runs on one.
+    with threadpool_limits(limits=1, user_api='blas'):
+        return _fit(x, v, goal, workspace=workspace, seed=seed, certify=certify,
+                    frame_id=frame_id, units=units, axes=axes,
+                    goal_orientation=goal_orientation, progress=progress, **options)
+
+
+def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | None = None,
+         seed: int = 0, certify: bool = True, frame_id: str = '', units: str = 'm',
+         axes: Sequence[str] | None = None, goal_orientation: ArrayLike | None = None,
+         progress: Callable[[str], None] | None = None, **options: Any) -> StableVectorField:
+    """Body of :func:`fit`."""
+    started = time.perf_counter()
+    settings = FitOptions.from_options(options)
+    positions, velocities, target = _validated_data(x, v, goal)
+    space = _workspace(workspace, positions, target, settings.workspace_margin)
+    n_dims = target.size
+    try:  # checked before training, not after
+        model_axes, orientation = validated_metadata(n_dims, axes, goal_orientation)
+    except (TypeError, ValueError) as error:
+        raise TrainingError(str(error)) from None
+    rng = np.random.default_rng(seed)
+    timings: dict[str, float] = {}
+
+    tick = time.perf_counter()
+    lyapunov, lyapunov_info = fit_quadratic_lyapunov(
+        positions, velocities, target, settings.lyapunov_alpha,
+        n_restarts=settings.lyapunov_restarts, seed=seed)
+    timings['lyapunov'] = time.perf_counter() - tick
+    if progress is not None:
+        progress('Lyapunov candidate fitted: violation M = '
+                 f"{lyapunov_info['violation_identity']:.4g} for P = I, "
+                 f"{lyapunov_info['violation_fitted']:.4g} for the fitted P")
+
+    speed_scale = float(np.sqrt(np.mean(np.sum(velocities**2, axis=1))))
+    elm = ExtremeLearningMachine.initialize(space, settings.hidden_neurons, rng,
+                                            input_gain=settings.input_gain,
+                                            output_scale=speed_scale)
+    tick = time.perf_counter()
+    hidden = elm.hidden(positions)
+    ridge_weights = ridge_readout(hidden, velocities / speed_scale, settings.regularization)
+    timings['ridge'] = time.perf_counter() - tick
+
+    tick_constrained = time.perf_counter()
+    readout = ConstrainedReadout(hidden, velocities / speed_scale, settings.regularization,
+                                 eps=settings.solver_eps, solver=settings.solver)
+    builder = ConstraintBuilder(elm, lyapunov, decay_margin=settings.decay_margin,
+                                border_margin=settings.border_margin)
+    model_metadata = {'frame_id': frame_id, 'units': units, 'axes': model_axes,
+                      'goal_orientation': orientation}
+    sampling: dict[str, Any] = {}
+    state: _SamplingState | None = None
+    certificate: dict[str, Any] | None = None
+    timings['certificate'] = 0.0
+    for certificate_round in range(settings.certificate_rounds + 1):
+        try:
+            weights, round_stats, state = _sample_constraints(
+                builder, readout, space, settings, rng, progress, state)
+        except ReadoutError as error:
+            raise TrainingError(str(error)) from None
+        sampling = _merged_sampling_stats(sampling, round_stats)
+        elm.output_weights = weights
+        if progress is not None:
+            progress(f"constrained read-out solved: #U1 = {sampling['n_U1']}, #U2 = "
+                     f"{sampling['n_U2']} after {sampling['iterations']} iterations")
+        if not certify:
+            break
+        tick = time.perf_counter()
+        candidate = StableVectorField(elm, lyapunov.P, target, space, report={},
+                                      **model_metadata)
+        certificate = _certify(candidate, lyapunov, settings)
+        timings['certificate'] += time.perf_counter() - tick
+        if progress is not None:
+            progress(f'certificate (round {certificate_round}): '
+                     + str(certificate.get('statement', f"certified: {certificate['certified']}")))
+        if certificate['certified'] or certificate_round == settings.certificate_rounds:
+            break
+        if not _add_counterexamples(state, builder, certificate):
+            break
+        if progress is not None:
+            progress(f'certificate round {certificate_round + 1}: its counterexamples become '
+                     'constraints, Alg. 1 resumes')
+    sampling['certificate_rounds'] = certificate_round if certify else 0
+    timings['constrained'] = time.perf_counter() - tick_constrained - timings['certificate']
+
+    ridge_elm = dataclasses.replace(elm, output_weights=ridge_weights)
+    report: dict[str, Any] = {
+        'method': 'ELM + quadratic Lyapunov candidate + constrained QP (Lemme et al. 2014)',
+        'seed': int(seed), 'options': dataclasses.asdict(settings),
+        'n_samples': int(positions.shape[0]), 'n_dims': int(n_dims),
+        'speed_scale': speed_scale, 'length_scale': elm.input_scale,
+        'n_samples_outside_workspace': int(np.count_nonzero(~space.contains(positions))),
+        'lyapunov': lyapunov_info, 'M_identity': lyapunov_info['violation_identity'],
+        'M_fitted': lyapunov_info['violation_fitted'], **sampling,
+        'training_error': training_error(elm.velocity, positions, velocities),
+        'ridge_training_error': training_error(ridge_elm.velocity, positions, velocities),
+        'certified': False,
+    }
+    report['E_tr'] = report['training_error']['relative']
+    model = StableVectorField(elm, lyapunov.P, target, space, report=report, **model_metadata)
+    if settings.evaluation_starts > 0:
+        tick = time.perf_counter()
+        convergence = convergence_from_random_starts(
+            model.velocity, target, space, n_starts=settings.evaluation_starts, seed=seed)
+        timings['evaluation'] = time.perf_counter() - tick
+        report['convergence'] = convergence
+        report['S_over_Ns'] = convergence['success_ratio']
+    if certificate is not None:
+        from stable_vf_ros.core.certificate import dense_check
+
+        tick = time.perf_counter()
+        certificate['field_digest'] = model.field_digest()  # the proof is about this field
+        model.certificate = certificate
+        report['certified'] = model.certified
+        # Once, on the final field: an independent sampled check next to the proof.
+        report['dense_check'] = dict(dense_check(
+            model.velocity, lyapunov.P, lyapunov.goal, space.low, space.high,
+            n_points=settings.dense_check_points, seed=seed,
+            exclusion_radius=sampling['exclusion_radius']))
+        timings['dense_check'] = time.perf_counter() - tick
+        if certificate['certified'] and not report['dense_check'].get('passed', False):
+            # A sound proof implies a clean dense check; disagreement means a bug: refuse.
+            certificate['certified'] = False
+            certificate['statement'] = ('not certified: the dense check found violations the '
+                                        'proof missed (please report this as a bug): '
+                                        + str(certificate.get('statement', '')))
+            report['certified'] = False
+    timings['total'] = time.perf_counter() - started
+    report['timings'] = timings
+    model.report = report
+    return model
+
+
+_SUMMED_STATS = ('iterations', 'final_checks', 'qp_solves', 'qp_seconds')
+
+
+def _merged_sampling_stats(earlier: dict[str, Any], latest: dict[str, Any]) -> dict[str, Any]:
+    """Statistics of resumed Alg. 1 runs: counters add up, the pools are the latest."""
+    merged = dict(latest)
+    for key in _SUMMED_STATS:
+        merged[key] = earlier.get(key, 0) + latest[key]
+    if earlier:
+        merged['qp_smallest_eps'] = min(earlier['qp_smallest_eps'], latest['qp_smallest_eps'])
+    return merged
+
+
+def _add_counterexamples(state: _SamplingState, builder: ConstraintBuilder,
+                         certificate: dict[str, Any]) -> bool:
+    """Add the certificate's failing cell centres to the pools; False if it listed none."""
+    from stable_vf_ros.core.certificate import counterexample_points
+
+    interior, border, normals = counterexample_points(certificate)
+    if interior.shape[0]:
+        state.add(builder.lyapunov_decrease(interior), 'lyapunov', interior)
+    if border.shape[0]:
+        state.add(builder.border(border, normals), 'border', border)
+    return bool(interior.shape[0] or border.shape[0])
+
+
+def _certify(model: StableVectorField, lyapunov: QuadraticLyapunov,
+             settings: FitOptions) -> dict[str, Any]:
+    """Run the rigorous certificate; returns it as a plain dict."""
+    from stable_vf_ros.core.certificate import certify_field
+
+    a_matrix, b_vector, c_matrix = model.elm.affine_form()
+    space = model.workspace
+    result = certify_field(a_matrix, b_vector, c_matrix, lyapunov.P, lyapunov.goal,
+                           space.low, space.high, time_budget=settings.certificate_time_budget,
+                           axis_names=model.axes)
+    certificate = dict(result.to_dict())
+    certificate['certified'] = bool(result.certified)
+    return certificate

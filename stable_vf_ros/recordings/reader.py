@@ -1,0 +1,440 @@
+"""Read demonstrations (pose tracks) from recordings: rosbag2, bare MCAP / sqlite3, ROS 1 bags.
+
+Public API: :class:`PoseTrack`, :class:`RecordingError`, :func:`read_pose_track`,
+:func:`list_pose_topics`.
+
+``path`` may be a rosbag2 directory (``metadata.yaml``; MCAP or sqlite3 storage), a bare
+``.mcap`` or ``.db3`` file, or a ROS 1 ``.bag`` file. Pose-like message types:
+geometry_msgs/msg/PoseStamped, PoseWithCovarianceStamped, TransformStamped, nav_msgs/msg/Odometry,
+and tf2_msgs/msg/TFMessage on ``/tf`` + ``/tf_static`` (pass ``tf_parent`` and ``tf_child``;
+the chain between them is composed, see :mod:`~stable_vf_ros.recordings.tf_chain` for the
+timing rule).
+Time, ordering and duplicate rules are in :mod:`stable_vf_ros.recordings.samples`.
+
+PoseStamped topics in MCAP storage take a fast path (:mod:`~stable_vf_ros.recordings.mcap_fast`);
+everything else is read with rosbags' ``AnyReader``. No rclpy here.
+"""
+
+from __future__ import annotations
+
+from array import array
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path, PurePath
+from typing import Any
+
+import numpy as np
+import yaml
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+from stable_vf_ros.core.quaternion import normalize_quaternions
+from stable_vf_ros.recordings import mcap_fast, tf_chain
+from stable_vf_ros.recordings.samples import (
+    CleanPoses,
+    FieldNames,
+    RawPoses,
+    RecordingError,
+    choose_time_source,
+    clean,
+    concatenate,
+)
+
+__all__ = ['POSE_TYPES', 'TF_MESSAGE', 'PoseTrack', 'RecordingError', 'list_pose_topics',
+           'read_pose_track']
+
+POSE_STAMPED = 'geometry_msgs/msg/PoseStamped'
+POSE_WITH_COVARIANCE_STAMPED = 'geometry_msgs/msg/PoseWithCovarianceStamped'
+TRANSFORM_STAMPED = 'geometry_msgs/msg/TransformStamped'
+ODOMETRY = 'nav_msgs/msg/Odometry'
+TF_MESSAGE = 'tf2_msgs/msg/TFMessage'
+#: TF message types: tf2's, and the ROS 1 ``tf/tfMessage`` of old bags (same layout).
+TF_TYPES = (TF_MESSAGE, 'tf/msg/tfMessage')
+#: Message types read as a pose track (one pose per message).
+POSE_TYPES = (POSE_STAMPED, POSE_WITH_COVARIANCE_STAMPED, TRANSFORM_STAMPED, ODOMETRY)
+FIELDS = {
+    POSE_STAMPED: FieldNames('pose.position', 'pose.orientation'),
+    POSE_WITH_COVARIANCE_STAMPED: FieldNames('pose.pose.position', 'pose.pose.orientation'),
+    ODOMETRY: FieldNames('pose.pose.position', 'pose.pose.orientation'),
+    TRANSFORM_STAMPED: FieldNames('transform.translation', 'transform.rotation'),
+}
+TF_FIELDS = FieldNames('transforms[].transform.translation', 'transforms[].transform.rotation')
+DEFAULT_TF_TOPIC = '/tf'
+
+
+@dataclass(frozen=True)
+class PoseTrack:
+    """One pose topic (or TF chain) of one recording, cleaned and sorted.
+
+    Attributes
+    ----------
+    source : str
+        Path of the recording.
+    topic : str
+        Topic read, or ``'/tf:<parent>-><child>'``.
+    frame_id : str
+        header.frame_id (for TF: the parent frame).
+    stamps : array, shape (n,)
+        Seconds (float64), strictly increasing; duplicates dropped.
+    positions : array, shape (n, 3)
+        Metres as recorded.
+    orientations : array, shape (n, 4)
+        Quaternions x, y, z, w.
+    time_source : str
+        ``'header'``, or ``'receive'`` when header stamps were zero (bag receive times used).
+    notes : tuple of str
+        Human-readable notes for the report (sorting, duplicates, fallbacks, TF rule used).
+    msgtype : str
+        Message type read (``tf2_msgs/msg/TFMessage`` for TF).
+    child_frame_id : str
+        Child frame (Odometry, TransformStamped, TF), else ''.
+    """
+
+    source: str
+    topic: str
+    frame_id: str
+    stamps: np.ndarray
+    positions: np.ndarray
+    orientations: np.ndarray
+    time_source: str
+    notes: tuple[str, ...]
+    msgtype: str = ''
+    child_frame_id: str = ''
+
+    @property
+    def duration(self) -> float:
+        """Return the time from the first to the last pose, seconds."""
+        return float(self.stamps[-1] - self.stamps[0])
+
+    def __len__(self) -> int:
+        """Return the number of poses."""
+        return len(self.stamps)
+
+
+def _recording_kind(path: Path) -> str:
+    if path.is_dir():
+        if not (path / 'metadata.yaml').is_file():
+            raise RecordingError(f'{path}: a directory without metadata.yaml is not a rosbag2 '
+                                 'recording')
+        return 'rosbag2'
+    if path.suffix in ('.mcap', '.db3', '.bag'):
+        return path.suffix[1:]
+    raise RecordingError(f'{path}: not a recording: expected a rosbag2 directory, a .mcap, '
+                         f'.db3 or ROS 1 .bag file')
+
+
+@contextmanager
+def _open(path: Path) -> Iterator[AnyReader]:
+    """Open ``path`` with rosbags, turning every reader failure into a RecordingError."""
+    if not path.exists():
+        raise RecordingError(f'{path}: recording not found')
+    _recording_kind(path)
+    reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY))
+    try:
+        reader.open()
+    except RecordingError:
+        raise
+    except Exception as err:
+        raise RecordingError(f'{path}: cannot read recording (corrupt, truncated or not a bag): '
+                             f'{err}') from err
+    try:
+        yield reader
+    except (RecordingError, tf_chain.TfChainError):
+        raise
+    except Exception as err:
+        raise RecordingError(f'{path}: error while reading messages (corrupt or truncated?): '
+                             f'{err}') from err
+    finally:
+        reader.close()
+
+
+def _topic_types(reader: AnyReader) -> dict[str, set[str]]:
+    types: dict[str, set[str]] = {}
+    for connection in reader.connections:
+        types.setdefault(connection.topic, set()).add(connection.msgtype)
+    return types
+
+
+def _pose_like(types: dict[str, set[str]]) -> list[tuple[str, str]]:
+    return sorted((topic, msgtype) for topic, msgtypes in types.items() for msgtype in msgtypes
+                  if msgtype in (*POSE_TYPES, *TF_TYPES))
+
+
+def list_pose_topics(path: str | Path) -> list[tuple[str, str]]:
+    """Return ``(topic, msgtype)`` of the pose-like topics of a recording, sorted by topic.
+
+    Pose-like: the :data:`POSE_TYPES` and tf2_msgs/msg/TFMessage.
+
+    Raises
+    ------
+    RecordingError
+        Missing, unreadable or corrupt recording.
+    """
+    path = Path(path)
+    with _open(path) as reader:
+        return _pose_like(_topic_types(reader))
+
+
+def _describe(pose_like: list[tuple[str, str]]) -> str:
+    if not pose_like:
+        return 'it has no pose-like topics'
+    return 'pose-like topics: ' + ', '.join(f'{topic} [{msgtype}]' for topic, msgtype in pose_like)
+
+
+def _resolve_topic(path: Path, types: dict[str, set[str]], topic: str | None) -> tuple[str, str]:
+    """Return ``(topic, msgtype)`` to read, or raise naming what exists."""
+    pose_like = _pose_like(types)
+    if topic is None:
+        candidates = [(t, m) for t, m in pose_like if m in POSE_TYPES]
+        if len(candidates) == 1:
+            return candidates[0]
+        if not candidates:
+            hint = ('; it has TF: pass tf_parent and tf_child'
+                    if any(m in TF_TYPES for _, m in pose_like) else '')
+            raise RecordingError(f'{path}: no pose topic found ({_describe(pose_like)}){hint}')
+        raise RecordingError(f'{path}: several pose topics, choose one with topic: '
+                             + ', '.join(f'{t} [{m}]' for t, m in candidates))
+    if topic not in types:
+        raise RecordingError(f'{path}: topic {topic!r} is not in the recording; '
+                             f'{_describe(pose_like)}')
+    msgtypes = types[topic]
+    if len(msgtypes) != 1:
+        raise RecordingError(f'{path}: topic {topic!r} carries several message types '
+                             f'{sorted(msgtypes)}')
+    (msgtype,) = msgtypes
+    if msgtype in TF_TYPES:
+        raise RecordingError(f'{path}: topic {topic!r} is {msgtype}: pass tf_parent and '
+                             'tf_child to read a TF chain')
+    if msgtype not in POSE_TYPES:
+        raise RecordingError(f'{path}: topic {topic!r} has type {msgtype}; expected one of '
+                             f'{", ".join(POSE_TYPES)}')
+    return topic, msgtype
+
+
+def _mcap_files(path: Path) -> list[Path] | None:
+    """Return the MCAP storage files the fast path can read directly, or None."""
+    if path.is_file():
+        return [path] if path.suffix == '.mcap' else None
+    try:
+        info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+        if info.get('storage_identifier') != 'mcap':
+            return None
+        if (info.get('compression_mode') or 'none').lower() not in ('', 'none'):
+            return None
+        files = [path / PurePath(name).name for name in info['relative_file_paths']]
+    except (OSError, KeyError, TypeError, AttributeError, yaml.YAMLError):
+        return None
+    return files if all(f.suffix == '.mcap' and f.is_file() for f in files) else None
+
+
+def _pose_of(msg: Any, msgtype: str) -> tuple[Any, Any, Any]:
+    """Return (position-like, orientation-like, child_frame_id) of a deserialised message."""
+    if msgtype == POSE_STAMPED:
+        return msg.pose.position, msg.pose.orientation, ''
+    if msgtype == POSE_WITH_COVARIANCE_STAMPED:
+        return msg.pose.pose.position, msg.pose.pose.orientation, ''
+    if msgtype == ODOMETRY:
+        return msg.pose.pose.position, msg.pose.pose.orientation, msg.child_frame_id
+    return msg.transform.translation, msg.transform.rotation, msg.child_frame_id
+
+
+def _read_generic(reader: AnyReader, topic: str, msgtype: str, where: str) -> RawPoses:
+    """Deserialise every message of ``topic`` with rosbags."""
+    connections = [c for c in reader.connections if c.topic == topic]
+    # Typed arrays keep 8 bytes per value (no Python objects per message): memory grows with
+    # the poses kept, as on the fast path.
+    header_ns = array('q')
+    receive_ns = array('q')
+    values = array('d')
+    frame_id: str | None = None
+    child_frame_id = ''
+    for connection, receive, raw in reader.messages(connections=connections):
+        msg = reader.deserialize(raw, connection.msgtype)
+        position, orientation, child = _pose_of(msg, msgtype)
+        frame = msg.header.frame_id
+        if frame_id is None:
+            frame_id, child_frame_id = frame, child
+        elif frame != frame_id:
+            raise RecordingError(
+                f'{where}: header.frame_id changes within the topic: {frame_id!r} before, '
+                f'{frame!r} at message #{len(header_ns)} (receive time {receive / 1e9:.6f} s)')
+        stamp = msg.header.stamp
+        header_ns.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
+        receive_ns.append(receive)
+        values.extend((position.x, position.y, position.z,
+                       orientation.x, orientation.y, orientation.z, orientation.w))
+    table = np.frombuffer(values, dtype=np.float64).reshape(-1, 7).copy()
+    return RawPoses(np.frombuffer(header_ns, dtype=np.int64).copy(),
+                    np.frombuffer(receive_ns, dtype=np.int64).copy(),
+                    table[:, :3], table[:, 3:], frame_id or '', child_frame_id)
+
+
+def _read_fast(files: list[Path], topic: str, where: str) -> RawPoses | None:
+    parts: list[RawPoses] = []
+    for file in files:
+        try:
+            part = mcap_fast.read_pose_stamped(file, topic, where)
+        except mcap_fast.McapFormatError as err:
+            raise RecordingError(f'{file}: corrupt or truncated MCAP file: {err}') from err
+        if part is None:
+            return None
+        parts.append(part)
+    frames = {p.frame_id for p in parts if len(p)}
+    if len(frames) > 1:
+        raise RecordingError(f'{where}: header.frame_id changes within the topic: '
+                             f'{sorted(frames)}')
+    non_empty = [p for p in parts if len(p)]
+    raw = (non_empty[0] if len(non_empty) == 1
+           else concatenate(non_empty, frames.pop() if frames else ''))
+    # rosbags yields messages by receive time; match that order (ties keep file order).
+    if np.any(raw.receive_ns[1:] < raw.receive_ns[:-1]):
+        raw = raw.reordered(np.argsort(raw.receive_ns, kind='stable'))
+    return raw
+
+
+def _track(path: Path, topic: str, msgtype: str, raw: RawPoses, where: str) -> PoseTrack:
+    if not len(raw):
+        raise RecordingError(f'{where}: the topic has no messages')
+    time_source, notes = choose_time_source([raw], where)
+    poses: CleanPoses = clean(raw, time_source, where, FIELDS[msgtype])
+    return PoseTrack(str(path), topic, raw.frame_id, poses.stamps, poses.positions,
+                     poses.orientations, time_source, notes + poses.notes, msgtype,
+                     raw.child_frame_id)
+
+
+def _strip(frame: str) -> str:
+    # ROS 1 bags often name frames '/world'; tf2 in ROS 2 does not.
+    return frame[1:] if frame.startswith('/') else frame
+
+
+def _read_tf_links(reader: AnyReader, tf_topic: str, types: dict[str, set[str]],
+                   ) -> tuple[dict[tuple[str, str], tuple[array, array]], set[tuple[str, str]]]:
+    """Collect every transform of ``tf_topic`` and ``tf_topic + '_static'`` per link.
+
+    Returns ``{(parent, child): (stamps and receive times as int64 pairs, 7 doubles each)}``
+    in typed arrays (no Python object per transform), and the links seen on ``tf_topic``.
+    """
+    static_topic = f'{tf_topic}_static'
+    topics = [t for t in (tf_topic, static_topic) if set(TF_TYPES) & types.get(t, set())]
+    connections = [c for c in reader.connections if c.topic in topics]
+    samples: dict[tuple[str, str], tuple[array, array]] = {}
+    dynamic: set[tuple[str, str]] = set()
+    for connection, receive, raw in reader.messages(connections=connections):
+        msg = reader.deserialize(raw, connection.msgtype)
+        for transform in msg.transforms:
+            key = (_strip(transform.header.frame_id), _strip(transform.child_frame_id))
+            t, q, stamp = (transform.transform.translation, transform.transform.rotation,
+                           transform.header.stamp)
+            times, values = samples.setdefault(key, (array('q'), array('d')))
+            times.extend((stamp.sec * 1_000_000_000 + stamp.nanosec, receive))
+            values.extend((t.x, t.y, t.z, q.x, q.y, q.z, q.w))
+            if connection.topic == tf_topic:
+                dynamic.add(key)
+    return samples, dynamic
+
+
+def _link_raw(samples: tuple[array, array], parent: str, child: str) -> RawPoses:
+    times = np.frombuffer(samples[0], dtype=np.int64).reshape(-1, 2)
+    table = np.frombuffer(samples[1], dtype=np.float64).reshape(-1, 7)
+    return RawPoses(times[:, 0].copy(), times[:, 1].copy(), table[:, :3].copy(),
+                    table[:, 3:].copy(), parent, child)
+
+
+def _read_tf(path: Path, reader: AnyReader, types: dict[str, set[str]], tf_topic: str,
+             tf_parent: str, tf_child: str) -> PoseTrack:
+    parent, child = _strip(tf_parent), _strip(tf_child)
+    name = f'{tf_topic}:{parent}->{child}'
+    if not any(set(TF_TYPES) & types.get(t, set()) for t in (tf_topic, f'{tf_topic}_static')):
+        raise RecordingError(f'{path}: no {TF_MESSAGE} on {tf_topic!r} for tf_parent/tf_child; '
+                             f'{_describe(_pose_like(types))}')
+    samples, dynamic = _read_tf_links(reader, tf_topic, types)
+    raws = {key: _link_raw(link_samples, *key) for key, link_samples in samples.items()}
+    # find_chain needs only the frame names: placeholders until the chain's links are cleaned.
+    by_child: dict[str, list[tf_chain.LinkSamples]] = {}
+    for p, c in raws:
+        by_child.setdefault(c, []).append(tf_chain.LinkSamples(
+            p, c, (p, c) not in dynamic, np.zeros(1), np.zeros((1, 3)),
+            np.array([[0.0, 0.0, 0.0, 1.0]])))
+    try:
+        steps = tf_chain.find_chain(by_child, parent, child)
+    except tf_chain.TfChainError as err:
+        links = ', '.join(f'{p}->{c}' for p, c in sorted(raws)) or 'none'
+        raise RecordingError(f'{path}: {name}: {err}; links in the recording: {links}') from err
+    keys = [(step.link.parent, step.link.child) for step in steps]
+    dynamic_keys = [key for key in keys if key in dynamic]
+    where = f'{path}: {name}'
+    time_source, notes = choose_time_source([raws[key] for key in dynamic_keys], where)
+    cleaned = {key: clean(raws[key], time_source if key in dynamic else 'receive',
+                          f'{path}: link {key[0]}->{key[1]} of {name}', TF_FIELDS, min_poses=1)
+               for key in keys}
+    # Interpolate on exact times relative to one origin (epoch float seconds resolve ~0.2 us).
+    origin_ns = min(int(poses.stamps_ns[0]) for poses in cleaned.values())
+    resolved: list[tf_chain.ChainStep] = []
+    for step, key in zip(steps, keys, strict=True):
+        poses = cleaned[key]
+        link = tf_chain.LinkSamples(key[0], key[1], key not in dynamic,
+                                    (poses.stamps_ns - origin_ns) / 1e9, poses.positions,
+                                    normalize_quaternions(poses.orientations))
+        resolved.append(tf_chain.ChainStep(link, step.inverted))
+    try:
+        composed = tf_chain.compose(resolved)
+    except tf_chain.TfChainError as err:
+        raise RecordingError(f'{where}: {err}') from err
+    if len(composed.stamps) < 2:
+        raise RecordingError(f'{where}: only {len(composed.stamps)} pose(s) after composing '
+                             f'the chain; need at least 2 ({"; ".join(composed.notes)})')
+    stamps = (origin_ns + np.round(composed.stamps * 1e9).astype(np.int64)) / 1e9
+    return PoseTrack(str(path), name, parent, stamps, composed.positions,
+                     composed.orientations, time_source, notes + composed.notes, TF_MESSAGE,
+                     child)
+
+
+def read_pose_track(path: str | Path, *, topic: str | None = None, tf_parent: str | None = None,
+                    tf_child: str | None = None, fast: bool = True) -> PoseTrack:
+    """Read one pose track from a recording.
+
+    Parameters
+    ----------
+    path : str or Path
+        rosbag2 directory, bare ``.mcap`` / ``.db3`` file, or ROS 1 ``.bag`` file.
+    topic : str, optional
+        Pose topic. None: the recording's only pose topic (several is an error listing them).
+        With ``tf_parent`` / ``tf_child``: the TF topic (default ``/tf``, plus ``<topic>_static``).
+    tf_parent, tf_child : str, optional
+        Read the pose of ``tf_child`` in ``tf_parent`` from TF, composing the chain between them.
+    fast : bool
+        Use the fast MCAP PoseStamped decoder where it applies (False: always rosbags; the
+        results are identical, this exists for verification and benchmarks).
+
+    Returns
+    -------
+    PoseTrack
+        Sorted, de-duplicated poses with their frame, time source and notes.
+
+    Raises
+    ------
+    RecordingError
+        With a message naming the file and the topic or field: missing path, not a bag,
+        corrupt or truncated file, empty recording, topic absent (lists the pose-like topics),
+        wrong message type, fewer than two poses, NaN / inf values, no usable timestamps, the
+        frame changing within the topic, TF frames not connected.
+    """
+    path = Path(path)
+    if (tf_parent is None) != (tf_child is None):
+        raise RecordingError(f'{path}: give both tf_parent and tf_child (got '
+                             f'tf_parent={tf_parent!r}, tf_child={tf_child!r})')
+    with _open(path) as reader:
+        if not reader.message_count:
+            raise RecordingError(f'{path}: the recording contains no messages')
+        types = _topic_types(reader)
+        if tf_parent is not None and tf_child is not None:
+            return _read_tf(path, reader, types, topic or DEFAULT_TF_TOPIC, tf_parent, tf_child)
+        topic, msgtype = _resolve_topic(path, types, topic)
+        where = f'{path}: topic {topic!r}'
+        raw = None
+        if fast and msgtype == POSE_STAMPED and (files := _mcap_files(path)) is not None:
+            raw = _read_fast(files, topic, where)
+        if raw is None:
+            raw = _read_generic(reader, topic, msgtype, where)
+        return _track(path, topic, msgtype, raw, where)

@@ -1,0 +1,509 @@
+"""ROS 2 adapter of the generator: ``ros2 run stable_vf_ros generator``.
+
+Node ``stable_vf_generator``. All behaviour lives in :class:`~stable_vf_ros.runtime.supervisor.
+GeneratorLogic`; this module declares the parameters, converts messages and runs the loop.
+
+Interface (names relative, remappable): subscribes ``current_pose`` and ``goal``
+(geometry_msgs/PoseStamped) and ``omega_exit`` (std_msgs/Bool); publishes ``cmd_twist``
+(geometry_msgs/TwistStamped, ``output: twist``) or ``cmd_pose`` (geometry_msgs/PoseStamped,
+``output: pose``), ``omega_exit``, ``~/planned_path`` (nav_msgs/Path) and ``/diagnostics``;
+services ``~/reset`` (std_srvs/Trigger) and ``~/enable`` (std_srvs/SetBool).
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from nav_msgs.msg import Path
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.callback_groups import CallbackGroup
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Bool
+from std_srvs.srv import SetBool, Trigger
+
+from stable_vf_ros.runtime.supervisor import (
+    Command,
+    GeneratorConfig,
+    GeneratorConfigError,
+    GeneratorLogic,
+    GeneratorState,
+    StopReason,
+    describe_certificate,
+)
+
+NODE_NAME = 'stable_vf_generator'
+OWN_TRUE_WINDOWS_KEPT = 8
+OWN_STAMP_SLACK_NS = 1_000_000
+SPIN_TIMEOUT_S = 0.1
+TIMER_MODES = ('executor', 'thread')
+
+#: Parameter name -> (default, description). ``config/generator.yaml`` mirrors the defaults.
+PARAMETERS: dict[str, tuple[Any, str]] = {
+    'model_path': ('', 'Model file written by the trainer (required).'),
+    'rate_hz': (100.0, 'Command rate, Hz.'),
+    'output': ('twist', "'twist': TwistStamped on cmd_twist; 'pose': PoseStamped on cmd_pose."),
+    'pose_timeout': (0.1, 'Stop when no pose arrived for this long, s.'),
+    'max_linear_speed': (0.25, 'Norm limit of the linear velocity, model units/s (0: none).'),
+    'max_angular_speed': (1.0, 'Norm limit of the angular velocity, rad/s (0: none).'),
+    'speed_scale': (1.0, 'Factor applied to the learned field.'),
+    'goal_tolerance': (0.005, 'Within this distance of the goal the field command is zero.'),
+    'lookahead': (0.1, 'Pose mode: integration horizon of the target, s.'),
+    'substeps': (4, 'Pose mode: RK4 steps over the look-ahead.'),
+    'frame_id': ('', "Expected frame of poses and goals; '' uses the model frame."),
+    'orientation_gain': (1.0, 'k in omega = -k log(q q_goal^-1), 1/s (0: orientation free).'),
+    'off_axis_gain': (1.0, 'First-order gain on position axes outside the model, 1/s.'),
+    'path_rate_hz': (2.0, 'Rate of ~/planned_path, Hz (0: off).'),
+    'path_horizon': (5.0, 'Time covered by ~/planned_path, s.'),
+    'path_points': (100, 'Integration steps of ~/planned_path.'),
+    'allow_uncertified': (False, 'Run a model without a stability certificate.'),
+    'start_enabled': (True, 'Start enabled; false waits for ~/enable true.'),
+    'timer_mode': ('thread', "'thread': own loop thread that also takes the poses; "
+                             "'executor': rclpy timer and pose callback."),
+}
+
+
+# Poses queued between two ticks (thread mode takes them all, in order, before each tick).
+_POSE_QUEUE_DEPTH = 10
+
+
+class _LoopOwnedCallbackGroup(CallbackGroup):
+    """Entities the executor must leave alone: the loop thread takes their messages itself."""
+
+    def can_execute(self, entity: Any) -> bool:
+        """Never: keeps the entity out of the executor's wait set."""
+        return False
+
+    def beginning_execution(self, entity: Any) -> bool:
+        """Never."""
+        return False
+
+    def ending_execution(self, entity: Any) -> None:
+        """Nothing to release."""
+
+
+class GeneratorStartupError(RuntimeError):
+    """The generator cannot start (bad parameter, unreadable or uncertified model)."""
+
+
+def _omega_exit_qos() -> QoSProfile:
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class GeneratorNode(Node):
+    """Thin rclpy adapter around :class:`GeneratorLogic` (see the module docstring).
+
+    Parameters
+    ----------
+    **kwargs
+        Passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``, ...).
+
+    Raises
+    ------
+    GeneratorStartupError
+        With a message naming the parameter or the model file; the node is destroyed.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self._lock = threading.Lock()
+        self._loop_thread: threading.Thread | None = None
+        self._loop_takes_poses = False
+        self._running = threading.Event()
+        self.fault = ''  # set when the command loop failed: main() then exits non-zero
+        #: (start, duration) of every tick's logic (field + state machine), monotonic ns; the
+        #: benchmark switches it on by assigning a list.
+        self.tick_log: list[tuple[int, int]] | None = None
+        try:
+            self._setup()
+        except GeneratorStartupError:
+            self._stop_loop()
+            self.destroy_node()
+            raise
+
+    # ----------------------------------------------------------------------------- setup
+    def _setup(self) -> None:
+        values = {name: self._declare(name, default, description)
+                  for name, (default, description) in PARAMETERS.items()}
+        model = self._load_model(str(values['model_path']))
+        timer_mode = str(values.pop('timer_mode'))
+        if timer_mode not in TIMER_MODES:
+            raise GeneratorStartupError(
+                f'parameter timer_mode must be one of {TIMER_MODES}, got {timer_mode!r}')
+        values.pop('model_path')
+        try:
+            config = GeneratorConfig(**values)
+            self.logic = GeneratorLogic(model, config, clock=time.monotonic)
+        except (GeneratorConfigError, TypeError) as error:
+            raise GeneratorStartupError(f'{error} (model {self._model_path})') from error
+        if not self.logic.frame_id:
+            raise GeneratorStartupError(
+                f'the model {self._model_path} has no frame_id and the frame_id parameter is '
+                f'empty: commands need a frame, set frame_id:=<frame>')
+        self.config = config
+        self.get_logger().info(
+            f'model {self._model_path}: axes {tuple(model.axes)}, goal {self.logic.goal.tolist()}'
+            f', frame {self.logic.frame_id!r}, {describe_certificate(model)}')
+        if not model.certified:
+            self.get_logger().warning('running an UNCERTIFIED model (allow_uncertified is true)')
+
+        # Thread mode: the loop thread takes the poses itself right before each tick (no
+        # executor round trip per pose, no lock hand-over); the executor never sees them.
+        self._pose_sub = self.create_subscription(
+            PoseStamped, 'current_pose', self._on_pose,
+            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=_POSE_QUEUE_DEPTH,
+                       reliability=ReliabilityPolicy.BEST_EFFORT),
+            callback_group=_LoopOwnedCallbackGroup() if timer_mode == 'thread' else None)
+        self._goal_sub = self.create_subscription(PoseStamped, 'goal', self._on_goal, 10)
+        self._omega_pub = self.create_publisher(Bool, 'omega_exit', _omega_exit_qos())
+        self._own_true_windows: list[tuple[int, int]] = []
+        # Transient local hears latched values; volatile also hears default-QoS publishers.
+        self._omega_subs = [
+            self.create_subscription(Bool, 'omega_exit', self._on_omega_exit, _omega_exit_qos()),
+            self.create_subscription(Bool, 'omega_exit', self._on_omega_exit, 10),
+        ]
+        if config.output == 'twist':
+            self._cmd_pub = self.create_publisher(TwistStamped, 'cmd_twist', 10)
+            self._twist_msg = TwistStamped()
+            self._twist_msg.header.frame_id = self.logic.frame_id
+        else:
+            self._cmd_pub = self.create_publisher(PoseStamped, 'cmd_pose', 10)
+            self._pose_msg = PoseStamped()
+            self._pose_msg.header.frame_id = self.logic.frame_id
+        self._path_pub = self.create_publisher(Path, '~/planned_path', 1)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(SetBool, '~/enable', self._on_enable)
+        self.create_timer(1.0, self._publish_diagnostics)
+        if config.path_rate_hz > 0.0:
+            self.create_timer(1.0 / config.path_rate_hz, self._publish_path)
+        self.timer_mode = timer_mode
+        if timer_mode == 'executor':
+            self.create_timer(1.0 / config.rate_hz, self._tick)
+        else:
+            self._running.set()
+            self._loop_takes_poses = True
+            self._loop_thread = threading.Thread(
+                target=self._loop, name='stable_vf_generator_loop', daemon=True)
+            self._loop_thread.start()
+        self._flush_events()
+        self.get_logger().info(
+            f'{config.output} commands at {config.rate_hz} Hz ({timer_mode} timer), state '
+            f'{self.logic.status()}')
+
+    def _declare(self, name: str, default: Any, description: str) -> Any:
+        """Declare a parameter and return its value as the default's type.
+
+        Dynamic typing lets ``-p rate_hz:=1000`` (an integer) set a float parameter; any other
+        type mismatch is a startup error naming the parameter.
+        """
+        try:
+            value = self.declare_parameter(name, default, ParameterDescriptor(
+                description=description, dynamic_typing=True)).value
+        except ParameterException as error:
+            raise GeneratorStartupError(f'parameter {name}: {error}') from error
+        expected = type(default)
+        if expected is float and isinstance(value, int) and not isinstance(value, bool):
+            return float(value)
+        if expected is int and isinstance(value, float) and value.is_integer():
+            return int(value)
+        if not isinstance(value, expected) or (expected is not bool and isinstance(value, bool)):
+            raise GeneratorStartupError(
+                f'parameter {name} must be a {expected.__name__}, got {value!r}')
+        return value
+
+    def _load_model(self, path: str) -> Any:
+        self._model_path = path
+        if not path:
+            raise GeneratorStartupError('parameter model_path is empty: give the model file')
+        from stable_vf_ros import load_model
+
+        try:
+            return load_model(path)
+        except (OSError, ValueError) as error:
+            raise GeneratorStartupError(f'cannot load model_path {path!r}: {error}') from error
+
+    # ----------------------------------------------------------------------------- callbacks
+    def _on_pose(self, msg: PoseStamped) -> None:
+        with self._lock:
+            self._feed_pose(msg, None)
+            self._flush_events()
+
+    def _feed_pose(self, msg: PoseStamped, received_at: float | None) -> None:
+        position, orientation = msg.pose.position, msg.pose.orientation
+        self.logic.on_pose(msg.header.frame_id, (position.x, position.y, position.z),
+                           (orientation.x, orientation.y, orientation.z, orientation.w),
+                           received_at=received_at)
+
+    def _take_poses(self) -> None:
+        """Thread mode: feed every queued pose, in order, with its receive time (lock held)."""
+        subscription = self._pose_sub
+        with subscription.handle:
+            while True:
+                taken = subscription.handle.take_message(subscription.msg_type, False)
+                if taken is None:
+                    return
+                message, info = taken
+                received = info.get('received_timestamp') if isinstance(info, dict) else None
+                received_at = (time.monotonic() - (time.time_ns() - int(received)) * 1e-9
+                               if received else None)
+                self._feed_pose(message, received_at)
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        position, orientation = msg.pose.position, msg.pose.orientation
+        with self._lock:
+            accepted, message = self.logic.on_goal(
+                msg.header.frame_id, (position.x, position.y, position.z),
+                (orientation.x, orientation.y, orientation.z, orientation.w))
+        if accepted:
+            self.get_logger().info(message)
+        else:
+            self.get_logger().warning(message)
+
+    def _on_omega_exit(self, msg: Bool, info: Any) -> None:
+        source = info.get('source_timestamp') if isinstance(info, dict) else None
+        sent_at = None
+        if source and self._is_own_true(int(source)):
+            # Only our own sample is matched against the reset time: it was stamped by our
+            # clock. Another node's true always stops us, whatever its clock says.
+            sent_at = time.monotonic() - (time.time_ns() - int(source)) * 1e-9
+        with self._lock:
+            self.logic.on_omega_exit(bool(msg.data), sent_at)
+            self._flush_events()
+
+    def _is_own_true(self, source_ns: int) -> bool:
+        slack = OWN_STAMP_SLACK_NS  # DDS time has its own rounding
+        return any(before - slack <= source_ns <= after + slack
+                   for before, after in self._own_true_windows)
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Any:
+        with self._lock:
+            response.success, response.message = self.logic.reset()
+            self._flush_events()
+        if not response.success:
+            self.get_logger().warning(response.message)
+        return response
+
+    def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> Any:
+        with self._lock:
+            response.success, response.message = self.logic.set_enabled(bool(request.data))
+            self._flush_events()
+        return response
+
+    # ----------------------------------------------------------------------------- output
+    def _tick(self) -> None:
+        with self._lock:
+            if self._loop_takes_poses:
+                self._take_poses()
+            start = time.monotonic_ns()
+            command = self.logic.tick()
+            if self.tick_log is not None:
+                # The benchmark's "field + state machine" time: the logic alone, no publish.
+                self.tick_log.append((start, time.monotonic_ns() - start))
+            if command is not None:
+                self._publish_command(command)
+            self._flush_events()
+
+    def _publish_command(self, command: Command) -> None:
+        stamp = self.get_clock().now().to_msg()
+        if command.kind == 'twist':
+            msg = self._twist_msg
+            msg.header.stamp = stamp
+            linear, angular = command.linear, command.angular
+            msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z = (
+                float(linear[0]), float(linear[1]), float(linear[2]))
+            msg.twist.angular.x, msg.twist.angular.y, msg.twist.angular.z = (
+                float(angular[0]), float(angular[1]), float(angular[2]))
+            self._cmd_pub.publish(msg)
+            return
+        pose_msg = self._pose_msg
+        pose_msg.header.stamp = stamp
+        p, q = command.position, command.orientation
+        position, orientation = pose_msg.pose.position, pose_msg.pose.orientation
+        position.x, position.y, position.z = float(p[0]), float(p[1]), float(p[2])
+        orientation.x, orientation.y, orientation.z, orientation.w = (
+            float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+        self._cmd_pub.publish(pose_msg)
+
+    def _flush_events(self) -> None:
+        """Log the logic's events and publish the ``omega_exit`` values they ask for."""
+        logger = self.get_logger()
+        for event in self.logic.drain_events():
+            if event.omega_exit is not None:
+                before = time.time_ns()
+                self._omega_pub.publish(Bool(data=event.omega_exit))
+                if event.omega_exit:
+                    # The source stamp of our own sample lies in this window (same clock).
+                    self._own_true_windows.append((before, time.time_ns()))
+                    del self._own_true_windows[:-OWN_TRUE_WINDOWS_KEPT]
+            if event.level == 'error':
+                logger.error(event.message)
+            elif event.level == 'warn':
+                logger.warning(event.message)
+            else:
+                logger.info(event.message)
+
+    def _publish_path(self) -> None:
+        with self._lock:
+            if self.logic.state is GeneratorState.STOPPED:
+                return
+            snapshot = self.logic.path_snapshot()
+        if snapshot is None:
+            return
+        try:
+            # Outside the lock: the command loop must not wait for a 100-step rollout.
+            points = self.logic.planned_path_from(snapshot)
+        except (ImportError, ValueError) as error:
+            self.get_logger().warning(f'planned path unavailable: {error}',
+                                      throttle_duration_sec=10.0)
+            return
+        path = Path()
+        path.header.frame_id = self.logic.frame_id
+        path.header.stamp = self.get_clock().now().to_msg()
+        poses = []
+        for point in points:
+            pose = PoseStamped()
+            pose.header = path.header
+            pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (
+                float(point[0]), float(point[1]), float(point[2]))
+            pose.pose.orientation.w = 1.0
+            poses.append(pose)
+        path.poses = poses
+        self._path_pub.publish(path)
+
+    def _publish_diagnostics(self) -> None:
+        with self._lock:
+            values = self.logic.diagnostics()
+            status_text = self.logic.status()
+        status = DiagnosticStatus()
+        status.name = f'{self.get_name()}: state'
+        status.hardware_id = self._model_path
+        if status_text in ('running', 'reached'):
+            status.level = DiagnosticStatus.OK
+            status.message = status_text
+        elif status_text == 'waiting' or values['stop_reason'] == 'disabled':
+            status.level = DiagnosticStatus.WARN
+            status.message = status_text if status_text == 'waiting' else 'stopped: disabled'
+        else:
+            status.level = DiagnosticStatus.ERROR
+            status.message = f"stopped: {values['stop_reason']}"
+        status.values = [KeyValue(key=key, value=value) for key, value in values.items()]
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [status]
+        self._diag_pub.publish(array)
+
+    # ----------------------------------------------------------------------------- loop thread
+    def _loop(self) -> None:
+        """Fixed-rate loop on absolute deadlines; a late tick does not shift later ones."""
+        period_ns = round(1e9 / self.config.rate_hz)
+        deadline = time.monotonic_ns() + period_ns
+        while self._running.is_set() and self.context.ok():
+            delay = deadline - time.monotonic_ns()
+            if delay > 0:
+                time.sleep(delay * 1e-9)
+            if not self._running.is_set():
+                break
+            try:
+                self._tick()
+            except Exception as error:
+                if self.context.ok():
+                    # Never leave the robot with the last command and a dead loop: stop it,
+                    # say why, and end the process (main() returns non-zero).
+                    self.fault = f'command loop failed: {error!r}'
+                    self.get_logger().fatal(self.fault)
+                    self.publish_stop(StopReason.FAULT, self.fault)
+                    self.context.try_shutdown()
+                break
+            deadline += period_ns
+            now = time.monotonic_ns()
+            if now - deadline > period_ns:
+                # More than a period behind (e.g. suspended): skip ticks instead of bursting.
+                deadline = now + period_ns - (now - deadline) % period_ns
+
+    def publish_stop(self, reason: StopReason, detail: str) -> None:
+        """Stop the logic and publish its stop command while the context is still up."""
+        try:
+            with self._lock:
+                command = self.logic.stop(reason, detail)
+                if command is not None and self.context.ok():
+                    self._publish_command(command)
+                self._flush_events()
+        except Exception as error:  # shutting down anyway: report, do not mask the cause
+            self.get_logger().error(f'could not publish the stop command: {error!r}')
+
+    def _stop_loop(self) -> None:
+        self._running.clear()
+        thread = self._loop_thread
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=2.0)
+        self._loop_thread = None
+
+    def destroy_node(self) -> None:
+        """Stop the loop thread, then destroy the node."""
+        self._stop_loop()
+        super().destroy_node()
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Run the generator until interrupted; return the process exit code.
+
+    Parameters
+    ----------
+    args : sequence of str, optional
+        Command line (default ``sys.argv``), including ``--ros-args ...``.
+
+    Returns
+    -------
+    int
+        0 after a clean shutdown, 1 when the node could not start.
+    """
+    # Ctrl-C / SIGTERM raise KeyboardInterrupt here instead of rclpy shutting the context
+    # down first, so that the stop command still goes out before the node is destroyed.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node: GeneratorNode | None = None
+    exit_code = 0
+    try:
+        node = GeneratorNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        # Short waits: with rclpy's signal handlers off, Ctrl-C is seen between waits.
+        while node.context.ok():
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+    except GeneratorStartupError as error:
+        rclpy.logging.get_logger(NODE_NAME).error(str(error))
+        exit_code = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        if node is not None:
+            node.publish_stop(StopReason.SHUTDOWN, 'the node is shutting down')
+    finally:
+        if node is not None:
+            if node.fault:
+                exit_code = 1
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return exit_code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

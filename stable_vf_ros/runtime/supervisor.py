@@ -1,0 +1,950 @@
+"""The generator's state machine, command law and watchdogs, without ROS.
+
+:class:`GeneratorLogic` turns poses into commands from a learned stable vector field. It works
+on any object with the model interface of :func:`stable_vf_ros.fit` (``velocity_at``, ``goal``,
+``workspace_low``/``workspace_high``, ``axes``, ``frame_id``, ``goal_orientation``,
+``certified``) and takes its time from an injectable clock, so that every rule below is tested
+without DDS. The ROS node (:mod:`stable_vf_ros.ros.generator_node`) is a thin adapter around it.
+
+States
+------
+``waiting``
+    No usable pose yet (after start or after ``enable``): nothing is published.
+``running``
+    A fresh, valid pose inside the workspace Omega: one command per :meth:`GeneratorLogic.tick`.
+    Its diagnostic status is ``reached`` while the model-axis state is within ``goal_tolerance``
+    of the goal; the field part of the command is then zero, the node keeps running.
+``stopped``
+    One zero twist (twist mode) or the last safe pose (pose mode) on the next tick, then silence
+    until :meth:`GeneratorLogic.reset`. Reasons: :class:`StopReason`.
+
+Command law
+-----------
+Model axes (``model.axes``, a subset of x, y, z in that order of the pose position) follow the
+field: ``v = speed_scale * f(x - offset)`` where ``offset = goal_now - model.goal`` (a ``goal``
+message moves the attractor and Omega with it). The other position axes follow the stable
+first-order law ``v = -off_axis_gain * (p - p_goal)`` towards the goal message's value, or the
+first pose's value until a goal arrives. The linear velocity is clipped to
+``max_linear_speed`` by norm (direction kept). Orientation converges to the goal orientation
+(``model.goal_orientation``, a goal message's orientation, else the first pose's) with
+``omega = -orientation_gain * log(q q_goal^-1)`` (world frame), clipped to
+``max_angular_speed``; ``orientation_gain = 0`` leaves the orientation alone. In pose mode the
+target is the state after ``lookahead`` seconds of these laws: the position by ``substeps`` RK4
+steps of the clipped field (kept inside Omega), the other axes and the orientation by the
+closed-form solution of their first-order laws.
+
+The command depends on the latest pose and goal only, so it is computed once per new pose or
+goal (in the first tick after it) and re-published unchanged by the ticks in between.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from stable_vf_ros.core import quaternion as quat
+
+FloatArray = NDArray[np.float64]
+
+AXIS_INDEX = {'x': 0, 'y': 1, 'z': 2}
+# ROS publishers round quaternions; a norm this far from 1 is a broken message, not rounding.
+_QUATERNION_TOLERANCE = 1e-3
+OUTPUT_MODES = ('twist', 'pose')
+
+
+class VectorFieldModel(Protocol):
+    """What the generator needs from a learned model (see :func:`stable_vf_ros.fit`)."""
+
+    goal: FloatArray
+    workspace_low: FloatArray
+    workspace_high: FloatArray
+    axes: tuple[str, ...]
+    frame_id: str
+    goal_orientation: FloatArray | None
+    certified: bool
+
+    def velocity_at(self, point: FloatArray) -> FloatArray:
+        """Return the field at one point, shape (n_dims,) -> (n_dims,)."""
+        ...
+
+
+class GeneratorState(StrEnum):
+    """Top-level state of the generator."""
+
+    WAITING = 'waiting'
+    RUNNING = 'running'
+    STOPPED = 'stopped'
+
+
+class StopReason(StrEnum):
+    """Why the generator stopped."""
+
+    OMEGA_EXIT = 'omega_exit'
+    WATCHDOG = 'watchdog'
+    STALE_POSE = 'stale_pose'
+    INVALID_POSE = 'invalid_pose'
+    DISABLED = 'disabled'
+    SHUTDOWN = 'shutdown'
+    FAULT = 'fault'
+
+
+class PoseVerdict(StrEnum):
+    """What :meth:`GeneratorLogic.on_pose` did with a pose."""
+
+    ACCEPTED = 'accepted'
+    WRONG_FRAME = 'wrong_frame'
+    INVALID = 'invalid'
+    OUTSIDE_OMEGA = 'outside_omega'
+
+
+class GeneratorConfigError(ValueError):
+    """A generator parameter has a value the generator cannot run with."""
+
+
+@dataclass(frozen=True)
+class GeneratorConfig:
+    """Generator settings; the ROS parameters of the same names (see ``config/generator.yaml``).
+
+    Attributes
+    ----------
+    rate_hz : float
+        Command rate.
+    output : str
+        ``'twist'`` (TwistStamped velocities) or ``'pose'`` (PoseStamped targets).
+    pose_timeout : float
+        A pose older than this (seconds, receive time) is stale: stop.
+    max_linear_speed : float
+        Norm limit of the linear velocity (0 disables the limit).
+    max_angular_speed : float
+        Norm limit of the angular velocity, rad/s (0 disables the limit).
+    speed_scale : float
+        Factor on the learned field.
+    goal_tolerance : float
+        Distance to the goal (model axes) below which the field part of the command is zero.
+    lookahead : float
+        Pose mode: integration horizon of the target, seconds.
+    substeps : int
+        Pose mode: RK4 steps over the look-ahead.
+    frame_id : str
+        Expected frame of poses and goals; empty uses the model's frame.
+    orientation_gain : float
+        Gain k of ``omega = -k log(q q_goal^-1)``, 1/s (0: orientation not commanded).
+    off_axis_gain : float
+        Gain of the first-order law on the position axes the model does not cover, 1/s.
+    path_rate_hz : float
+        Rate of the planned path (0 disables it).
+    path_horizon : float
+        Duration covered by the planned path, seconds.
+    path_points : int
+        Number of integration steps of the planned path.
+    allow_uncertified : bool
+        Run a model without a stability certificate (default: refuse).
+    start_enabled : bool
+        Start enabled (else stopped with reason ``disabled`` until ``~/enable``).
+    """
+
+    rate_hz: float = 100.0
+    output: str = 'twist'
+    pose_timeout: float = 0.1
+    max_linear_speed: float = 0.25
+    max_angular_speed: float = 1.0
+    speed_scale: float = 1.0
+    goal_tolerance: float = 0.005
+    lookahead: float = 0.1
+    substeps: int = 4
+    frame_id: str = ''
+    orientation_gain: float = 1.0
+    off_axis_gain: float = 1.0
+    path_rate_hz: float = 2.0
+    path_horizon: float = 5.0
+    path_points: int = 100
+    allow_uncertified: bool = False
+    start_enabled: bool = True
+
+    def __post_init__(self) -> None:
+        """Reject values the generator cannot run with, naming the parameter."""
+        positive = {'rate_hz': self.rate_hz, 'pose_timeout': self.pose_timeout,
+                    'lookahead': self.lookahead, 'path_horizon': self.path_horizon}
+        non_negative = {'max_linear_speed': self.max_linear_speed,
+                        'max_angular_speed': self.max_angular_speed,
+                        'speed_scale': self.speed_scale, 'goal_tolerance': self.goal_tolerance,
+                        'orientation_gain': self.orientation_gain,
+                        'off_axis_gain': self.off_axis_gain, 'path_rate_hz': self.path_rate_hz}
+        for name, value in positive.items():
+            if not (math.isfinite(value) and value > 0.0):
+                raise GeneratorConfigError(f'parameter {name} must be > 0, got {value!r}')
+        for name, value in non_negative.items():
+            if not (math.isfinite(value) and value >= 0.0):
+                raise GeneratorConfigError(f'parameter {name} must be >= 0, got {value!r}')
+        if self.output not in OUTPUT_MODES:
+            raise GeneratorConfigError(
+                f'parameter output must be one of {OUTPUT_MODES}, got {self.output!r}')
+        if self.substeps < 1 or self.path_points < 1:
+            raise GeneratorConfigError(
+                f'parameters substeps and path_points must be >= 1, got '
+                f'{self.substeps} and {self.path_points}')
+
+
+@dataclass
+class Command:
+    """One command; twist fields in twist mode, pose fields in pose mode.
+
+    Attributes
+    ----------
+    kind : str
+        ``'twist'`` or ``'pose'``.
+    linear : array, shape (3,)
+        Linear velocity (twist mode).
+    angular : array, shape (3,)
+        Angular velocity, rad/s, world frame (twist mode).
+    position : array, shape (3,)
+        Target position (pose mode).
+    orientation : array, shape (4,)
+        Target orientation ``(x, y, z, w)`` (pose mode).
+    is_stop : bool
+        True for the single command published when stopping.
+    """
+
+    kind: str
+    linear: FloatArray = field(default_factory=lambda: np.zeros(3))
+    angular: FloatArray = field(default_factory=lambda: np.zeros(3))
+    position: FloatArray = field(default_factory=lambda: np.zeros(3))
+    orientation: FloatArray = field(default_factory=lambda: quat.IDENTITY_QUATERNION.copy())
+    is_stop: bool = False
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something the adapter must act on: log it, and publish ``omega_exit`` when set.
+
+    Attributes
+    ----------
+    level : str
+        ``'info'``, ``'warn'`` or ``'error'``.
+    message : str
+        Human-readable text (one line).
+    omega_exit : bool or None
+        Value to publish on ``omega_exit`` (None: publish nothing).
+    """
+
+    level: str
+    message: str
+    omega_exit: bool | None = None
+
+
+@dataclass(frozen=True)
+class PathSnapshot:
+    """State the planned path starts from (see :meth:`GeneratorLogic.path_snapshot`).
+
+    Attributes
+    ----------
+    position : array, shape (3,)
+        Latest pose position.
+    offset : array, shape (n_dims,)
+        Goal offset ``goal_now - model.goal``.
+    off_target : array, shape (3 - n_dims,)
+        Targets of the axes outside the model.
+    """
+
+    position: FloatArray
+    offset: FloatArray
+    off_target: FloatArray
+
+
+def model_axis_indices(axes: tuple[str, ...] | list[str]) -> tuple[int, ...]:
+    """Return the pose-position indices of the model axes.
+
+    Parameters
+    ----------
+    axes : sequence of str
+        Model axis names, each one of ``'x'``, ``'y'``, ``'z'``, without repeats.
+
+    Returns
+    -------
+    tuple of int
+        Indices into a position array of shape (3,).
+    """
+    names = tuple(axes)
+    if not names or len(set(names)) != len(names) or any(a not in AXIS_INDEX for a in names):
+        raise GeneratorConfigError(
+            f'the generator drives position models: model axes must be distinct names from '
+            f'x, y, z, got {names!r}')
+    return tuple(AXIS_INDEX[a] for a in names)
+
+
+class GeneratorLogic:
+    """State machine, command law and watchdogs of the generator (see the module docstring).
+
+    Parameters
+    ----------
+    model : VectorFieldModel
+        The learned field.
+    config : GeneratorConfig
+        Settings.
+    clock : callable returning float, optional
+        Monotonic time in seconds (default :func:`time.monotonic`); tests inject their own.
+
+    Raises
+    ------
+    GeneratorConfigError
+        Uncertified model without ``allow_uncertified``, frame mismatch, or a model the
+        generator cannot drive.
+    """
+
+    def __init__(self, model: VectorFieldModel, config: GeneratorConfig,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.model = model
+        self.config = config
+        self._clock = clock
+        # Checked once: verifying a certificate hashes the field, no work for the 1 Hz path.
+        self.certified = bool(model.certified)
+        if not self.certified and not config.allow_uncertified:
+            raise GeneratorConfigError(
+                'the model has no stability certificate: refusing to run it (set '
+                'allow_uncertified:=true to run it anyway, without the stability guarantee)')
+        self.frame_id = self._resolve_frame(str(model.frame_id or ''), config.frame_id)
+        self._model_idx = np.array(model_axis_indices(tuple(model.axes)), dtype=int)
+        self._off_idx = np.array([i for i in range(3) if i not in set(self._model_idx.tolist())],
+                                 dtype=int)
+        self._model_goal = np.asarray(model.goal, dtype=float).copy()
+        self._low0 = np.asarray(model.workspace_low, dtype=float).copy()
+        self._high0 = np.asarray(model.workspace_high, dtype=float).copy()
+        n_dims = self._model_idx.size
+        if self._model_goal.shape != (n_dims,) or self._low0.shape != (n_dims,):
+            raise GeneratorConfigError(
+                f'model goal/workspace shapes {self._model_goal.shape}/{self._low0.shape} do '
+                f'not match its {n_dims} axes')
+        self._offset = np.zeros(n_dims)
+        self._goal_moved = False
+        self._set_workspace(self._low0.copy(), self._high0.copy())
+        self._goal = self._model_goal.copy()
+        self._off_goal: FloatArray | None = None
+        goal_q = getattr(model, 'goal_orientation', None)
+        self._goal_q: FloatArray | None = (
+            quat.normalized(goal_q) if goal_q is not None else None)
+
+        self.state = GeneratorState.WAITING
+        self.stop_reason: StopReason | None = None
+        self.stop_detail = ''
+        self.enabled = True
+        self.reached = False
+        self._stop_command_pending = False
+        self._released_at = -math.inf
+        self._events: list[Event] = []
+
+        # Latest pose in the expected frame (valid or not) and the last one that was safe.
+        self._pose_time = -math.inf
+        self._pose_valid = False
+        self._position = np.zeros(3)
+        self._orientation = quat.IDENTITY_QUATERNION.copy()
+        self._have_pose = False
+        self._safe_position = np.zeros(3)
+        self._safe_orientation = quat.IDENTITY_QUATERNION.copy()
+        self._have_safe_pose = False
+        self._wrong_frame_count = 0
+        self._last_wrong_frame_warning = -math.inf
+
+        self._input_serial = 0  # bumped by every new pose or goal
+        self._computed_serial = -1  # input serial the current command was computed from
+        self._dt_sub = config.lookahead / config.substeps
+        self._goal_tolerance_sq = config.goal_tolerance * config.goal_tolerance
+        self._field_input = np.zeros(n_dims)
+        self._refresh_axis_tables()
+        self._max_v = config.max_linear_speed
+        self._command = Command(kind=config.output)
+        if not config.start_enabled:
+            self.enabled = False
+            self._stop(StopReason.DISABLED, 'start_enabled is false')
+
+    # ----------------------------------------------------------------------------- inputs
+    def on_pose(self, frame_id: str, position: ArrayLike, orientation: ArrayLike, *,
+                received_at: float | None = None) -> PoseVerdict:
+        """Take a pose from ``current_pose``.
+
+        A pose in another frame is rejected (a warning at most once per second) and does not
+        refresh the pose watchdog; if only such poses arrive, the stale-pose stop follows.
+        A NaN/inf pose or a non-unit quaternion stops with ``invalid_pose``; a state outside
+        Omega stops with ``omega_exit`` at once (its event asks to publish ``true``).
+
+        Parameters
+        ----------
+        frame_id : str
+            ``header.frame_id`` of the pose.
+        position : array, shape (3,)
+            Position x, y, z.
+        orientation : array, shape (4,)
+            Quaternion x, y, z, w.
+        received_at : float, optional
+            Arrival time in this logic's clock when the pose is handed over later (default:
+            now); the pose watchdog counts from it.
+
+        Returns
+        -------
+        PoseVerdict
+            What was done with the pose.
+        """
+        now = self._clock() if received_at is None else min(received_at, self._clock())
+        if self.frame_id and frame_id != self.frame_id:
+            self._wrong_frame_count += 1
+            if now - self._last_wrong_frame_warning >= 1.0:
+                self._last_wrong_frame_warning = now
+                self._events.append(Event('warn', (
+                    f'rejected pose in frame {frame_id!r}: expected {self.frame_id!r} '
+                    f'({self._wrong_frame_count} rejected so far)')))
+            return PoseVerdict.WRONG_FRAME
+        self._pose_time = now
+        self._have_pose = True
+        self._input_serial += 1
+        px, py, pz = float(position[0]), float(position[1]), float(position[2])  # type: ignore[index]
+        qx, qy, qz, qw = (float(orientation[0]), float(orientation[1]),  # type: ignore[index]
+                          float(orientation[2]), float(orientation[3]))  # type: ignore[index]
+        p = self._position
+        p[0], p[1], p[2] = px, py, pz
+        norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+        if norm == 0.0 and self.config.orientation_gain == 0.0:
+            # Position-only publishers leave the quaternion zero: with orientation free
+            # it is not used, so read it as the identity instead of an invalid pose.
+            qw = norm = 1.0
+        # math.isfinite on the sums: one NaN/inf anywhere makes them non-finite.
+        self._pose_valid = (math.isfinite(px + py + pz) and math.isfinite(norm)
+                            and abs(norm - 1.0) <= _QUATERNION_TOLERANCE)
+        if not self._pose_valid:
+            if self.state is not GeneratorState.STOPPED:
+                self._stop(StopReason.INVALID_POSE,
+                           f'pose position {[px, py, pz]} orientation {[qx, qy, qz, qw]} is '
+                           f'not finite or not a unit quaternion')
+            return PoseVerdict.INVALID
+        if qw < 0.0:
+            norm = -norm
+        q = self._orientation
+        q[0], q[1], q[2], q[3] = qx / norm, qy / norm, qz / norm, qw / norm
+        if self._goal_q is None:
+            self._goal_q = q.copy()
+        if self._off_goal is None:
+            self._off_goal = p[self._off_idx].copy()
+            self._refresh_axis_tables()
+        if not self._inside_omega(p):
+            if self.state is not GeneratorState.STOPPED:
+                self._stop(StopReason.OMEGA_EXIT, (
+                    f'state {p[self._model_idx].tolist()} left the workspace '
+                    f'[{self._low.tolist()}, {self._high.tolist()}]'), omega_exit=True)
+            return PoseVerdict.OUTSIDE_OMEGA
+        self._safe_position[:] = p
+        self._safe_orientation[:] = q
+        self._have_safe_pose = True
+        return PoseVerdict.ACCEPTED
+
+    def on_goal(self, frame_id: str, position: ArrayLike,
+                orientation: ArrayLike | None = None) -> tuple[bool, str]:
+        """Move the attractor (and Omega with it) to a new goal pose.
+
+        Parameters
+        ----------
+        frame_id : str
+            ``header.frame_id`` of the goal.
+        position : array, shape (3,)
+            Goal position; the model axes move the attractor, the others set the off-axis goal.
+        orientation : array, shape (4,) or None
+            Goal orientation; None or an all-zero quaternion keeps the current goal orientation.
+
+        Returns
+        -------
+        (bool, str)
+            Whether the goal was accepted, and why (the adapter logs refusals as warnings).
+        """
+        if self.frame_id and frame_id != self.frame_id:
+            return False, f'goal refused: frame {frame_id!r}, expected {self.frame_id!r}'
+        p = np.asarray(position, dtype=float).reshape(3)
+        if not np.isfinite(p).all():
+            return False, f'goal refused: position {p.tolist()} is not finite'
+        q_new: FloatArray | None = None
+        if orientation is not None:
+            q = np.asarray(orientation, dtype=float)
+            if np.any(q != 0.0):
+                if not quat.is_valid_quaternion(q):
+                    return False, f'goal refused: orientation {q.tolist()} is not a unit quaternion'
+                q_new = quat.normalized(q)
+        goal = p[self._model_idx]
+        offset = goal - self._model_goal
+        low, high = self._low0 + offset, self._high0 + offset
+        if self._have_pose and self._pose_valid:
+            x = self._position[self._model_idx]
+            if np.any(x < low) or np.any(x > high):
+                return False, (f'goal {goal.tolist()} refused: the current state {x.tolist()} '
+                               f'would be outside the moved workspace [{low.tolist()}, '
+                               f'{high.tolist()}]')
+        self._input_serial += 1
+        self._offset, self._goal = offset, goal
+        self._goal_moved = bool(np.any(offset != 0.0))
+        self._set_workspace(low, high)
+        self._off_goal = p[self._off_idx].copy()
+        self._refresh_axis_tables()
+        if q_new is not None:
+            self._goal_q = q_new
+        return True, f'goal moved to {p.tolist()}'
+
+    def on_omega_exit(self, value: bool, sent_at: float | None = None) -> None:
+        """Take a message from the ``omega_exit`` topic (anyone's, including our own).
+
+        ``true`` stops a generator that is not stopped yet (reason ``watchdog``), except our
+        own ``true`` sent before the last reset/enable: the reset acknowledged it, so its
+        late arrival must not stop us again. The node passes ``sent_at`` only for its own
+        samples; another node's ``true`` always stops.
+
+        Parameters
+        ----------
+        value : bool
+            The message's data.
+        sent_at : float or None
+            Send time in this logic's clock, given only for this generator's own samples.
+        """
+        if not value or self.state is GeneratorState.STOPPED:
+            return
+        if sent_at is not None and sent_at < self._released_at:
+            return
+        self._stop(StopReason.WATCHDOG, 'a true arrived on omega_exit')
+
+    def set_enabled(self, enabled: bool) -> tuple[bool, str]:
+        """Serve ``~/enable``: false stops (reason ``disabled``); true lifts that stop.
+
+        After ``true`` the generator waits for a fresh pose inside Omega; a stop for another
+        reason still needs ``~/reset``.
+
+        Parameters
+        ----------
+        enabled : bool
+            Requested state.
+
+        Returns
+        -------
+        (bool, str)
+            Success and a message for the service response.
+        """
+        if not enabled:
+            self.enabled = False
+            if self.state is not GeneratorState.STOPPED:
+                self._stop(StopReason.DISABLED, 'disabled through ~/enable')
+                return True, 'disabled'
+            return True, f'disabled (already stopped: {self._reason_text()})'
+        self.enabled = True
+        if self.state is GeneratorState.STOPPED and self.stop_reason is StopReason.DISABLED:
+            self._release(GeneratorState.WAITING)
+            self._events.append(Event('info', 'enabled: waiting for a fresh pose inside Omega'))
+            return True, 'enabled'
+        if self.state is GeneratorState.STOPPED:
+            return True, f'enabled, but still stopped ({self._reason_text()}): call ~/reset'
+        return True, 'already enabled'
+
+    def reset(self) -> tuple[bool, str]:
+        """Serve ``~/reset``: leave the stopped state if the latest pose is fresh and in Omega.
+
+        On success the event asks to publish ``false`` on ``omega_exit``.
+
+        Returns
+        -------
+        (bool, str)
+            Success and the reason (the service response).
+        """
+        if self.state is not GeneratorState.STOPPED:
+            return True, f'not stopped (state {self.state.value}): nothing to reset'
+        if not self.enabled:
+            return False, 'disabled: call ~/enable first'
+        refusal = self._pose_refusal(self._clock())
+        if refusal:
+            return False, f'reset refused: {refusal}'
+        previous = self._reason_text()
+        self._release(GeneratorState.RUNNING)
+        self._events.append(Event('info', f'reset: running again (was stopped: {previous})',
+                                  omega_exit=False))
+        return True, 'running'
+
+    # ----------------------------------------------------------------------------- output
+    def stop(self, reason: StopReason, detail: str) -> Command | None:
+        """Stop now (shutdown, an internal fault) and return the stop command to publish.
+
+        Parameters
+        ----------
+        reason : StopReason
+            Why.
+        detail : str
+            For the log.
+
+        Returns
+        -------
+        Command or None
+            One zero twist, or the last safe pose; None when already stopped (the stop
+            command went out then) or when pose mode never had a safe pose.
+        """
+        if self.state is GeneratorState.STOPPED and not self._stop_command_pending:
+            return None
+        if self.state is not GeneratorState.STOPPED:
+            self._stop(reason, detail)
+        return self._stop_command()
+
+    def tick(self) -> Command | None:
+        """Advance the watchdogs and return the command to publish now, or None for silence.
+
+        Returns
+        -------
+        Command or None
+            The command (the same object every tick: copy what you keep), or None.
+        """
+        now = self._clock()
+        state = self.state
+        if state is GeneratorState.RUNNING:
+            if now - self._pose_time > self.config.pose_timeout:
+                self._stop(StopReason.STALE_POSE, (
+                    f'no pose for {now - self._pose_time:.3f} s '
+                    f'(pose_timeout {self.config.pose_timeout} s)'))
+                return self._stop_command()
+            return self._field_command()
+        if state is GeneratorState.WAITING:
+            if self._have_pose and not self._pose_refusal(now):
+                self.state = GeneratorState.RUNNING
+                self._events.append(Event('info', 'running: fresh pose inside Omega'))
+                return self._field_command()
+            return None
+        if self._stop_command_pending:
+            self._stop_command_pending = False
+            return self._stop_command()
+        return None
+
+    def drain_events(self) -> list[Event]:
+        """Return and forget the events since the last call (logs, ``omega_exit`` values).
+
+        Returns
+        -------
+        list of Event
+            In the order they happened.
+        """
+        if not self._events:
+            return []
+        events, self._events = self._events, []
+        return events
+
+    def planned_path(self) -> FloatArray | None:
+        """Return the path the field would take from the latest pose (for display).
+
+        Equivalent to ``planned_path_from(self.path_snapshot())``; the node takes the snapshot
+        under its lock and integrates outside it, so the command loop never waits for this.
+
+        Returns
+        -------
+        array, shape (path_points + 1, 3) or None
+            Positions, or None when there is no valid pose.
+        """
+        snapshot = self.path_snapshot()
+        return None if snapshot is None else self.planned_path_from(snapshot)
+
+    def path_snapshot(self) -> PathSnapshot | None:
+        """Copy the state the planned path starts from (None without a valid pose)."""
+        if not (self._have_pose and self._pose_valid):
+            return None
+        position = self._position.copy()
+        off_target = (self._off_goal.copy() if self._off_goal is not None
+                      else position[self._off_idx])
+        return PathSnapshot(position=position, offset=self._offset.copy(),
+                            off_target=off_target)
+
+    def planned_path_from(self, snapshot: PathSnapshot) -> FloatArray:
+        """Integrate the planned path from a snapshot (thread-safe: uses ``model.velocity``).
+
+        Uses :func:`stable_vf_ros.rollout` on ``speed_scale * f`` (RK4; speed clipping is not
+        applied), with ``path_points`` steps over ``path_horizon`` seconds; the other axes
+        follow their first-order law.
+
+        Parameters
+        ----------
+        snapshot : PathSnapshot
+            From :meth:`path_snapshot`.
+
+        Returns
+        -------
+        array, shape (path_points + 1, 3)
+            Positions.
+        """
+        from stable_vf_ros import rollout  # the learner package; imported lazily
+
+        cfg = self.config
+        dt = cfg.path_horizon / cfg.path_points
+        x0 = snapshot.position[self._model_idx] - snapshot.offset
+        model_path = np.asarray(rollout(self.model, x0, dt * cfg.speed_scale, cfg.path_points),
+                                dtype=float) + snapshot.offset
+        path = np.empty((cfg.path_points + 1, 3))
+        path[:, self._model_idx] = model_path
+        if self._off_idx.size:
+            start = snapshot.position[self._off_idx]
+            decay = np.exp(-cfg.off_axis_gain * dt * np.arange(cfg.path_points + 1))[:, None]
+            path[:, self._off_idx] = snapshot.off_target + (start - snapshot.off_target) * decay
+        return path
+
+    def status(self) -> str:
+        """Return ``waiting``, ``running``, ``reached`` or ``stopped``."""
+        if self.state is GeneratorState.RUNNING and self.reached:
+            return 'reached'
+        return self.state.value
+
+    def diagnostics(self) -> dict[str, str]:
+        """Return key/value pairs for the diagnostics message.
+
+        Returns
+        -------
+        dict of str to str
+            State, stop reason, goal, workspace and pose age.
+        """
+        age = self._clock() - self._pose_time
+        return {
+            'state': self.status(),
+            'stop_reason': self.stop_reason.value if self.stop_reason else '',
+            'stop_detail': self.stop_detail,
+            'enabled': str(self.enabled).lower(),
+            'output': self.config.output,
+            'frame_id': self.frame_id,
+            'goal': str(self._goal.tolist()),
+            'workspace_low': str(self._low.tolist()),
+            'workspace_high': str(self._high.tolist()),
+            'pose_age_s': f'{age:.3f}' if math.isfinite(age) else 'never',
+            'rejected_wrong_frame': str(self._wrong_frame_count),
+            'certified': str(self.certified).lower(),
+        }
+
+    @property
+    def goal(self) -> FloatArray:
+        """Current attractor in model axes, shape (n_dims,)."""
+        return self._goal.copy()
+
+    @property
+    def workspace(self) -> tuple[FloatArray, FloatArray]:
+        """Current (moved) workspace Omega as (low, high), each shape (n_dims,)."""
+        return self._low.copy(), self._high.copy()
+
+    # ----------------------------------------------------------------------------- internals
+    @staticmethod
+    def _resolve_frame(model_frame: str, parameter_frame: str) -> str:
+        if model_frame and parameter_frame and model_frame != parameter_frame:
+            raise GeneratorConfigError(
+                f'parameter frame_id {parameter_frame!r} does not match the model frame '
+                f'{model_frame!r}')
+        return parameter_frame or model_frame
+
+    def _inside_omega(self, position: FloatArray) -> bool:
+        for index, low, high in self._bounds:
+            if not low <= position[index] <= high:
+                return False
+        return True
+
+    def _set_workspace(self, low: FloatArray, high: FloatArray) -> None:
+        self._low, self._high = low, high
+        # Plain floats for the per-pose check (numpy scalar comparisons cost more).
+        self._bounds = [(int(i), float(lo), float(hi))
+                        for i, lo, hi in zip(self._model_idx, low, high, strict=True)]
+
+    def _pose_refusal(self, now: float) -> str:
+        """Return why the latest pose cannot be run from ('' when it can)."""
+        if not self._have_pose:
+            return 'no pose received yet'
+        if now - self._pose_time > self.config.pose_timeout:
+            return f'latest pose is {now - self._pose_time:.3f} s old (pose_timeout ' \
+                   f'{self.config.pose_timeout} s)'
+        if not self._pose_valid:
+            return 'latest pose is not finite'
+        if not self._inside_omega(self._position):
+            return (f'latest state {self._position[self._model_idx].tolist()} is outside the '
+                    f'workspace [{self._low.tolist()}, {self._high.tolist()}]')
+        return ''
+
+    def _reason_text(self) -> str:
+        reason = self.stop_reason.value if self.stop_reason else 'none'
+        return f'{reason}: {self.stop_detail}' if self.stop_detail else reason
+
+    def _stop(self, reason: StopReason, detail: str, *, omega_exit: bool | None = None) -> None:
+        self.state = GeneratorState.STOPPED
+        self.stop_reason = reason
+        self.stop_detail = detail
+        self.reached = False
+        self._stop_command_pending = True
+        level = 'warn' if reason is StopReason.DISABLED else 'error'
+        self._events.append(Event(level, f'stopped ({reason.value}): {detail}',
+                                  omega_exit=omega_exit))
+
+    def _release(self, state: GeneratorState) -> None:
+        self.state = state
+        self.stop_reason = None
+        self.stop_detail = ''
+        self._stop_command_pending = False
+        self._released_at = self._clock()
+
+    def _stop_command(self) -> Command | None:
+        self._stop_command_pending = False
+        self._computed_serial = -1  # the shared command object now holds the stop command
+        command = self._command
+        command.is_stop = True
+        if self.config.output == 'twist':
+            command.linear.fill(0.0)
+            command.angular.fill(0.0)
+            return command
+        if not self._have_safe_pose:
+            return None
+        command.position[:] = self._safe_position
+        command.orientation[:] = self._safe_orientation
+        return command
+
+    def _clipped_field(self, x: FloatArray) -> FloatArray:
+        """Return ``speed_scale * f(x - offset)`` for model-axis state x, clipped by norm."""
+        v = self.model.velocity_at(x - self._offset if self._goal_moved else x)
+        v *= self.config.speed_scale
+        if self._max_v > 0.0:
+            speed = math.sqrt(float(v @ v))
+            if speed > self._max_v:
+                v *= self._max_v / speed
+        return v
+
+    def _field_command(self) -> Command:
+        # The command is a function of the latest pose and goal only: compute it once per new
+        # input, not once per tick (poses often arrive slower than the command rate).
+        if self._computed_serial != self._input_serial:
+            if self.config.output == 'twist':
+                self._twist_command()
+            else:
+                self._pose_command()
+            self._computed_serial = self._input_serial
+        return self._command
+
+    def _refresh_axis_tables(self) -> None:
+        """Plain-float copies of goal, offset and off-axis targets for the per-tick path."""
+        self._model_axes = [(int(i), float(g), float(o)) for i, g, o in
+                            zip(self._model_idx, self._goal, self._offset, strict=True)]
+        off_goal = self._off_goal
+        self._off_axes = [] if off_goal is None else [
+            (int(i), float(t)) for i, t in zip(self._off_idx, off_goal, strict=True)]
+
+    def _twist_command(self) -> Command:
+        """Twist from the field (model axes), first-order laws (other axes, orientation).
+
+        Plain floats except the field itself: a handful of numpy calls costs more than the
+        arithmetic on three numbers.
+        """
+        cfg = self.config
+        command = self._command
+        command.is_stop = False
+        p = self._position
+        x_field = self._field_input
+        distance_sq = 0.0
+        for k, (index, goal, offset) in enumerate(self._model_axes):
+            value = float(p[index])
+            distance_sq += (value - goal) * (value - goal)
+            x_field[k] = value - offset
+        self.reached = distance_sq <= self._goal_tolerance_sq
+        linear = [0.0, 0.0, 0.0]
+        if not self.reached:
+            velocity = self.model.velocity_at(x_field).tolist()
+            scale = cfg.speed_scale
+            for k, (index, _, _) in enumerate(self._model_axes):
+                linear[index] = scale * velocity[k]
+        gain = cfg.off_axis_gain
+        for index, target in self._off_axes:
+            linear[index] = -gain * (float(p[index]) - target)
+        vx, vy, vz = linear
+        if self._max_v > 0.0:
+            speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+            if speed > self._max_v:
+                ratio = self._max_v / speed
+                vx, vy, vz = vx * ratio, vy * ratio, vz * ratio
+        out = command.linear
+        out[0], out[1], out[2] = vx, vy, vz
+        angular = command.angular
+        if cfg.orientation_gain > 0.0:
+            q = self._orientation
+            g = self._goal_q if self._goal_q is not None else q
+            ex, ey, ez = quat.world_error_scalar(float(q[0]), float(q[1]), float(q[2]),
+                                                 float(q[3]), float(g[0]), float(g[1]),
+                                                 float(g[2]), float(g[3]))
+            gain = -cfg.orientation_gain
+            rate = -gain * math.sqrt(ex * ex + ey * ey + ez * ez)
+            if cfg.max_angular_speed > 0.0 and rate > cfg.max_angular_speed:
+                gain *= cfg.max_angular_speed / rate
+            angular[0], angular[1], angular[2] = gain * ex, gain * ey, gain * ez
+        else:
+            angular.fill(0.0)
+        return command
+
+    def _pose_command(self) -> Command:
+        """Target pose: the state after ``lookahead`` s of the twist-mode laws."""
+        cfg = self.config
+        command = self._command
+        command.is_stop = False
+        p = self._position
+        x = p[self._model_idx]
+        distance = x - self._goal
+        self.reached = float(distance @ distance) <= self._goal_tolerance_sq
+        position = command.position
+        position[self._model_idx] = x if self.reached else self._integrate(x)
+        if self._off_idx.size:
+            off_target = self._off_goal if self._off_goal is not None else p[self._off_idx]
+            decay = math.exp(-cfg.off_axis_gain * cfg.lookahead)
+            position[self._off_idx] = off_target + (p[self._off_idx] - off_target) * decay
+        q_goal = self._goal_q if self._goal_q is not None else self._orientation
+        if cfg.orientation_gain > 0.0:
+            command.orientation[:] = quat.converge(
+                self._orientation, q_goal, math.exp(-cfg.orientation_gain * cfg.lookahead))
+        else:
+            command.orientation[:] = self._orientation
+        return command
+
+    def _integrate(self, x: FloatArray) -> FloatArray:
+        """RK4 over the look-ahead on the clipped field, kept inside Omega."""
+        h = self._dt_sub
+        half, sixth = 0.5 * h, h / 6.0
+        field = self._clipped_field
+        state = x.copy()
+        for _ in range(self.config.substeps):
+            k1 = field(state)
+            k2 = field(state + half * k1)
+            k3 = field(state + half * k2)
+            k4 = field(state + h * k3)
+            k2 += k3
+            k2 *= 2.0
+            k1 += k2
+            k1 += k4
+            k1 *= sixth
+            state += k1
+        # n.v <= 0 on the border keeps the exact flow inside; clipping removes RK4's overshoot.
+        return np.clip(state, self._low, self._high, out=state)
+
+
+def describe_certificate(model: Any) -> str:
+    """Return a one-line statement of the model's stability certificate for the start log.
+
+    Parameters
+    ----------
+    model : VectorFieldModel
+        A learned model with ``certified`` and ``report``.
+
+    Returns
+    -------
+    str
+        The certificate statement from the training report, or a notice that there is none.
+    """
+    report = getattr(model, 'report', None) or {}
+    statement: Any = None
+    for certificate in (getattr(model, 'certificate', None),
+                        report.get('certificate') if isinstance(report, dict) else None):
+        if isinstance(certificate, dict):
+            statement = certificate.get('statement') or certificate.get('summary')
+        elif isinstance(certificate, str):
+            statement = certificate
+        if statement:
+            break
+    if not statement:
+        return 'certified (no statement stored)' if bool(model.certified) else 'NOT certified'
+    text = str(statement)
+    if bool(model.certified):
+        return text if text.lower().startswith('certified') else f'certified: {text}'
+    return f'NOT certified: {text}'

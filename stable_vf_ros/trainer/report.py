@@ -1,0 +1,257 @@
+"""The training report: reproductions of the demonstrations, a YAML summary and a PNG (no rclpy).
+
+The PNG shows, per panel, the workspace Omega, streamlines of the learned field, the
+demonstrations, the model's reproductions from the demonstration starts and the goal. A 2-D
+model gets one panel; a 3-D model gets the three projections xy, xz and yz, with the field drawn
+on the plane through the goal (the third coordinate held at the goal's).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import yaml
+
+from stable_vf_ros.core.integrate import rollout
+from stable_vf_ros.core.model import to_plain
+from stable_vf_ros.trainer.demonstrations import Demonstration
+
+if TYPE_CHECKING:
+    from stable_vf_ros.trainer.pipeline import OutputPaths, TrainerConfig, TrainingData
+
+REPORT_VERSION = 1
+# Reproductions run for this many times the demonstration's duration (slow final approach).
+HORIZON_FACTOR = 3.0
+MAX_ROLLOUT_STEPS = 5000
+STREAMLINE_GRID = 30
+STREAMLINE_DENSITY = 0.7
+
+
+@dataclass(frozen=True)
+class Reproduction:
+    """The model integrated from a demonstration's start.
+
+    Attributes
+    ----------
+    path : ndarray, shape (n_steps + 1, n_dims)
+        RK4 rollout from the demonstration's first position.
+    final_distance : float
+        Distance of the rollout's last point from the goal.
+    mean_deviation, max_deviation : float
+        Mean and largest distance from a demonstration sample to the nearest rollout point.
+    """
+
+    path: np.ndarray
+    final_distance: float
+    mean_deviation: float
+    max_deviation: float
+
+
+def reproduce(model: Any, demonstrations: Sequence[Demonstration]) -> list[Reproduction]:
+    """Roll the model out from every demonstration's start and compare the paths.
+
+    Parameters
+    ----------
+    model : StableVectorField
+        The learned field.
+    demonstrations : sequence of Demonstration
+        All are integrated together (one batched RK4 rollout at the finest demonstration
+        ``dt``) for ``HORIZON_FACTOR`` times the longest duration, at most
+        ``MAX_ROLLOUT_STEPS`` steps.
+
+    Returns
+    -------
+    list of Reproduction
+        In the order of ``demonstrations``.
+    """
+    if not demonstrations:
+        return []
+    dt = min(demo.dt for demo in demonstrations)
+    longest = max(demo.duration for demo in demonstrations)
+    n_steps = min(MAX_ROLLOUT_STEPS, max(1, math.ceil(HORIZON_FACTOR * longest / dt)))
+    starts = np.stack([demo.positions[0] for demo in demonstrations])
+    paths = rollout(model, starts, dt, n_steps)  # (n_steps + 1, n_demos, n_dims)
+    reproductions = []
+    for index, demo in enumerate(demonstrations):
+        path = paths[:, index, :]
+        nearest = np.min(np.linalg.norm(demo.positions[:, None, :] - path[None, :, :], axis=2),
+                         axis=1)
+        reproductions.append(Reproduction(
+            path=path, final_distance=float(np.linalg.norm(path[-1] - model.goal)),
+            mean_deviation=float(nearest.mean()), max_deviation=float(nearest.max())))
+    return reproductions
+
+
+def build_report(config: TrainerConfig, data: TrainingData, model: Any,
+                 reproductions: Sequence[Reproduction], paths: OutputPaths,
+                 timings: dict[str, float]) -> dict[str, Any]:
+    """Assemble the YAML report (plain Python types only).
+
+    Parameters
+    ----------
+    config : TrainerConfig
+        The parameters the model was trained with (stored in full).
+    data : TrainingData
+        Recordings, demonstrations, goal.
+    model : StableVectorField
+        The learned model (its ``report`` and ``certificate``).
+    reproductions : sequence of Reproduction
+        From :func:`reproduce`.
+    paths : OutputPaths
+        Where the model, the report and the plot are written.
+    timings : dict
+        Stage timings (s) measured by the pipeline.
+
+    Returns
+    -------
+    dict
+        Sections ``files``, ``data``, ``learning``, ``certificate``, ``reproduction``,
+        ``parameters``, ``timings``.
+    """
+    learned = model.report
+    certificate = model.certificate or {}
+    demos = data.demonstrations
+    report: dict[str, Any] = {
+        'report_version': REPORT_VERSION,
+        'files': {'model': str(paths.model), 'report': str(paths.report),
+                  'plot': None if paths.plot is None else str(paths.plot)},
+        'data': {
+            'frame_id': data.frame_id, 'units': 'm', 'axes': list(data.axes),
+            'recordings': [dataclasses.asdict(recording) for recording in data.recordings],
+            'n_demonstrations': len(demos),
+            'n_samples': sum(demo.n_samples for demo in demos),
+            'duration_s': sum(demo.duration for demo in demos),
+            'demonstrations': [{
+                'source': demo.source, 'start_time_s': demo.start_time,
+                'duration_s': demo.duration, 'samples': demo.n_samples, 'dt_s': demo.dt,
+                'start': demo.positions[0], 'end_point': end,
+                'peak_speed': float(np.linalg.norm(demo.velocities, axis=1).max()),
+            } for demo, end in zip(demos, data.goal.end_points, strict=True)],
+            'goal': data.goal.goal, 'goal_spread': data.goal.spread,
+            'goal_tolerance': config.goal_tolerance, 'goals_aligned': data.goal.aligned,
+            'goal_orientation': data.goal_orientation,
+            'notes': list(data.notes),
+        },
+        'learning': {
+            'P': model.lyapunov_matrix,
+            'M_identity': learned.get('M_identity'), 'M_fitted': learned.get('M_fitted'),
+            'n_U1': learned.get('n_U1'), 'n_U2': learned.get('n_U2'),
+            'iterations': learned.get('iterations'), 'qp_solves': learned.get('qp_solves'),
+            'time_s': learned.get('timings', {}).get('total'),
+            'E_tr': learned.get('E_tr'), 'training_error': learned.get('training_error'),
+            'ridge_training_error': learned.get('ridge_training_error'),
+            'S_over_Ns': learned.get('S_over_Ns'), 'convergence': learned.get('convergence'),
+            'workspace': model.workspace.to_dict(),
+            'timings_s': learned.get('timings'),
+        },
+        'certificate': {
+            'certified': bool(model.certified),
+            'statement': certificate.get('statement',
+                                         'not run (certify is false)' if not certificate
+                                         else None),
+            **{key: certificate[key] for key in (
+                'ball_radius', 'equilibrium_radius', 'linearisation_radius', 'decay_rate',
+                'cells_checked', 'cells_failed', 'cells_unresolved', 'border_cells_checked',
+                'border_cells_failed', 'worst_interior_bound', 'worst_border_bound',
+                'failing_cells', 'failing_border_cells', 'time_s', 'timed_out')
+               if key in certificate},
+            'dense_check': learned.get('dense_check'),
+        },
+        'reproduction': [{
+            'final_distance': item.final_distance, 'mean_deviation': item.mean_deviation,
+            'max_deviation': item.max_deviation,
+        } for item in reproductions],
+        'parameters': dataclasses.asdict(config),
+        'timings': dict(timings),
+    }
+    return to_plain(report)
+
+
+def write_report_yaml(path: str | pathlib.Path, report: dict[str, Any]) -> None:
+    """Write the report as YAML (block style, keys in report order)."""
+    text = yaml.safe_dump(to_plain(report), sort_keys=False, default_flow_style=None, width=100,
+                          allow_unicode=True)
+    pathlib.Path(path).write_text('# stable_vf_ros training report\n' + text, encoding='utf-8')
+
+
+def plot_report(path: str | pathlib.Path, model: Any, data: TrainingData,
+                reproductions: Sequence[Reproduction]) -> None:
+    """Draw demonstrations, field streamlines, reproductions, Omega and the goal to a PNG.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        PNG file to write.
+    model : StableVectorField
+        The learned field.
+    data : TrainingData
+        Demonstrations (as trained on) and goal.
+    reproductions : sequence of Reproduction
+        One per demonstration.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.colors import Normalize
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Rectangle
+
+    n_dims = model.n_dims
+    planes = [(0, 1)] if n_dims == 2 else [(0, 1), (0, 2), (1, 2)]
+    figure = Figure(figsize=(5.2 * len(planes), 5.0), dpi=100, layout='constrained')
+    FigureCanvasAgg(figure)
+    low, high, goal = model.workspace_low, model.workspace_high, model.goal
+    for index, (i, j) in enumerate(planes):
+        axes = figure.add_subplot(1, len(planes), index + 1)
+        grid_i = np.linspace(low[i], high[i], STREAMLINE_GRID)
+        grid_j = np.linspace(low[j], high[j], STREAMLINE_GRID)
+        mesh_i, mesh_j = np.meshgrid(grid_i, grid_j)
+        points = np.tile(goal, (mesh_i.size, 1))
+        points[:, i], points[:, j] = mesh_i.ravel(), mesh_j.ravel()
+        velocity = model.velocity(points)
+        speed = np.linalg.norm(velocity[:, [i, j]], axis=1).reshape(mesh_i.shape)
+        axes.streamplot(grid_i, grid_j, velocity[:, i].reshape(mesh_i.shape),
+                        velocity[:, j].reshape(mesh_i.shape), color=speed, cmap='Blues',
+                        # Start the colour scale below zero so slow flow stays visible.
+                        norm=Normalize(vmin=-0.5 * speed.max(), vmax=speed.max()),
+                        density=STREAMLINE_DENSITY, linewidth=0.7, arrowsize=0.8)
+        axes.add_patch(Rectangle((low[i], low[j]), high[i] - low[i], high[j] - low[j],
+                                 fill=False, edgecolor='0.3', linestyle='--', linewidth=1.0,
+                                 label='workspace Ω'))
+        for number, demo in enumerate(data.demonstrations):
+            axes.plot(demo.positions[:, i], demo.positions[:, j], color='black', linewidth=2.0,
+                      label='demonstrations' if number == 0 else None)
+        for number, item in enumerate(reproductions):
+            axes.plot(item.path[:, i], item.path[:, j], color='tab:red', linestyle='--',
+                      linewidth=1.5, label='reproductions' if number == 0 else None)
+            axes.plot(item.path[0, i], item.path[0, j], 'o', color='tab:red', markersize=4)
+        for key, colour, label in (('U1_points', 'tab:green', 'U₁ (L̇ < 0 constraints)'),
+                                   ('U2_points', 'tab:red', 'U₂ (border constraints)')):
+            constraint_points = np.asarray(model.report.get(key) or [], dtype=float)
+            if constraint_points.size:
+                axes.plot(constraint_points[:, i], constraint_points[:, j], '+', color=colour,
+                          markersize=7, markeredgewidth=1.5, label=label if index == 0 else None)
+        axes.plot(goal[i], goal[j], '*', color='tab:orange', markersize=14,
+                  markeredgecolor='black', label='goal x*')
+        # A little room around Omega so its dashed outline stays visible.
+        pad_i, pad_j = 0.03 * (high[i] - low[i]), 0.03 * (high[j] - low[j])
+        axes.set_xlim(low[i] - pad_i, high[i] + pad_i)
+        axes.set_ylim(low[j] - pad_j, high[j] + pad_j)
+        axes.set_aspect('equal', adjustable='box')
+        axes.set_xlabel(f'{model.axes[i]} [{model.units}]')
+        axes.set_ylabel(f'{model.axes[j]} [{model.units}]')
+        if n_dims == 3:
+            held = ({0, 1, 2} - {i, j}).pop()
+            axes.set_title(f'{model.axes[i]}{model.axes[j]} (field at '
+                           f'{model.axes[held]} = {goal[held]:.3g} {model.units})')
+        if index == 0:
+            axes.legend(loc='best', fontsize='small')
+    verdict = 'certified' if model.certified else 'NOT certified'
+    figure.suptitle(f'stable_vf_ros: {len(data.demonstrations)} demonstration(s) in '
+                    f'{model.frame_id or "?"}, {verdict}')
+    figure.savefig(path, format='png')
+

@@ -1,0 +1,227 @@
+"""The installed ``trainer`` executable and the ``stable_vf_trainer`` node, with real rclpy."""
+
+from __future__ import annotations
+
+import pathlib
+import signal
+import subprocess
+
+import numpy as np
+import pytest
+import yaml
+from bag_factory import BagRecord, FieldsMsg, truncate_file, write_bag, write_pose_bag
+from conftest import REPO_ROOT, install_prefix, installed_executable, ros_env, run_installed
+from demo_bags import GOAL, STARTS, synthetic_demonstrations, write_demo_bag
+
+import stable_vf_ros
+from stable_vf_ros.trainer.pipeline import (
+    ConfigError,
+    parameter_defaults,
+    parameter_descriptions,
+)
+
+SMALL = ('-p', 'hidden_neurons:=40')
+BAD_CASES = ('missing path', 'empty bag', 'topic absent', 'wrong message type', 'single pose',
+             'NaN poses', 'zero stamps, no receive times', 'demos ending apart',
+             'truncated MCAP', 'output exists')
+
+
+def yaml_parameters(path: pathlib.Path) -> dict[str, object]:
+    return yaml.safe_load(path.read_text())['stable_vf_trainer']['ros__parameters']
+
+
+def test_trainer_yaml_lists_every_parameter_with_its_default() -> None:
+    assert yaml_parameters(REPO_ROOT / 'config' / 'trainer.yaml') == parameter_defaults()
+    assert all(len(text) > 15 for text in parameter_descriptions().values())
+
+
+def test_node_declares_every_parameter_with_a_description(ros) -> None:
+    from stable_vf_ros.ros.trainer_node import TrainerNode
+
+    node = ros.add_node(TrainerNode(context=ros.context))
+    names = list(parameter_defaults())
+    descriptors = node.describe_parameters(names)
+    assert [d.description for d in descriptors] == [parameter_descriptions()[n] for n in names]
+    config = node.read_config()
+    assert config.axes == ('x', 'y', 'z') and config.bags == () and not config.overwrite
+
+
+def test_node_reads_typed_overrides_the_way_the_command_line_gives_them(ros) -> None:
+    from rclpy.parameter import Parameter
+
+    from stable_vf_ros.ros.trainer_node import TrainerNode
+
+    node = ros.add_node(TrainerNode(context=ros.context, parameter_overrides=[
+        Parameter('bags', value=['a.mcap', 'b']), Parameter('time_windows', value=[1, 2]),
+        Parameter('split_gap', value=1), Parameter('axes', value='xy'),
+        Parameter('certify', value=False)]))
+    config = node.read_config()
+    assert config.bags == ('a.mcap', 'b') and config.time_windows == (1.0, 2.0)
+    assert config.split_gap == 1.0 and config.axes == ('xy',) and config.certify is False
+
+
+def test_node_rejects_a_misspelt_parameter(ros) -> None:
+    from rclpy.parameter import Parameter
+
+    from stable_vf_ros.ros.trainer_node import TrainerNode
+
+    node = ros.add_node(TrainerNode(context=ros.context, parameter_overrides=[
+        Parameter('bag', value='demo.mcap')]))
+    with pytest.raises(ConfigError, match=r"unknown parameter.*bag; the trainer takes bags"):
+        node.read_config()
+
+
+def assert_reproduces(model: stable_vf_ros.StableVectorField, columns: list[int]) -> None:
+    """From each demonstration's start the model ends at the goal, close to the demonstration."""
+    _, positions, _ = synthetic_demonstrations()
+    for start in STARTS[:, columns]:
+        path = stable_vf_ros.rollout(model, start, 0.01, 1000)
+        assert np.linalg.norm(path[-1] - GOAL[columns]) < 0.005
+        # The demonstration that starts here (its samples within 1 mm of the start onwards).
+        first = int(np.argmin(np.linalg.norm(positions[:, columns] - start, axis=1)))
+        demo = positions[first:first + 300, columns]
+        nearest = np.linalg.norm(demo[:, None] - path[None], axis=2).min(axis=1)
+        assert nearest.max() < 0.02
+
+
+def test_installed_trainer_with_ros_args_writes_a_certified_model(tmp_path: pathlib.Path) -> None:
+    bag = write_demo_bag(tmp_path / 'demos')
+    output = tmp_path / 'model.json'
+    result = run_installed('trainer', '--ros-args', '-p', f'bags:=[{bag}]', '-p',
+                           f'output:={output}', '-p', 'axes:=xy', *SMALL)
+    log = result.stdout + result.stderr
+    assert result.returncode == 0, log
+    assert 'learned in' in log and '3 demonstration(s)' in log
+    model = stable_vf_ros.load_model(output)
+    assert model.certified, log
+    assert tuple(model.axes) == ('x', 'y') and model.frame_id == 'base_link'
+    assert_reproduces(model, [0, 1])
+    report = yaml.safe_load((tmp_path / 'model_report.yaml').read_text())
+    assert report['certificate']['certified'] is True
+    assert report['certificate']['statement'].startswith('certified')
+    assert (tmp_path / 'model_report.png').stat().st_size > 10_000
+
+
+def test_installed_trainer_with_params_files_writes_a_3d_model(tmp_path: pathlib.Path) -> None:
+    bag = write_demo_bag(tmp_path / 'demos')
+    output = tmp_path / 'model.json'
+    params = tmp_path / 'mine.yaml'
+    params.write_text(yaml.safe_dump({'stable_vf_trainer': {'ros__parameters': {
+        'bags': [str(bag)], 'output': str(output), 'hidden_neurons': 40, 'certify': False,
+        'plot': False}}}))
+    shipped = install_prefix() / 'stable_vf_ros' / 'share' / 'stable_vf_ros' / 'config'
+    result = run_installed('trainer', '--ros-args', '--params-file',
+                           str(shipped / 'trainer.yaml'), '--params-file', str(params))
+    log = result.stdout + result.stderr
+    assert result.returncode == 0, log
+    assert 'NO stability certificate' in log
+    model = stable_vf_ros.load_model(output)
+    assert model.n_dims == 3 and not model.certified
+    assert_reproduces(model, [0, 1, 2])
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        'demos', 'mine.yaml', 'model.json', 'model_report.yaml']
+
+
+def _bad_cases(root: pathlib.Path) -> dict[str, tuple[list[str], tuple[str, ...]]]:
+    """Case -> (extra --ros-args, words the error must contain)."""
+    stamps, positions, _ = synthetic_demonstrations()
+    nan_positions = positions.copy()
+    nan_positions[100:105] = np.nan
+    apart = GOAL + np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.0], [0.0, 0.05, 0.0]])
+    truncated = write_demo_bag(root / 'truncated')
+    truncate_file(truncated, 0.6)
+    string_records = [BagRecord('/ee_pose', 'std_msgs/msg/String', 1_700_000_000 * 10**9 + i,
+                                FieldsMsg({'data': 'hello'})) for i in range(3)]
+    bags = {
+        'missing path': (root / 'no_such_bag', (), ('no_such_bag', 'not found')),
+        'empty bag': (write_bag(root / 'empty', []), (), ('empty', 'no messages')),
+        'topic absent': (write_demo_bag(root / 'topic', n_demos=1), ('topic:=/robot/pose',),
+                         ("'/robot/pose' is not in the recording", '/ee_pose')),
+        'wrong message type': (write_bag(root / 'string', string_records),
+                               ('topic:=/ee_pose',), ('std_msgs/msg/String',)),
+        'single pose': (write_pose_bag(root / 'single', positions[:1], stamps=stamps[:1]), (),
+                        ('only 1',)),
+        'NaN poses': (write_pose_bag(root / 'nan', nan_positions, stamps=stamps), (),
+                      ('nan', 'non-finite')),
+        'zero stamps, no receive times': (
+            write_pose_bag(root / 'zero', positions, stamps=stamps, zero_stamps=True,
+                           receive_times=np.zeros(len(stamps))), (), ('no usable timestamps',)),
+        'demos ending apart': (write_demo_bag(root / 'apart', ends=apart), (),
+                               ('end at different places', 'align_goals')),
+        'truncated MCAP': (truncated, (), ('truncated',)),
+        'output exists': (write_demo_bag(root / 'fine'), (), ('already exist', 'overwrite')),
+    }
+    return {case: ([f'bags:=[{bag}]', *extra], words)
+            for case, (bag, extra, words) in bags.items()}
+
+
+@pytest.fixture(scope='module')
+def bad_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, object]]:
+    """Run the installed trainer on every bad case at once (2 cores: concurrency halves it)."""
+    root = tmp_path_factory.mktemp('bad')
+    executable = installed_executable('trainer')
+    cases = _bad_cases(root)
+    assert tuple(cases) == BAD_CASES
+    runs = {}
+    for number, (case, (args, words)) in enumerate(cases.items()):
+        out = root / f'out{number}'
+        out.mkdir()
+        if case == 'output exists':
+            (out / 'model.json').write_text('precious model')
+        command = [str(executable), '--ros-args', '-p', f'output:={out / "model.json"}']
+        for arg in args:
+            command += ['-p', arg]
+        process = subprocess.Popen(command, env=ros_env(), stdout=subprocess.PIPE,
+                                   stderr=subprocess.STDOUT, text=True)
+        runs[case] = {'process': process, 'out': out, 'words': words}
+    try:
+        for run in runs.values():
+            run['log'], _ = run['process'].communicate(timeout=120)
+            run['returncode'] = run['process'].returncode
+    finally:  # a timeout must not leave the other trainers running
+        for run in runs.values():
+            if run['process'].poll() is None:
+                run['process'].kill()
+                run['process'].wait()
+    return runs
+
+
+@pytest.mark.parametrize('case', BAD_CASES)
+def test_bad_input_gives_one_clear_error_exit_2_and_no_file(
+        bad_runs: dict[str, dict[str, object]], case: str) -> None:
+    run = bad_runs[case]
+    log = str(run['log'])
+    assert run['returncode'] == 2, log
+    errors = [line for line in log.splitlines() if '[ERROR]' in line]
+    assert len(errors) == 1, log
+    for word in run['words']:
+        assert word.lower() in errors[0].lower(), errors[0]
+    out = run['out']
+    if case == 'output exists':
+        assert sorted(p.name for p in out.iterdir()) == ['model.json']
+        assert (out / 'model.json').read_text() == 'precious model'
+    else:
+        assert list(out.iterdir()) == [], log
+
+
+@pytest.mark.parametrize('signal_number', [signal.SIGINT, signal.SIGTERM])
+def test_an_interrupted_training_exits_130_and_leaves_nothing(tmp_path: pathlib.Path,
+                                                              signal_number: int) -> None:
+    bag = write_demo_bag(tmp_path / 'demos')
+    out = tmp_path / 'out'
+    out.mkdir()
+    process = subprocess.Popen(
+        [str(installed_executable('trainer')), '--ros-args', '-p', f'bags:=[{bag}]', '-p',
+         f'output:={out / "model.json"}', '-p', 'hidden_neurons:=200'],
+        env=ros_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        for line in process.stdout:  # wait until training has started
+            if 'learning from' in line:
+                break
+        process.send_signal(signal_number)
+        log, _ = process.communicate(timeout=30)
+    finally:
+        process.kill()
+    assert process.returncode == 130, log
+    assert 'interrupted' in log
+    assert list(out.iterdir()) == []
