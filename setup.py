@@ -14,6 +14,7 @@ setup(
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
         (f'share/{PACKAGE}/config', sorted(glob('config/*.yaml') + glob('config/*.xml'))),
+        (f'share/{PACKAGE}/launch', sorted(glob(f'{PACKAGE}/ros/launch/*.launch.py'))),
     ],
     # Only what pip may install safely next to an apt-installed ROS; the ROS wheels and the
     # pinned versions for a ROS-less machine live in .ci/requirements.txt.

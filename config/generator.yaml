@@ -1,43 +1,43 @@
 # Parameters of the generator node, every one with its default:
 #   ros2 run stable_vf_ros generator --ros-args --params-file generator.yaml -p model_path:=model.json
-# test/test_generator_node.py keeps this file in sync with the node.
+# Rendered from stable_vf_ros/runtime/config.py (test/package/test_config_files.py).
 stable_vf_generator:
   ros__parameters:
     # Model file written by the trainer (required).
     model_path: ''
-    # Command rate, Hz.
+    # Command rate, Hz. Allowed: > 0 and <= 10000.
     rate_hz: 100.0
-    # 'twist': TwistStamped on cmd_twist; 'pose': PoseStamped on cmd_pose.
+    # 'twist': TwistStamped on cmd_twist; 'pose': PoseStamped on cmd_pose. Allowed: 'twist' or 'pose'.
     output: 'twist'
-    # Stop when no pose arrived for this long, s.
+    # Stop when no pose arrived for this long, s. Allowed: > 0.
     pose_timeout: 0.1
-    # Norm limit of the linear velocity, model units/s (0: none).
+    # Norm limit of the linear velocity, model units/s (0: none). Allowed: >= 0.
     max_linear_speed: 0.25
-    # Norm limit of the angular velocity, rad/s (0: none).
+    # Norm limit of the angular velocity, rad/s (0: none). Allowed: >= 0.
     max_angular_speed: 1.0
-    # Factor applied to the learned field.
+    # Factor applied to the learned field. Allowed: >= 0.
     speed_scale: 1.0
-    # Within this distance of the goal the field command is zero.
+    # Within this distance of the goal the field command is zero. Allowed: >= 0.
     goal_tolerance: 0.005
-    # Pose mode: integration horizon of the target, s.
+    # Pose mode: integration horizon of the target, s. Allowed: > 0.
     lookahead: 0.1
-    # Pose mode: RK4 steps over the look-ahead.
+    # Pose mode: RK4 steps over the look-ahead. Allowed: 1 to 1000.
     substeps: 4
     # Expected frame of poses and goals; '' uses the model frame.
     frame_id: ''
-    # k in omega = -k log(q q_goal^-1), 1/s (0: orientation free).
+    # k in omega = -k log(q q_goal^-1), 1/s (0: orientation free). Allowed: >= 0.
     orientation_gain: 1.0
-    # First-order gain on position axes outside the model, 1/s.
+    # First-order gain on position axes outside the model, 1/s. Allowed: >= 0.
     off_axis_gain: 1.0
-    # Rate of ~/planned_path, Hz (0: off).
+    # Rate of ~/planned_path, Hz (0: off). Allowed: 0 to 1000.
     path_rate_hz: 2.0
-    # Time covered by ~/planned_path, s.
+    # Time covered by ~/planned_path, s. Allowed: > 0.
     path_horizon: 5.0
-    # Integration steps of ~/planned_path.
+    # Integration steps of ~/planned_path. Allowed: 1 to 100000.
     path_points: 100
     # Run a model without a stability certificate.
     allow_uncertified: false
     # Start enabled; false waits for ~/enable true.
     start_enabled: true
-    # 'thread': own loop thread that also takes the poses; 'executor': rclpy timer and pose callback.
-    timer_mode: 'thread'
+    # 'executor': rclpy timer and pose callback; 'thread': own loop thread that takes the poses itself (opt-in for 1 kHz, relies on rclpy internals). Allowed: 'executor' or 'thread'.
+    timer_mode: 'executor'

@@ -38,6 +38,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import expit
 
+from stable_vf_ros.core.files import to_plain
+
 SIGMOID_SECOND_DERIVATIVE_MAX = 1.0 / (6.0 * math.sqrt(3.0))
 """max |sigmoid''|, attained at z = -/+ ln(2 + sqrt(3))."""
 _SIGMOID_SECOND_DERIVATIVE_ARGMAX = math.log(2.0 + math.sqrt(3.0))
@@ -626,22 +628,7 @@ class Certificate:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-Python (JSON-ready) copy: floats, ints, bools, str, lists, dicts, None."""
-        return _plain(asdict(self))
-
-
-def _plain(value: Any) -> Any:
-    """Replace numpy scalars by Python ones and non-finite floats by None."""
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
-    if isinstance(value, bool | np.bool_):
-        return bool(value)
-    if isinstance(value, int | np.integer):
-        return int(value)
-    if isinstance(value, float | np.floating):
-        return float(value) if math.isfinite(value) else None
-    return value
+        return dict(to_plain(asdict(self)))
 
 
 def _finite_or_none(value: float) -> float | None:

@@ -11,13 +11,11 @@ truncation is detected on load. No pickle anywhere.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import math
 import os
 import pathlib
-import tempfile
 from collections.abc import Sequence
 from typing import Any
 
@@ -25,6 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from stable_vf_ros.core.elm import ExtremeLearningMachine
+from stable_vf_ros.core.files import to_plain, write_text_atomically
 from stable_vf_ros.core.workspace import Workspace
 
 FORMAT_TAG = 'stable_vf_ros/model'
@@ -34,29 +33,6 @@ DEFAULT_AXES = ('x', 'y', 'z')
 
 class ModelFileError(ValueError):
     """A model file is missing, corrupt, truncated, foreign, of another version or inconsistent."""
-
-
-def to_plain(value: Any) -> Any:
-    """Convert numpy scalars/arrays, tuples and non-finite floats to plain JSON-able values.
-
-    Non-finite floats become the strings ``'inf'``, ``'-inf'``, ``'nan'`` (JSON has none).
-    """
-    if isinstance(value, dict):
-        return {str(key): to_plain(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [to_plain(item) for item in value]
-    if isinstance(value, np.ndarray):
-        return to_plain(value.tolist())
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        number = float(value)
-        return number if math.isfinite(number) else str(number)
-    if value is None or isinstance(value, str):
-        return value
-    return str(value)
 
 
 def default_axes(n_dims: int) -> tuple[str, ...]:
@@ -246,34 +222,15 @@ class StableVectorField:
         }
 
     def save(self, path: str | os.PathLike[str], *, overwrite: bool = False) -> pathlib.Path:
-        """Write the model file atomically (temp file in the same directory, then rename).
+        """Write the model file atomically (:func:`~stable_vf_ros.core.files.staged_path`).
 
         Raises
         ------
         FileExistsError
             If ``path`` exists and ``overwrite`` is False.
         """
-        target = pathlib.Path(path)
-        if target.exists() and not overwrite:
-            raise FileExistsError(f'{target} exists; pass overwrite=True to replace it')
         text = json.dumps(_document(self.to_content()), sort_keys=True, allow_nan=False)
-        descriptor, temp_name = tempfile.mkstemp(prefix=f'.{target.name}.', suffix='.tmp',
-                                                 dir=target.parent if str(target.parent) else '.')
-        try:
-            with os.fdopen(descriptor, 'w', encoding='utf-8') as stream:
-                stream.write(text)
-                stream.flush()
-                os.fsync(stream.fileno())
-            if overwrite:
-                os.replace(temp_name, target)
-            else:
-                os.link(temp_name, target)  # fails instead of clobbering a file made meanwhile
-                os.unlink(temp_name)
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(temp_name)
-            raise
-        return target
+        return write_text_atomically(path, text, overwrite=overwrite)
 
     @classmethod
     def from_content(cls, content: dict[str, Any]) -> StableVectorField:

@@ -14,15 +14,14 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
-import os
 import pathlib
-import shutil
 import sys
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from stable_vf_ros.recordings.writer import write_pose_bag
 
 DEFAULT_TOPIC = '/ee_pose'
 DEFAULT_FRAME = 'base_link'
@@ -148,68 +147,6 @@ def compose_recording(spec: ExampleSpec) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(stamps), np.concatenate(positions)
 
 
-def write_pose_bag(path: pathlib.Path, stamps: np.ndarray, positions: np.ndarray,
-                   orientations: np.ndarray, *, topic: str = DEFAULT_TOPIC,
-                   frame_id: str = DEFAULT_FRAME, receive_delay: float = 1e-3,
-                   overwrite: bool = False) -> None:
-    """Write PoseStamped messages to a new rosbag2 directory with MCAP storage.
-
-    The bag is written to a temporary directory beside ``path`` and renamed into place, so a
-    failure leaves nothing behind (and an overwritten bag stays intact until the new one is
-    complete).
-
-    Parameters
-    ----------
-    path : pathlib.Path
-        Bag directory to create.
-    stamps : ndarray, shape (n,)
-        Header stamps (s).
-    positions : ndarray, shape (n, 3)
-        Positions (m).
-    orientations : ndarray, shape (n, 4)
-        Orientations (x, y, z, w).
-    topic, frame_id : str
-        Topic name and header frame.
-    receive_delay : float
-        Receive time minus header stamp (s), as a recorder on the same machine would log.
-    overwrite : bool
-        Replace an existing ``path``; otherwise an existing path raises FileExistsError.
-    """
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
-
-    typestore = get_typestore(Stores.ROS2_JAZZY)
-    msg = typestore.types
-    pose_stamped = 'geometry_msgs/msg/PoseStamped'
-    if path.exists() and not overwrite:
-        raise FileExistsError(f'{path} exists; pass --overwrite to replace it')
-    staging = pathlib.Path(tempfile.mkdtemp(prefix=f'.{path.name}.', dir=path.parent))
-    try:
-        bag_dir = staging / path.name
-        with Writer(bag_dir, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-            connection = writer.add_connection(topic, pose_stamped, typestore=typestore)
-            for stamp, position, orientation in zip(stamps, positions, orientations,
-                                                    strict=True):
-                nanoseconds = round(float(stamp) * 1e9)
-                message = msg[pose_stamped](
-                    header=msg['std_msgs/msg/Header'](
-                        stamp=msg['builtin_interfaces/msg/Time'](
-                            sec=nanoseconds // 1_000_000_000,
-                            nanosec=nanoseconds % 1_000_000_000),
-                        frame_id=frame_id),
-                    pose=msg['geometry_msgs/msg/Pose'](
-                        position=msg['geometry_msgs/msg/Point'](*map(float, position)),
-                        orientation=msg['geometry_msgs/msg/Quaternion'](*map(float,
-                                                                             orientation))))
-                writer.write(connection, nanoseconds + round(receive_delay * 1e9),
-                             typestore.serialize_cdr(message, pose_stamped))
-        if path.exists():
-            os.rename(path, staging / 'replaced')
-        os.rename(bag_dir, path)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
-
-
 def make_example_bag(path: pathlib.Path, spec: ExampleSpec | None = None, *,
                      overwrite: bool = False) -> pathlib.Path:
     """Write the example recording to ``path`` (a rosbag2 directory) and return the path."""
@@ -218,8 +155,8 @@ def make_example_bag(path: pathlib.Path, spec: ExampleSpec | None = None, *,
     path.parent.mkdir(parents=True, exist_ok=True)
     stamps, positions = compose_recording(spec)
     orientations = np.tile(TOOL_DOWN, (stamps.shape[0], 1))
-    write_pose_bag(path, stamps, positions, orientations, overwrite=overwrite)
-    return path
+    return write_pose_bag(path, stamps, positions, orientations, topic=DEFAULT_TOPIC,
+                          frame_id=DEFAULT_FRAME, overwrite=overwrite)
 
 
 def build_parser() -> argparse.ArgumentParser:

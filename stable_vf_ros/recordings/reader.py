@@ -438,3 +438,84 @@ def read_pose_track(path: str | Path, *, topic: str | None = None, tf_parent: st
         if raw is None:
             raw = _read_generic(reader, topic, msgtype, where)
         return _track(path, topic, msgtype, raw, where)
+
+
+@dataclass(frozen=True)
+class PoseMessages:
+    """Every message of one pose topic as recorded, in receive order: nothing cleaned.
+
+    What the replay publishes: NaN, repeated stamps and changing frames are kept, because
+    replaying bad data against the generator is a use case.
+
+    Attributes
+    ----------
+    topic : str
+        Topic name in the recording.
+    receive_ns : array, shape (n,)
+        Receive (log) times, int64 nanoseconds.
+    stamp_ns : array, shape (n,)
+        Header stamps, int64 nanoseconds.
+    frame_ids : tuple of str
+        ``header.frame_id`` of each message.
+    positions : array, shape (n, 3)
+        Positions.
+    orientations : array, shape (n, 4)
+        Quaternions x, y, z, w.
+    """
+
+    topic: str
+    receive_ns: np.ndarray
+    stamp_ns: np.ndarray
+    frame_ids: tuple[str, ...]
+    positions: np.ndarray
+    orientations: np.ndarray
+
+    def __len__(self) -> int:
+        """Return the number of messages."""
+        return int(self.receive_ns.size)
+
+
+def read_pose_messages(path: str | Path, topic: str) -> PoseMessages:
+    """Read every message of a pose-like topic, keeping NaN and per-message frame ids.
+
+    Parameters
+    ----------
+    path : str or Path
+        rosbag2 directory, bare ``.mcap`` / ``.db3`` file, or ROS 1 ``.bag`` file.
+    topic : str
+        Topic to read; one of the :data:`POSE_TYPES`.
+
+    Returns
+    -------
+    PoseMessages
+        The messages in receive order (ties keep recording order).
+
+    Raises
+    ------
+    RecordingError
+        Missing or unreadable recording, absent topic (the pose-like topics are listed),
+        unsupported type, or no message.
+    """
+    path = Path(path)
+    with _open(path) as reader:
+        topic, msgtype = _resolve_topic(path, _topic_types(reader), topic)
+        connections = [c for c in reader.connections if c.topic == topic]
+        receive, stamps, frames = array('q'), array('q'), []
+        values = array('d')
+        for _, log_time, raw in reader.messages(connections=connections):
+            msg = reader.deserialize(raw, msgtype)
+            position, orientation, _ = _pose_of(msg, msgtype)
+            receive.append(log_time)
+            stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+            frames.append(str(msg.header.frame_id))
+            values.extend((position.x, position.y, position.z,
+                           orientation.x, orientation.y, orientation.z, orientation.w))
+    if not receive:
+        raise RecordingError(f'{path}: topic {topic!r} has no messages')
+    receive_ns = np.frombuffer(receive, dtype=np.int64)
+    order = np.argsort(receive_ns, kind='stable')
+    table = np.frombuffer(values, dtype=np.float64).reshape(-1, 7)[order]
+    return PoseMessages(topic=topic, receive_ns=receive_ns[order],
+                        stamp_ns=np.frombuffer(stamps, dtype=np.int64)[order],
+                        frame_ids=tuple(frames[i] for i in order),
+                        positions=table[:, :3], orientations=table[:, 3:])

@@ -23,9 +23,6 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Path
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.callback_groups import CallbackGroup
-from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (
@@ -33,14 +30,19 @@ from rclpy.qos import (
     HistoryPolicy,
     QoSProfile,
     ReliabilityPolicy,
+    qos_profile_sensor_data,
 )
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 
+from stable_vf_ros.core.model import load_model
+from stable_vf_ros.core.settings import SettingError, from_values
+from stable_vf_ros.ros import pose_intake
+from stable_vf_ros.ros.parameters import ParameterError, declare_settings, live_update_callback
+from stable_vf_ros.runtime.config import GeneratorConfig
 from stable_vf_ros.runtime.supervisor import (
     Command,
-    GeneratorConfig,
     GeneratorConfigError,
     GeneratorLogic,
     GeneratorState,
@@ -52,60 +54,14 @@ NODE_NAME = 'stable_vf_generator'
 OWN_TRUE_WINDOWS_KEPT = 8
 OWN_STAMP_SLACK_NS = 1_000_000
 SPIN_TIMEOUT_S = 0.1
-TIMER_MODES = ('executor', 'thread')
-
-#: Parameter name -> (default, description). ``config/generator.yaml`` mirrors the defaults.
-PARAMETERS: dict[str, tuple[Any, str]] = {
-    'model_path': ('', 'Model file written by the trainer (required).'),
-    'rate_hz': (100.0, 'Command rate, Hz.'),
-    'output': ('twist', "'twist': TwistStamped on cmd_twist; 'pose': PoseStamped on cmd_pose."),
-    'pose_timeout': (0.1, 'Stop when no pose arrived for this long, s.'),
-    'max_linear_speed': (0.25, 'Norm limit of the linear velocity, model units/s (0: none).'),
-    'max_angular_speed': (1.0, 'Norm limit of the angular velocity, rad/s (0: none).'),
-    'speed_scale': (1.0, 'Factor applied to the learned field.'),
-    'goal_tolerance': (0.005, 'Within this distance of the goal the field command is zero.'),
-    'lookahead': (0.1, 'Pose mode: integration horizon of the target, s.'),
-    'substeps': (4, 'Pose mode: RK4 steps over the look-ahead.'),
-    'frame_id': ('', "Expected frame of poses and goals; '' uses the model frame."),
-    'orientation_gain': (1.0, 'k in omega = -k log(q q_goal^-1), 1/s (0: orientation free).'),
-    'off_axis_gain': (1.0, 'First-order gain on position axes outside the model, 1/s.'),
-    'path_rate_hz': (2.0, 'Rate of ~/planned_path, Hz (0: off).'),
-    'path_horizon': (5.0, 'Time covered by ~/planned_path, s.'),
-    'path_points': (100, 'Integration steps of ~/planned_path.'),
-    'allow_uncertified': (False, 'Run a model without a stability certificate.'),
-    'start_enabled': (True, 'Start enabled; false waits for ~/enable true.'),
-    'timer_mode': ('thread', "'thread': own loop thread that also takes the poses; "
-                             "'executor': rclpy timer and pose callback."),
-}
-
-
-# Poses queued between two ticks (thread mode takes them all, in order, before each tick).
-_POSE_QUEUE_DEPTH = 10
-
-
-class _LoopOwnedCallbackGroup(CallbackGroup):
-    """Entities the executor must leave alone: the loop thread takes their messages itself."""
-
-    def can_execute(self, entity: Any) -> bool:
-        """Never: keeps the entity out of the executor's wait set."""
-        return False
-
-    def beginning_execution(self, entity: Any) -> bool:
-        """Never."""
-        return False
-
-    def ending_execution(self, entity: Any) -> None:
-        """Nothing to release."""
-
-
 class GeneratorStartupError(RuntimeError):
     """The generator cannot start (bad parameter, unreadable or uncertified model)."""
 
 
-def _omega_exit_qos() -> QoSProfile:
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: omega_exit is latched: a late subscriber (a supervisor, a recorder) hears the last value.
+OMEGA_EXIT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                            reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class GeneratorNode(Node):
@@ -141,43 +97,51 @@ class GeneratorNode(Node):
 
     # ----------------------------------------------------------------------------- setup
     def _setup(self) -> None:
-        values = {name: self._declare(name, default, description)
-                  for name, (default, description) in PARAMETERS.items()}
-        model = self._load_model(str(values['model_path']))
-        timer_mode = str(values.pop('timer_mode'))
-        if timer_mode not in TIMER_MODES:
-            raise GeneratorStartupError(
-                f'parameter timer_mode must be one of {TIMER_MODES}, got {timer_mode!r}')
-        values.pop('model_path')
         try:
-            config = GeneratorConfig(**values)
+            config = from_values(GeneratorConfig, declare_settings(self, GeneratorConfig))
+        except (ParameterError, SettingError) as error:
+            raise GeneratorStartupError(str(error)) from error
+        model = self._load_model(config.model_path)
+        try:
             self.logic = GeneratorLogic(model, config, clock=time.monotonic)
-        except (GeneratorConfigError, TypeError) as error:
+        except GeneratorConfigError as error:
             raise GeneratorStartupError(f'{error} (model {self._model_path})') from error
         if not self.logic.frame_id:
             raise GeneratorStartupError(
                 f'the model {self._model_path} has no frame_id and the frame_id parameter is '
                 f'empty: commands need a frame, set frame_id:=<frame>')
         self.config = config
+        self.add_on_set_parameters_callback(live_update_callback(
+            lambda: self.config, self._apply_config))
         self.get_logger().info(
             f'model {self._model_path}: axes {tuple(model.axes)}, goal {self.logic.goal.tolist()}'
             f', frame {self.logic.frame_id!r}, {describe_certificate(model)}')
         if not model.certified:
             self.get_logger().warning('running an UNCERTIFIED model (allow_uncertified is true)')
 
-        # Thread mode: the loop thread takes the poses itself right before each tick (no
-        # executor round trip per pose, no lock hand-over); the executor never sees them.
-        self._pose_sub = self.create_subscription(
-            PoseStamped, 'current_pose', self._on_pose,
-            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=_POSE_QUEUE_DEPTH,
-                       reliability=ReliabilityPolicy.BEST_EFFORT),
-            callback_group=_LoopOwnedCallbackGroup() if timer_mode == 'thread' else None)
+        timer_mode = config.timer_mode
+        if timer_mode == 'thread':
+            # The loop thread takes the poses itself right before each tick (no executor
+            # round trip per pose); the executor never sees them.
+            self._pose_sub = self.create_subscription(
+                PoseStamped, 'current_pose', self._on_pose, qos_profile_sensor_data,
+                callback_group=pose_intake.LoopOwnedCallbackGroup())
+            problem = pose_intake.take_supported(self._pose_sub)
+            if problem:
+                self.get_logger().warning(
+                    f'timer_mode thread is not supported by this rclpy ({problem}): using '
+                    'executor mode')
+                self.destroy_subscription(self._pose_sub)
+                timer_mode = 'executor'
+        if timer_mode == 'executor':
+            self._pose_sub = self.create_subscription(
+                PoseStamped, 'current_pose', self._on_pose, qos_profile_sensor_data)
         self._goal_sub = self.create_subscription(PoseStamped, 'goal', self._on_goal, 10)
-        self._omega_pub = self.create_publisher(Bool, 'omega_exit', _omega_exit_qos())
+        self._omega_pub = self.create_publisher(Bool, 'omega_exit', OMEGA_EXIT_QOS)
         self._own_true_windows: list[tuple[int, int]] = []
         # Transient local hears latched values; volatile also hears default-QoS publishers.
         self._omega_subs = [
-            self.create_subscription(Bool, 'omega_exit', self._on_omega_exit, _omega_exit_qos()),
+            self.create_subscription(Bool, 'omega_exit', self._on_omega_exit, OMEGA_EXIT_QOS),
             self.create_subscription(Bool, 'omega_exit', self._on_omega_exit, 10),
         ]
         if config.output == 'twist':
@@ -209,33 +173,10 @@ class GeneratorNode(Node):
             f'{config.output} commands at {config.rate_hz} Hz ({timer_mode} timer), state '
             f'{self.logic.status()}')
 
-    def _declare(self, name: str, default: Any, description: str) -> Any:
-        """Declare a parameter and return its value as the default's type.
-
-        Dynamic typing lets ``-p rate_hz:=1000`` (an integer) set a float parameter; any other
-        type mismatch is a startup error naming the parameter.
-        """
-        try:
-            value = self.declare_parameter(name, default, ParameterDescriptor(
-                description=description, dynamic_typing=True)).value
-        except ParameterException as error:
-            raise GeneratorStartupError(f'parameter {name}: {error}') from error
-        expected = type(default)
-        if expected is float and isinstance(value, int) and not isinstance(value, bool):
-            return float(value)
-        if expected is int and isinstance(value, float) and value.is_integer():
-            return int(value)
-        if not isinstance(value, expected) or (expected is not bool and isinstance(value, bool)):
-            raise GeneratorStartupError(
-                f'parameter {name} must be a {expected.__name__}, got {value!r}')
-        return value
-
     def _load_model(self, path: str) -> Any:
         self._model_path = path
         if not path:
             raise GeneratorStartupError('parameter model_path is empty: give the model file')
-        from stable_vf_ros import load_model
-
         try:
             return load_model(path)
         except (OSError, ValueError) as error:
@@ -255,17 +196,18 @@ class GeneratorNode(Node):
 
     def _take_poses(self) -> None:
         """Thread mode: feed every queued pose, in order, with its receive time (lock held)."""
-        subscription = self._pose_sub
-        with subscription.handle:
-            while True:
-                taken = subscription.handle.take_message(subscription.msg_type, False)
-                if taken is None:
-                    return
-                message, info = taken
-                received = info.get('received_timestamp') if isinstance(info, dict) else None
-                received_at = (time.monotonic() - (time.time_ns() - int(received)) * 1e-9
-                               if received else None)
-                self._feed_pose(message, received_at)
+        for message, received_at in pose_intake.take_all(self._pose_sub):
+            self._feed_pose(message, received_at)
+
+    def _apply_config(self, config: GeneratorConfig) -> None:
+        """Apply a validated live parameter change from the next command on."""
+        with self._lock:
+            previous = self.config
+            self.logic.update_config(config)
+            self.config = config
+        self.get_logger().info('parameters changed: ' + ', '.join(
+            f'{name} = {getattr(config, name)!r}' for name in GeneratorConfig.__dataclass_fields__
+            if getattr(config, name) != getattr(previous, name)))
 
     def _on_goal(self, msg: PoseStamped) -> None:
         position, orientation = msg.pose.position, msg.pose.orientation

@@ -19,17 +19,16 @@ from collections.abc import Sequence
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from stable_vf_ros.ros.parameters import ParameterError, declare_settings, override_names
 from stable_vf_ros.trainer.pipeline import (
     CertificateError,
     ConfigError,
     TrainerConfig,
     parameter_defaults,
-    parameter_descriptions,
     train_from_recordings,
 )
 
@@ -40,28 +39,38 @@ _FOREIGN_PARAMETERS = ('use_sim_time', 'qos_overrides.')
 
 
 class TrainerNode(Node):
-    """Declares the trainer parameters and runs one training."""
+    """Declares the trainer parameters and runs one training.
 
-    def __init__(self, **kwargs: Any) -> None:
+    Parameters
+    ----------
+    argv : sequence of str
+        The command line: parameters it sets that the trainer does not know are an error
+        (a misspelt parameter must not be ignored silently).
+    **kwargs
+        Passed to :class:`rclpy.node.Node`.
+    """
+
+    def __init__(self, *, argv: Sequence[str] = (), **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        descriptions = parameter_descriptions()
-        for name, default in parameter_defaults().items():
-            # Dynamic typing: `-p split_gap:=1` (an integer) or `-p bags:=one.mcap` (a string)
-            # are accepted and checked by TrainerConfig.from_parameters with a clear message.
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=descriptions[name], dynamic_typing=True))
+        self._declare_error = ''
+        try:
+            self._overridden = override_names(argv, self.get_name())
+            self._values = declare_settings(self, TrainerConfig)
+        except ParameterError as error:  # reported by read_config, with exit code 2
+            self._declare_error = str(error)
+            self._overridden, self._values = set(), {}
 
     def read_config(self) -> TrainerConfig:
         """Return the parameters as a checked config (raises ConfigError naming a bad one)."""
+        if self._declare_error:
+            raise ConfigError(self._declare_error)
         declared = parameter_defaults()
-        overrides = getattr(self, '_parameter_overrides', {})
-        unknown = sorted(name for name in overrides
+        unknown = sorted(name for name in self._overridden
                          if name not in declared and not name.startswith(_FOREIGN_PARAMETERS))
         if unknown:
             raise ConfigError(f'unknown parameter(s) {", ".join(unknown)}; the trainer takes '
                               f'{", ".join(declared)}')
-        return TrainerConfig.from_parameters(
-            {name: self.get_parameter(name).value for name in declared})
+        return TrainerConfig.from_parameters(self._values)
 
     def run(self) -> int:
         """Train once; log one clear line on failure. Returns the process exit code."""
@@ -84,8 +93,8 @@ class TrainerNode(Node):
             logger.debug(traceback.format_exc())
             return EXIT_FAILURE
         if not outcome.model.certified:
-            logger.warn(f'{outcome.paths.model} has NO stability certificate (certify is false); '
-                        'the generator refuses it unless allow_uncertified is true')
+            logger.warning(f'{outcome.paths.model} has NO stability certificate (certify is '
+                           'false); the generator refuses it unless allow_uncertified is true')
         return EXIT_OK
 
 
@@ -117,10 +126,10 @@ def main(args: Sequence[str] | None = None) -> int:
     node: TrainerNode | None = None
     exit_code = EXIT_FAILURE
     try:
-        node = TrainerNode()
+        node = TrainerNode(argv=sys.argv if args is None else args)
         exit_code = node.run()
     except (KeyboardInterrupt, ExternalShutdownException):
-        rclpy.logging.get_logger(NODE_NAME).warn('interrupted: no model written')
+        rclpy.logging.get_logger(NODE_NAME).warning('interrupted: no model written')
         exit_code = EXIT_INTERRUPTED
     finally:
         if node is not None:

@@ -50,13 +50,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from stable_vf_ros.core import quaternion as quat
+from stable_vf_ros.core.settings import specs
+from stable_vf_ros.runtime.config import GeneratorConfig, GeneratorConfigError
 
 FloatArray = NDArray[np.float64]
 
 AXIS_INDEX = {'x': 0, 'y': 1, 'z': 2}
 # ROS publishers round quaternions; a norm this far from 1 is a broken message, not rounding.
 _QUATERNION_TOLERANCE = 1e-3
-OUTPUT_MODES = ('twist', 'pose')
 
 
 class VectorFieldModel(Protocol):
@@ -102,94 +103,6 @@ class PoseVerdict(StrEnum):
     WRONG_FRAME = 'wrong_frame'
     INVALID = 'invalid'
     OUTSIDE_OMEGA = 'outside_omega'
-
-
-class GeneratorConfigError(ValueError):
-    """A generator parameter has a value the generator cannot run with."""
-
-
-@dataclass(frozen=True)
-class GeneratorConfig:
-    """Generator settings; the ROS parameters of the same names (see ``config/generator.yaml``).
-
-    Attributes
-    ----------
-    rate_hz : float
-        Command rate.
-    output : str
-        ``'twist'`` (TwistStamped velocities) or ``'pose'`` (PoseStamped targets).
-    pose_timeout : float
-        A pose older than this (seconds, receive time) is stale: stop.
-    max_linear_speed : float
-        Norm limit of the linear velocity (0 disables the limit).
-    max_angular_speed : float
-        Norm limit of the angular velocity, rad/s (0 disables the limit).
-    speed_scale : float
-        Factor on the learned field.
-    goal_tolerance : float
-        Distance to the goal (model axes) below which the field part of the command is zero.
-    lookahead : float
-        Pose mode: integration horizon of the target, seconds.
-    substeps : int
-        Pose mode: RK4 steps over the look-ahead.
-    frame_id : str
-        Expected frame of poses and goals; empty uses the model's frame.
-    orientation_gain : float
-        Gain k of ``omega = -k log(q q_goal^-1)``, 1/s (0: orientation not commanded).
-    off_axis_gain : float
-        Gain of the first-order law on the position axes the model does not cover, 1/s.
-    path_rate_hz : float
-        Rate of the planned path (0 disables it).
-    path_horizon : float
-        Duration covered by the planned path, seconds.
-    path_points : int
-        Number of integration steps of the planned path.
-    allow_uncertified : bool
-        Run a model without a stability certificate (default: refuse).
-    start_enabled : bool
-        Start enabled (else stopped with reason ``disabled`` until ``~/enable``).
-    """
-
-    rate_hz: float = 100.0
-    output: str = 'twist'
-    pose_timeout: float = 0.1
-    max_linear_speed: float = 0.25
-    max_angular_speed: float = 1.0
-    speed_scale: float = 1.0
-    goal_tolerance: float = 0.005
-    lookahead: float = 0.1
-    substeps: int = 4
-    frame_id: str = ''
-    orientation_gain: float = 1.0
-    off_axis_gain: float = 1.0
-    path_rate_hz: float = 2.0
-    path_horizon: float = 5.0
-    path_points: int = 100
-    allow_uncertified: bool = False
-    start_enabled: bool = True
-
-    def __post_init__(self) -> None:
-        """Reject values the generator cannot run with, naming the parameter."""
-        positive = {'rate_hz': self.rate_hz, 'pose_timeout': self.pose_timeout,
-                    'lookahead': self.lookahead, 'path_horizon': self.path_horizon}
-        non_negative = {'max_linear_speed': self.max_linear_speed,
-                        'max_angular_speed': self.max_angular_speed,
-                        'speed_scale': self.speed_scale, 'goal_tolerance': self.goal_tolerance,
-                        'orientation_gain': self.orientation_gain,
-                        'off_axis_gain': self.off_axis_gain, 'path_rate_hz': self.path_rate_hz}
-        for name, value in positive.items():
-            if not (math.isfinite(value) and value > 0.0):
-                raise GeneratorConfigError(f'parameter {name} must be > 0, got {value!r}')
-        for name, value in non_negative.items():
-            if not (math.isfinite(value) and value >= 0.0):
-                raise GeneratorConfigError(f'parameter {name} must be >= 0, got {value!r}')
-        if self.output not in OUTPUT_MODES:
-            raise GeneratorConfigError(
-                f'parameter output must be one of {OUTPUT_MODES}, got {self.output!r}')
-        if self.substeps < 1 or self.path_points < 1:
-            raise GeneratorConfigError(
-                f'parameters substeps and path_points must be >= 1, got '
-                f'{self.substeps} and {self.path_points}')
 
 
 @dataclass
@@ -353,15 +266,42 @@ class GeneratorLogic:
 
         self._input_serial = 0  # bumped by every new pose or goal
         self._computed_serial = -1  # input serial the current command was computed from
-        self._dt_sub = config.lookahead / config.substeps
-        self._goal_tolerance_sq = config.goal_tolerance * config.goal_tolerance
         self._field_input = np.zeros(n_dims)
         self._refresh_axis_tables()
-        self._max_v = config.max_linear_speed
+        self._derive_settings()
         self._command = Command(kind=config.output)
         if not config.start_enabled:
             self.enabled = False
             self._stop(StopReason.DISABLED, 'start_enabled is false')
+
+    def update_config(self, config: GeneratorConfig) -> None:
+        """Use new settings from the next command on (a live parameter change).
+
+        Parameters
+        ----------
+        config : GeneratorConfig
+            Must agree with the current settings in every read-only field (they shape the
+            node's topics and timers, and the frame and model checked at start-up).
+
+        Raises
+        ------
+        GeneratorConfigError
+            A read-only setting differs.
+        """
+        fixed = [spec.name for spec in specs(GeneratorConfig) if spec.read_only
+                 and getattr(config, spec.name) != getattr(self.config, spec.name)]
+        if fixed:
+            raise GeneratorConfigError(f'parameter(s) {", ".join(fixed)} cannot change while '
+                                       'the generator runs')
+        self.config = config
+        self._derive_settings()
+        self._computed_serial = -1  # recompute the command with the new settings
+
+    def _derive_settings(self) -> None:
+        config = self.config
+        self._dt_sub = config.lookahead / config.substeps
+        self._goal_tolerance_sq = config.goal_tolerance * config.goal_tolerance
+        self._max_v = config.max_linear_speed
 
     # ----------------------------------------------------------------------------- inputs
     def on_pose(self, frame_id: str, position: ArrayLike, orientation: ArrayLike, *,

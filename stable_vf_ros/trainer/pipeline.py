@@ -21,19 +21,24 @@ import os
 import pathlib
 import tempfile
 import time
-import typing
-from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field, fields
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from stable_vf_ros.core.training import FitOptions
+from stable_vf_ros.core.training import fit
+from stable_vf_ros.trainer import report as report_module
+from stable_vf_ros.trainer.config import (
+    ConfigError,
+    TrainerConfig,
+    parameter_defaults,
+    parameter_descriptions,
+)
+from stable_vf_ros.trainer.data import OutputPaths, RecordingSummary, TrainingData
 from stable_vf_ros.trainer.demonstrations import (
     AXIS_NAMES,
-    Demonstration,
     DifferentiationOptions,
-    GoalEstimate,
     SegmentationOptions,
     average_quaternion,
     estimate_goal,
@@ -44,199 +49,10 @@ from stable_vf_ros.trainer.demonstrations import (
 )
 
 LogFunction = Callable[[str], None]
-_LEARNER = FitOptions()
-
-
-class ConfigError(ValueError):
-    """A trainer parameter is missing, of the wrong type or inconsistent (the message names it)."""
 
 
 class CertificateError(ValueError):
     """Training finished but the stability certificate failed; nothing was written."""
-
-
-def _param(default: Any, description: str) -> Any:
-    """Declare a config field with its ROS parameter description."""
-    return field(default=default, metadata={'description': description})
-
-
-@dataclass(frozen=True)
-class TrainerConfig:
-    """Every trainer parameter with its default (the ROS parameters of ``stable_vf_trainer``).
-
-    The field descriptions (``dataclasses.fields(TrainerConfig)[i].metadata['description']``)
-    are the ROS parameter descriptors; ``config/trainer.yaml`` lists the same defaults.
-    """
-
-    bags: tuple[str, ...] = _param(
-        (), 'Recordings to learn from: rosbag2 directories, .mcap / .db3 files or ROS 1 .bag '
-            'files (string list).')
-    topic: str = _param(
-        '', 'Pose topic (PoseStamped, PoseWithCovarianceStamped, TransformStamped, Odometry); '
-            'empty: the only pose-like topic, unless tf_parent/tf_child are set.')
-    tf_parent: str = _param('', 'TF parent frame: learn the pose of tf_child in this frame.')
-    tf_child: str = _param('', 'TF child frame (the end effector) when reading /tf.')
-    axes: tuple[str, ...] = _param(
-        ('x', 'y', 'z'), "Position axes the model uses, in order: 2 or 3 of x, y, z, as a list "
-                         "(quote them: ['x', 'y']; a bare y is a boolean in ROS YAML) or a "
-                         'string such as xy.')
-    frame_id: str = _param(
-        '', 'Frame the recordings must be in (empty: take it from the recordings, which must '
-            'agree).')
-    split_gap: float = _param(
-        0.5, 'A time gap between poses longer than this (s) separates demonstrations.')
-    pause_speed: float = _param(0.01, 'Speed (m/s) below which the end effector is at rest.')
-    pause_duration: float = _param(
-        0.5, 'A rest at least this long (s) separates demonstrations; rest at the start and '
-             'end of each one is trimmed.')
-    time_windows: tuple[float, ...] = _param(
-        (), 'Explicit demonstrations as [start, end, start, end, ...] in seconds from each '
-            "recording's first pose (empty: split by gaps and pauses).")
-    min_duration: float = _param(0.2, 'Demonstrations shorter than this (s) are dropped.')
-    resample_rate: float = _param(
-        0.0, 'Rate (Hz) of the uniform grid demonstrations are resampled to (0: recorded rate).')
-    savgol_window: float = _param(
-        0.1, 'Savitzky-Golay differentiation window (s).')
-    savgol_order: int = _param(2, 'Savitzky-Golay polynomial order.')
-    goal_tolerance: float = _param(
-        0.01, 'Largest allowed distance (m) of a demonstration end point from the mean goal.')
-    align_goals: bool = _param(
-        False, 'Translate demonstrations to end at the mean goal instead of failing when they '
-               'end further apart than goal_tolerance.')
-    # Learner defaults come from FitOptions so that the two cannot drift apart.
-    hidden_neurons: int = _param(_LEARNER.hidden_neurons, 'Hidden neurons R of the network.')
-    regularization: float = _param(
-        _LEARNER.regularization, 'Ridge regularisation epsilon of the readout.')
-    samples_per_iteration: int = _param(
-        _LEARNER.n_candidates,
-        'Candidate constraint samples N_C drawn in the workspace (and on its border) per '
-        'iteration.')
-    max_iterations: int = _param(
-        _LEARNER.max_iterations, 'Cap on constraint-sampling iterations before training fails.')
-    workspace_margin: float = _param(
-        _LEARNER.workspace_margin,
-        'Workspace = bounding box of data and goal grown by this fraction of its largest side '
-        'on every side.')
-    input_gain: float = _param(
-        _LEARNER.input_gain,
-        'Scale of the random input weights and biases (inputs normalised to the workspace).')
-    seed: int = _param(0, 'Seed of the network weights and of constraint sampling.')
-    certify: bool = _param(
-        True, 'Prove stability on the whole workspace; if the proof fails nothing is written. '
-              'false: skip it and write an uncertified model.')
-    output: str = _param('', 'Model file to write (JSON); required.')
-    overwrite: bool = _param(False, 'Replace an existing model file and report.')
-    report_dir: str = _param(
-        '', 'Directory for <model>_report.yaml and .png (empty: next to the model).')
-    plot: bool = _param(True, 'Draw the PNG report (false saves about a second).')
-
-    @classmethod
-    def from_parameters(cls, values: Mapping[str, Any]) -> TrainerConfig:
-        """Build a config from loosely typed values (ROS parameters, YAML), checking each.
-
-        Numbers given as integers are accepted for float parameters, a single string for a
-        string list; ``None`` (an unset ROS parameter) means the default.
-
-        Raises
-        ------
-        ConfigError
-            Naming the parameter, the expected type and the value received.
-        """
-        unknown = sorted(set(values) - {spec.name for spec in fields(cls)})
-        if unknown:
-            raise ConfigError(f'unknown trainer parameter(s): {", ".join(unknown)}')
-        hints = typing.get_type_hints(cls)
-        coerced = {name: _coerce(name, hints[name], value)
-                   for name, value in values.items() if value is not None}
-        return cls(**coerced)
-
-
-def parameter_defaults() -> dict[str, Any]:
-    """Return ``{name: default}`` for every trainer parameter, lists as lists (ROS/YAML form)."""
-    return {spec.name: list(spec.default) if isinstance(spec.default, tuple) else spec.default
-            for spec in fields(TrainerConfig)}
-
-
-def parameter_descriptions() -> dict[str, str]:
-    """Return ``{name: description}`` for every trainer parameter."""
-    return {spec.name: spec.metadata['description'] for spec in fields(TrainerConfig)}
-
-
-def _coerce(name: str, hint: Any, value: Any) -> Any:
-    """Convert a parameter value to the type of its field, or raise ConfigError."""
-    if hint is bool:
-        if isinstance(value, bool):
-            return value
-        raise ConfigError(f'parameter {name}: expected true or false, got {value!r}')
-    if hint is int:
-        if isinstance(value, int) and not isinstance(value, bool):
-            return value
-        raise ConfigError(f'parameter {name}: expected an integer, got {value!r}')
-    if hint is float:
-        if isinstance(value, int | float) and not isinstance(value, bool):
-            return float(value)
-        raise ConfigError(f'parameter {name}: expected a number, got {value!r}')
-    if hint is str:
-        if isinstance(value, str):
-            return value
-        raise ConfigError(f'parameter {name}: expected a string, got {value!r}')
-    item = typing.get_args(hint)[0]
-    if isinstance(value, str | int | float) and not isinstance(value, bool):
-        value = [value]
-    if isinstance(value, Mapping | bool) or not hasattr(value, '__iter__'):
-        raise ConfigError(f'parameter {name}: expected a list, got {value!r}')
-    items = list(value)  # list, tuple, array.array (rclpy arrays) or numpy array
-    if item is str and all(isinstance(entry, str) for entry in items):
-        return tuple(items)
-    if item is float and all(isinstance(entry, int | float) and not isinstance(entry, bool)
-                             for entry in items):
-        return tuple(float(entry) for entry in items)
-    kind = 'strings' if item is str else 'numbers'
-    raise ConfigError(f'parameter {name}: expected a list of {kind}, got {value!r}')
-
-
-@dataclass(frozen=True)
-class OutputPaths:
-    """Where the outputs go."""
-
-    model: pathlib.Path
-    report: pathlib.Path
-    plot: pathlib.Path | None
-
-    def all(self) -> list[pathlib.Path]:
-        """Return every output path."""
-        return [path for path in (self.model, self.report, self.plot) if path is not None]
-
-
-@dataclass(frozen=True)
-class RecordingSummary:
-    """What was read from one recording (for the report)."""
-
-    path: str
-    topic: str
-    frame_id: str
-    time_source: str
-    n_poses: int
-    duration: float
-    n_demonstrations: int
-    notes: tuple[str, ...]
-
-
-@dataclass(frozen=True)
-class TrainingData:
-    """Demonstrations ready for learning, with what the report says about them."""
-
-    recordings: tuple[RecordingSummary, ...]
-    goal: GoalEstimate
-    goal_orientation: np.ndarray | None
-    frame_id: str
-    axes: tuple[str, ...]
-    notes: tuple[str, ...]
-
-    @property
-    def demonstrations(self) -> tuple[Demonstration, ...]:
-        """The demonstrations used for training."""
-        return self.goal.demonstrations
 
 
 @dataclass(frozen=True)
@@ -364,15 +180,13 @@ def _track_frame(track: Any, required: str) -> str:
 
 def fit_model(config: TrainerConfig, data: TrainingData, log: LogFunction | None = None) -> Any:
     """Learn the field with :func:`stable_vf_ros.fit` on the prepared demonstrations."""
-    import stable_vf_ros
-
     log = log or _silent
     x, v = stack_training_data(data.demonstrations)
     log(f'learning from {x.shape[0]} samples, d = {x.shape[1]} ({", ".join(data.axes)}), '
         f'R = {config.hidden_neurons}, epsilon = {config.regularization:g}, '
         f'N_C = {config.samples_per_iteration}'
         f'{", with certificate" if config.certify else ", no certificate"}')
-    model = stable_vf_ros.fit(
+    model = fit(
         x, v, data.goal.goal, workspace=None, seed=config.seed, certify=config.certify,
         frame_id=data.frame_id, units='m', axes=data.axes,
         goal_orientation=data.goal_orientation, hidden_neurons=config.hidden_neurons,
@@ -410,8 +224,6 @@ def train_from_recordings(config: TrainerConfig, *,
     CertificateError
         ``certify`` is true and the stability proof failed; nothing is written.
     """
-    from stable_vf_ros.trainer import report as report_module
-
     log = log or _silent
     timings: dict[str, float] = {}
     started = time.perf_counter()

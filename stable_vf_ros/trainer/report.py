@@ -13,17 +13,16 @@ import math
 import pathlib
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import yaml
 
+from stable_vf_ros.core.files import to_plain
 from stable_vf_ros.core.integrate import rollout
-from stable_vf_ros.core.model import to_plain
+from stable_vf_ros.trainer.config import TrainerConfig
+from stable_vf_ros.trainer.data import OutputPaths, TrainingData
 from stable_vf_ros.trainer.demonstrations import Demonstration
-
-if TYPE_CHECKING:
-    from stable_vf_ros.trainer.pipeline import OutputPaths, TrainerConfig, TrainingData
 
 REPORT_VERSION = 1
 # Reproductions run for this many times the demonstration's duration (slow final approach).

@@ -64,7 +64,7 @@ def test_round_trip_is_bit_exact(tmp_path: pathlib.Path) -> None:
     points = np.random.default_rng(1).uniform(-1, 1, size=(50, 3))
     npt.assert_array_equal(loaded.velocity(points), model.velocity(points))
     assert (loaded.frame_id, loaded.units, loaded.axes) == ('base_link', 'm', ('x', 'y', 'z'))
-    assert loaded.report['infinite'] == 'inf'
+    assert loaded.report['infinite'] is None  # JSON has no inf: to_plain writes null
     assert loaded.report['array'] == [0.0, 1.0, 2.0]
     assert loaded.certified is True
     # Saving the loaded model again gives the identical file.

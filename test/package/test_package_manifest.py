@@ -14,7 +14,8 @@ from conftest import REPO_ROOT
 ROSDEP_KEY_OF_IMPORT = {
     'rclpy': 'rclpy',
     'rcl_interfaces': 'rcl_interfaces',
-    'ament_index_python': 'ament_index_python',
+    'launch': 'launch',
+    'launch_ros': 'launch_ros',
     'geometry_msgs': 'geometry_msgs',
     'std_msgs': 'std_msgs',
     'std_srvs': 'std_srvs',
@@ -43,9 +44,15 @@ def _package_xml() -> ET.Element:
     return ET.parse(REPO_ROOT / 'package.xml').getroot()
 
 
-def _third_party_imports() -> set[str]:
+# Imported only by the shipped launch files: declared in package.xml, not installable as wheels.
+LAUNCH_ONLY = {'launch', 'launch_ros'}
+
+
+def _third_party_imports(*, launch_files: bool = True) -> set[str]:
     names: set[str] = set()
     for path in (REPO_ROOT / 'stable_vf_ros').rglob('*.py'):
+        if path.name.endswith('.launch.py') and not launch_files:
+            continue
         for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
             if isinstance(node, ast.Import):
                 names.update(alias.name.split('.')[0] for alias in node.names)
@@ -79,7 +86,8 @@ def test_every_import_is_pinned_for_a_fresh_machine() -> None:
         match = re.match(r'^([A-Za-z0-9_.\-]+)(\[[^\]]*\])?==(\S+)', line.strip())
         if match:
             pins[match.group(1).lower()] = match.group(3)
-    for name in _third_party_imports():
+    assert _third_party_imports() - _third_party_imports(launch_files=False) == LAUNCH_ONLY
+    for name in _third_party_imports(launch_files=False):
         if ROSDEP_KEY_OF_IMPORT[name] is None or name in ('numpy', 'scipy', 'yaml', 'matplotlib',
                                                           'rosbags'):
             distribution = DISTRIBUTION_OF_IMPORT.get(name, name).lower()

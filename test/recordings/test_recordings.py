@@ -502,8 +502,8 @@ def test_big_endian_cdr_falls_back_to_rosbags(tmp_path: Path,
 def test_reading_streams_memory_follows_poses_kept_not_file_size(tmp_path: Path) -> None:
     import tracemalloc
 
-    from benchmark_reading import SLOW_TOPIC, TOPIC
-    from benchmark_reading import write_bag as write_benchmark_bag
+    from benchmarks.benchmark_reading import SLOW_TOPIC, TOPIC
+    from benchmarks.benchmark_reading import write_bag as write_benchmark_bag
 
     path = tmp_path / 'bag'
     write_benchmark_bag(path, 40_000, 1000.0, 'none')

@@ -216,17 +216,14 @@ def settle_commands(robot: Robot, position: tuple[float, ...], duration: float =
 
 
 # ------------------------------------------------------------------------------ tests
-def test_params_file_lists_every_parameter_with_the_node_default() -> None:
-    from stable_vf_ros.ros.generator_node import PARAMETERS
+def test_installed_params_file_lists_every_parameter_with_the_node_default() -> None:
+    from stable_vf_ros.core.settings import defaults
+    from stable_vf_ros.runtime.config import GeneratorConfig
 
-    for path in (REPO_ROOT / 'config' / 'generator.yaml',
-                 install_prefix() / 'stable_vf_ros' / 'share' / 'stable_vf_ros' / 'config' /
-                 'generator.yaml'):
-        document = yaml.safe_load(path.read_text())
-        values = document['stable_vf_generator']['ros__parameters']
-        assert set(values) == set(PARAMETERS), path
-        for name, (default, _) in PARAMETERS.items():
-            assert values[name] == default and type(values[name]) is type(default), (path, name)
+    path = install_prefix() / 'stable_vf_ros' / 'share' / 'stable_vf_ros' / 'config' / \
+        'generator.yaml'
+    values = yaml.safe_load(path.read_text())['stable_vf_generator']['ros__parameters']
+    assert values == defaults(GeneratorConfig)
 
 
 def test_bad_model_path_and_uncertified_model_exit_nonzero(trained: dict[str, Any],

@@ -101,7 +101,7 @@ def test_replay_errors_are_clear_and_leave_no_file(trained: dict[str, Any],  # n
     assert 'missing' in capsys.readouterr().err
     assert replay.main([str(bag), '--topic', '/nope', *offline]) == 1
     error = capsys.readouterr().err
-    assert "'/nope'" in error and "'/pose'" in error
+    assert "'/nope'" in error and '/pose' in error  # the missing topic and what exists
     assert replay.main([str(bag), '--topic', '/pose', '--offline', '--model',
                         str(tmp_path / 'no_model.json'), '--record', str(output)]) == 1
     assert 'no_model.json' in capsys.readouterr().err

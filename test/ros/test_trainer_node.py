@@ -60,14 +60,21 @@ def test_node_reads_typed_overrides_the_way_the_command_line_gives_them(ros) -> 
     assert config.split_gap == 1.0 and config.axes == ('xy',) and config.certify is False
 
 
-def test_node_rejects_a_misspelt_parameter(ros) -> None:
-    from rclpy.parameter import Parameter
-
+def test_node_rejects_a_misspelt_parameter(ros, tmp_path: pathlib.Path) -> None:
     from stable_vf_ros.ros.trainer_node import TrainerNode
 
-    node = ros.add_node(TrainerNode(context=ros.context, parameter_overrides=[
-        Parameter('bag', value='demo.mcap')]))
+    node = ros.add_node(TrainerNode(context=ros.context, argv=[
+        'trainer', '--ros-args', '-p', 'bag:=demo.mcap']))
     with pytest.raises(ConfigError, match=r"unknown parameter.*bag; the trainer takes bags"):
+        node.read_config()
+    params = tmp_path / 'params.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    use_sim_time: false\n'
+                      'stable_vf_trainer:\n  ros__parameters:\n    outptu: m.json\n'
+                      '    qos_overrides:\n      /tf:\n        depth: 5\n'
+                      'other_node:\n  ros__parameters:\n    not_ours: 1\n')
+    node = ros.add_node(TrainerNode(context=ros.context, argv=[
+        'trainer', '--ros-args', '--params-file', str(params), '-p', 'other_node:x:=1']))
+    with pytest.raises(ConfigError, match=r'unknown parameter\(s\) outptu;'):
         node.read_config()
 
 

@@ -1,0 +1,167 @@
+"""ROS parameters declared from a settings dataclass (:mod:`stable_vf_ros.core.settings`).
+
+Every parameter gets its default, description, allowed range and read-only flag from the
+dataclass field; values are checked by the same rules as YAML and Python callers
+(:func:`~stable_vf_ros.core.settings.coerce`). Dynamic typing is on so that ``-p rate_hz:=1000``
+(an integer) sets a float parameter; anything else of the wrong type is refused with a reason.
+"""
+
+from __future__ import annotations
+
+import pathlib
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
+
+import yaml
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from stable_vf_ros.core.settings import SettingError, SettingSpec, replaced, specs
+
+ConfigT = TypeVar('ConfigT')
+_INT_MAX = 2**63 - 1
+
+
+class ParameterError(ValueError):
+    """A parameter could not be declared or has a bad value (the message names it)."""
+
+
+def descriptor(spec: SettingSpec) -> ParameterDescriptor:
+    """Return the ROS descriptor of one setting (description, range, read-only)."""
+    allowed = spec.range_text()
+    result = ParameterDescriptor(description=spec.description, read_only=spec.read_only,
+                                 dynamic_typing=True,
+                                 additional_constraints=f'allowed: {allowed}' if allowed else '')
+    if spec.kind is float and (spec.low is not None or spec.high is not None):
+        result.floating_point_range = [FloatingPointRange(
+            from_value=float(spec.low if spec.low is not None else -sys.float_info.max),
+            to_value=float(spec.high if spec.high is not None else sys.float_info.max),
+            step=0.0)]
+    elif spec.kind is int and (spec.low is not None or spec.high is not None):
+        result.integer_range = [IntegerRange(
+            from_value=int(spec.low if spec.low is not None else -_INT_MAX),
+            to_value=int(spec.high if spec.high is not None else _INT_MAX), step=1)]
+    return result
+
+
+def declare_settings(node: Node, config_type: type) -> dict[str, Any]:
+    """Declare one parameter per setting (overrides already given are kept); return the values.
+
+    Raises
+    ------
+    ParameterError
+        A value that rclpy refuses (e.g. out of the declared range), naming the parameter.
+    """
+    values: dict[str, Any] = {}
+    for spec in specs(config_type):
+        try:
+            if node.has_parameter(spec.name):  # auto-declared from an override
+                values[spec.name] = node.get_parameter(spec.name).value
+                continue
+            values[spec.name] = node.declare_parameter(
+                spec.name, spec.plain_default, descriptor(spec)).value
+        except ParameterException as error:
+            raise ParameterError(f'parameter {spec.name}: {error}') from None
+    return values
+
+
+def live_update_callback(get_config: Callable[[], ConfigT], apply: Callable[[ConfigT], None]
+                         ) -> Callable[[list[Parameter]], SetParametersResult]:
+    """Return an on-set callback that checks a change against the settings and applies it.
+
+    Parameters
+    ----------
+    get_config : callable
+        Returns the configuration in force.
+    apply : callable
+        Takes the changed configuration (called only when every value is valid).
+
+    Returns
+    -------
+    callable
+        For :meth:`rclpy.node.Node.add_on_set_parameters_callback`: refuses a bad value with
+        the reason (the parameter keeps its value) or applies all changes together.
+    """
+    def on_set(parameters: list[Parameter]) -> SetParametersResult:
+        current = get_config()
+        known = {spec.name for spec in specs(type(current))}
+        changes = {p.name: p.value for p in parameters if p.name in known}
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            changed = replaced(current, changes)
+        except SettingError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        apply(changed)
+        return SetParametersResult(successful=True)
+
+    return on_set
+
+
+def override_names(argv: Sequence[str], node_name: str) -> set[str]:
+    """Return the names of the parameters the command line sets for ``node_name``.
+
+    Reads ``-p name:=value`` / ``--param`` (also ``node:name:=value``) and every
+    ``--params-file`` section that applies to the node (its name, ``/name`` or ``/**``) from
+    the ``--ros-args`` blocks of ``argv``: rclpy has no public getter for the overrides.
+
+    Raises
+    ------
+    ParameterError
+        A params file that cannot be read.
+    """
+    names: set[str] = set()
+    in_ros_args = False
+    items = list(argv)
+    for index, item in enumerate(items):
+        if item == '--ros-args':
+            in_ros_args = True
+        elif item == '--':
+            in_ros_args = False
+        elif in_ros_args and item in ('-p', '--param') and index + 1 < len(items):
+            assignment = items[index + 1].split(':=', 1)[0]
+            target, _, name = assignment.rpartition(':')
+            if target in ('', node_name, f'/{node_name}'):
+                names.add(name)
+        elif in_ros_args and item == '--params-file' and index + 1 < len(items):
+            names.update(_file_names(items[index + 1], node_name))
+    return names
+
+
+def _file_names(path: str, node_name: str) -> set[str]:
+    try:
+        document = yaml.safe_load(pathlib.Path(path).read_text(encoding='utf-8')) or {}
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
+        raise ParameterError(f'cannot read params file {path}: {error}') from None
+    names: set[str] = set()
+    if not isinstance(document, dict):
+        return names
+    for key in (node_name, f'/{node_name}', '/**'):
+        section = document.get(key)
+        if isinstance(section, dict) and isinstance(section.get('ros__parameters'), dict):
+            names.update(_flat_names(section['ros__parameters']))
+    return names
+
+
+def _flat_names(section: dict[str, Any], prefix: str = '') -> set[str]:
+    """Nested YAML maps are dotted parameter names (``qos_overrides./topic...``)."""
+    names: set[str] = set()
+    for key, value in section.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, dict):
+            names.update(_flat_names(value, f'{name}.'))
+        else:
+            names.add(name)
+    return names
+
+
+__all__ = ['ParameterError', 'declare_settings', 'descriptor', 'live_update_callback',
+           'override_names']

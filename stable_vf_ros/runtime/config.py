@@ -1,0 +1,95 @@
+"""Generator settings: the single source of every generator parameter's default and range.
+
+``config/generator.yaml``, the ROS parameters of ``stable_vf_generator`` (descriptors, ranges,
+read-only flags, the on-set check) and the README table come from :class:`GeneratorConfig`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from stable_vf_ros.core.settings import SettingError, check_all, setting
+
+OUTPUT_MODES = ('twist', 'pose')
+TIMER_MODES = ('executor', 'thread')
+
+
+class GeneratorConfigError(SettingError):
+    """A generator parameter has a value the generator cannot run with."""
+
+
+@dataclass(frozen=True)
+class GeneratorConfig:
+    """Generator settings; the ROS parameters of the same names (see ``config/generator.yaml``).
+
+    Settings marked read-only are fixed while the node runs (they shape its topics, timers or
+    the model it runs); the others can be changed live with ``ros2 param set`` and take effect
+    from the next command on.
+    """
+
+    model_path: str = setting('', 'Model file written by the trainer (required).', read_only=True)
+    rate_hz: float = setting(
+        100.0, 'Command rate, Hz.', low=0.0, low_inclusive=False, high=10_000.0, read_only=True
+    )
+    output: str = setting(
+        'twist',
+        "'twist': TwistStamped on cmd_twist; 'pose': PoseStamped on cmd_pose.",
+        choices=OUTPUT_MODES,
+        read_only=True,
+    )
+    pose_timeout: float = setting(
+        0.1, 'Stop when no pose arrived for this long, s.', low=0.0, low_inclusive=False
+    )
+    max_linear_speed: float = setting(
+        0.25, 'Norm limit of the linear velocity, model units/s (0: none).', low=0.0
+    )
+    max_angular_speed: float = setting(
+        1.0, 'Norm limit of the angular velocity, rad/s (0: none).', low=0.0
+    )
+    speed_scale: float = setting(1.0, 'Factor applied to the learned field.', low=0.0)
+    goal_tolerance: float = setting(
+        0.005, 'Within this distance of the goal the field command is zero.', low=0.0
+    )
+    lookahead: float = setting(
+        0.1, 'Pose mode: integration horizon of the target, s.', low=0.0, low_inclusive=False
+    )
+    substeps: int = setting(4, 'Pose mode: RK4 steps over the look-ahead.', low=1, high=1000)
+    frame_id: str = setting(
+        '', "Expected frame of poses and goals; '' uses the model frame.", read_only=True
+    )
+    orientation_gain: float = setting(
+        1.0, 'k in omega = -k log(q q_goal^-1), 1/s (0: orientation free).', low=0.0
+    )
+    off_axis_gain: float = setting(
+        1.0, 'First-order gain on position axes outside the model, 1/s.', low=0.0
+    )
+    path_rate_hz: float = setting(
+        2.0, 'Rate of ~/planned_path, Hz (0: off).', low=0.0, high=1000.0, read_only=True
+    )
+    path_horizon: float = setting(
+        5.0, 'Time covered by ~/planned_path, s.', low=0.0, low_inclusive=False
+    )
+    path_points: int = setting(100, 'Integration steps of ~/planned_path.', low=1, high=100_000)
+    allow_uncertified: bool = setting(
+        False, 'Run a model without a stability certificate.', read_only=True
+    )
+    start_enabled: bool = setting(
+        True, 'Start enabled; false waits for ~/enable true.', read_only=True
+    )
+    timer_mode: str = setting(
+        'executor',
+        "'executor': rclpy timer and pose callback; 'thread': own loop thread "
+        'that takes the poses itself (opt-in for 1 kHz, relies on rclpy internals).',
+        choices=TIMER_MODES,
+        read_only=True,
+    )
+
+    def __post_init__(self) -> None:
+        """Reject values the generator cannot run with, naming the parameter."""
+        try:
+            check_all(self)
+        except SettingError as error:
+            raise GeneratorConfigError(str(error)) from None
+
+
+__all__ = ['OUTPUT_MODES', 'TIMER_MODES', 'GeneratorConfig', 'GeneratorConfigError']

@@ -1,0 +1,220 @@
+"""Offline replay: a recording's poses through the generator logic on a simulated clock.
+
+:func:`run_offline` feeds every pose of one topic, at its receive time, to
+:class:`~stable_vf_ros.runtime.supervisor.GeneratorLogic` and writes the poses and the commands
+the generator would have published (at ``rate_hz``) to an MCAP file, for regression
+comparisons without DDS. The live replay (:mod:`stable_vf_ros.ros.replay`) shares the reading,
+the parameters and the recorder.
+"""
+
+from __future__ import annotations
+
+import pathlib
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+import yaml
+
+from stable_vf_ros.core.model import load_model
+from stable_vf_ros.core.settings import SettingError, from_values
+from stable_vf_ros.recordings.reader import PoseMessages, read_pose_messages
+from stable_vf_ros.recordings.writer import McapRecorder, MessageFactory
+from stable_vf_ros.runtime.config import GeneratorConfig
+from stable_vf_ros.runtime.supervisor import Command, GeneratorConfigError, GeneratorLogic
+
+GENERATOR_NODE_NAME = 'stable_vf_generator'
+POSE_STAMPED = 'geometry_msgs/msg/PoseStamped'
+TWIST_STAMPED = 'geometry_msgs/msg/TwistStamped'
+BOOL = 'std_msgs/msg/Bool'
+
+
+class ReplayError(RuntimeError):
+    """The replay cannot run; the message names the bag, topic, field or file."""
+
+
+def open_recorder(path: str, *, overwrite: bool) -> McapRecorder:
+    """Open an MCAP output, turning a refused path into a :class:`ReplayError`."""
+    try:
+        return McapRecorder(path, overwrite=overwrite)
+    except FileExistsError:
+        raise ReplayError(f'output {path!r} exists (pass --overwrite to replace it)') from None
+    except FileNotFoundError:
+        raise ReplayError(f'output directory of {path!r} does not exist') from None
+
+
+def load_generator_parameters(params_file: str | None,
+                              overrides: Sequence[str]) -> dict[str, Any]:
+    """Read generator parameters from a ROS params file and ``name=value`` overrides.
+
+    Parameters
+    ----------
+    params_file : str or None
+        YAML with ``stable_vf_generator: ros__parameters:`` (like ``config/generator.yaml``).
+    overrides : sequence of str
+        ``name=value`` pairs, values parsed as YAML (``rate_hz=200``, ``output=pose``).
+
+    Returns
+    -------
+    dict
+        Parameter values by name (only those given).
+    """
+    values: dict[str, Any] = {}
+    if params_file:
+        try:
+            document = yaml.safe_load(pathlib.Path(params_file).read_text()) or {}
+        except (OSError, yaml.YAMLError) as error:
+            raise ReplayError(f'cannot read params file {params_file!r}: {error}') from error
+        section = None
+        for key in (GENERATOR_NODE_NAME, f'/{GENERATOR_NODE_NAME}', '/**'):
+            if isinstance(document, dict) and isinstance(document.get(key), dict):
+                section = document[key].get('ros__parameters')
+                break
+        if not isinstance(section, dict):
+            raise ReplayError(f'params file {params_file!r} has no '
+                              f'{GENERATOR_NODE_NAME}: ros__parameters: section')
+        values.update(section)
+    for item in overrides:
+        name, separator, text = item.partition('=')
+        if not separator or not name:
+            raise ReplayError(f'parameter override {item!r} is not name=value')
+        values[name] = yaml.safe_load(text)
+    return values
+
+
+def config_from_parameters(values: dict[str, Any]) -> GeneratorConfig:
+    """Build a :class:`GeneratorConfig` from generator parameter values (others ignored)."""
+    try:
+        return from_values(GeneratorConfig, values, ignore_unknown=True)
+    except (GeneratorConfigError, SettingError) as error:
+        raise ReplayError(str(error)) from error
+
+
+def _command_message(factory: MessageFactory, ns: int, frame_id: str,
+                     command: Command) -> tuple[str, str, Any]:
+    if command.kind == 'twist':
+        twist = factory.types['geometry_msgs/msg/Twist'](
+            linear=factory.vector3(command.linear), angular=factory.vector3(command.angular))
+        return '/cmd_twist', TWIST_STAMPED, factory.types[TWIST_STAMPED](
+            header=factory.header(ns, frame_id), twist=twist)
+    return '/cmd_pose', POSE_STAMPED, factory.pose_stamped(ns, frame_id, command.position,
+                                                           command.orientation)
+
+
+def simulate(logic_factory: Callable[[Callable[[], float]], GeneratorLogic],
+             poses: PoseMessages, rate_hz: float, *, tail_s: float
+             ) -> Iterator[tuple[str, int, Any]]:
+    """Run the logic on the bag's receive times; yield what the node would publish.
+
+    Poses are delivered at their receive times, ticks happen every ``1 / rate_hz`` from the
+    first pose on, until ``tail_s`` after the last pose (so the stale-pose stop shows).
+
+    Parameters
+    ----------
+    logic_factory : callable
+        Builds the logic from the simulated clock.
+    poses : PoseMessages
+        Input poses.
+    rate_hz : float
+        Tick rate.
+    tail_s : float
+        Simulated time after the last pose.
+
+    Yields
+    ------
+    (kind, time_ns, payload)
+        ``('pose', t, index)``, ``('command', t, Command copy)`` or ``('omega_exit', t, bool)``.
+    """
+    now = [0.0]
+    logic = logic_factory(lambda: now[0])
+    start_ns = int(poses.receive_ns[0])
+    period_ns = round(1e9 / rate_hz)
+    end_ns = int(poses.receive_ns[-1]) + round(tail_s * 1e9)
+    tick_ns = start_ns
+    index = 0
+    n_poses = len(poses)
+
+    def drain(t_ns: int) -> Iterator[tuple[str, int, Any]]:
+        for event in logic.drain_events():
+            if event.omega_exit is not None:
+                yield 'omega_exit', t_ns, event.omega_exit
+
+    yield from drain(start_ns)
+    while tick_ns <= end_ns:
+        # Poses received up to (and at) this tick come first, as in the node's executor.
+        while index < n_poses and poses.receive_ns[index] <= tick_ns:
+            t_ns = int(poses.receive_ns[index])
+            now[0] = (t_ns - start_ns) * 1e-9
+            logic.on_pose(poses.frame_ids[index], poses.positions[index],
+                          poses.orientations[index])
+            yield 'pose', t_ns, index
+            yield from drain(t_ns)
+            index += 1
+        now[0] = (tick_ns - start_ns) * 1e-9
+        command = logic.tick()
+        if command is not None:
+            yield 'command', tick_ns, Command(
+                kind=command.kind, linear=command.linear.copy(), angular=command.angular.copy(),
+                position=command.position.copy(), orientation=command.orientation.copy(),
+                is_stop=command.is_stop)
+        yield from drain(tick_ns)
+        tick_ns += period_ns
+
+
+def run_offline(bag: str, topic: str, model_path: str, output: str, *,
+                parameters: dict[str, Any], overwrite: bool = False) -> dict[str, int]:
+    """Write the commands the generator logic would publish for a bag's poses to MCAP.
+
+    Parameters
+    ----------
+    bag, topic : str
+        Recording and its pose topic.
+    model_path : str
+        Model file.
+    output : str
+        MCAP file to write.
+    parameters : dict
+        Generator parameters (see ``config/generator.yaml``).
+    overwrite : bool
+        Replace an existing output.
+
+    Returns
+    -------
+    dict of str to int
+        Messages written per topic.
+    """
+    config = config_from_parameters(parameters)
+    try:
+        model = load_model(model_path)
+    except (OSError, ValueError) as error:
+        raise ReplayError(f'cannot load model {model_path!r}: {error}') from error
+    poses = read_pose_messages(bag, topic)
+    try:
+        frame_probe = GeneratorLogic(model, config)
+    except GeneratorConfigError as error:
+        raise ReplayError(f'{error} (model {model_path!r})') from error
+    frame_id = frame_probe.frame_id
+    recorder = open_recorder(output, overwrite=overwrite)
+    factory = recorder.messages
+    try:
+        events = simulate(lambda clock: GeneratorLogic(model, config, clock=clock), poses,
+                          config.rate_hz, tail_s=config.pose_timeout + 3.0 / config.rate_hz)
+        for kind, t_ns, payload in events:
+            if kind == 'pose':
+                recorder.write_message('/current_pose', POSE_STAMPED, t_ns, factory.pose_stamped(
+                    int(poses.stamp_ns[payload]), poses.frame_ids[payload],
+                    poses.positions[payload], poses.orientations[payload]))
+            elif kind == 'command':
+                name, msgtype, message = _command_message(factory, t_ns, frame_id, payload)
+                recorder.write_message(name, msgtype, t_ns, message)
+            else:
+                recorder.write_message('/omega_exit', BOOL, t_ns,
+                                       factory.types[BOOL](data=bool(payload)))
+        recorder.close()
+    except BaseException:
+        recorder.abort()
+        raise
+    return dict(recorder.counts)
+
+
+__all__ = ['ReplayError', 'config_from_parameters', 'load_generator_parameters', 'open_recorder',
+           'run_offline', 'simulate']

@@ -1,0 +1,216 @@
+"""Trainer settings: the single source of every trainer parameter's default and range."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from stable_vf_ros.core.settings import (
+    SettingError,
+    check_all,
+    defaults,
+    descriptions,
+    from_values,
+    setting,
+)
+from stable_vf_ros.core.training import FitOptions
+
+_LEARNER = FitOptions()
+
+
+class ConfigError(SettingError):
+    """A trainer parameter is missing, of the wrong type or inconsistent (the message names it)."""
+
+
+@dataclass(frozen=True)
+class TrainerConfig:
+    """Every trainer parameter with its default (the ROS parameters of ``stable_vf_trainer``).
+
+    Declared with :func:`~stable_vf_ros.core.settings.setting`: the ROS parameters (all
+    read-only: the trainer runs once), ``config/trainer.yaml`` and the README table come from
+    these fields. Learner defaults come from :class:`~stable_vf_ros.core.training.FitOptions`
+    so that the two cannot drift apart.
+    """
+
+    bags: tuple[str, ...] = setting(
+        (),
+        'Recordings to learn from: rosbag2 directories, .mcap / .db3 files or ROS 1 .bag '
+        'files (string list).',
+        read_only=True,
+    )
+    topic: str = setting(
+        '',
+        'Pose topic (PoseStamped, PoseWithCovarianceStamped, TransformStamped, Odometry); '
+        'empty: the only pose-like topic, unless tf_parent/tf_child are set.',
+        read_only=True,
+    )
+    tf_parent: str = setting(
+        '', 'TF parent frame: learn the pose of tf_child in this frame.', read_only=True
+    )
+    tf_child: str = setting(
+        '', 'TF child frame (the end effector) when reading /tf.', read_only=True
+    )
+    axes: tuple[str, ...] = setting(
+        ('x', 'y', 'z'),
+        'Position axes the model uses, in order: 2 or 3 of x, y, z, as a list '
+        "(quote them: ['x', 'y']; a bare y is a boolean in ROS YAML) or a "
+        'string such as xy.',
+        read_only=True,
+    )
+    frame_id: str = setting(
+        '',
+        'Frame the recordings must be in (empty: take it from the recordings, which must agree).',
+        read_only=True,
+    )
+    split_gap: float = setting(
+        0.5,
+        'A time gap between poses longer than this (s) separates demonstrations.',
+        low=0.0,
+        low_inclusive=False,
+        read_only=True,
+    )
+    pause_speed: float = setting(
+        0.01, 'Speed (m/s) below which the end effector is at rest.', low=0.0, read_only=True
+    )
+    pause_duration: float = setting(
+        0.5,
+        'A rest at least this long (s) separates demonstrations; rest at the start and '
+        'end of each one is trimmed.',
+        low=0.0,
+        low_inclusive=False,
+        read_only=True,
+    )
+    time_windows: tuple[float, ...] = setting(
+        (),
+        'Explicit demonstrations as [start, end, start, end, ...] in seconds from each '
+        "recording's first pose (empty: split by gaps and pauses).",
+        read_only=True,
+    )
+    min_duration: float = setting(
+        0.2, 'Demonstrations shorter than this (s) are dropped.', low=0.0, read_only=True
+    )
+    resample_rate: float = setting(
+        0.0,
+        'Rate (Hz) of the uniform grid demonstrations are resampled to (0: recorded rate).',
+        low=0.0,
+        read_only=True,
+    )
+    savgol_window: float = setting(
+        0.1,
+        'Savitzky-Golay differentiation window (s).',
+        low=0.0,
+        low_inclusive=False,
+        read_only=True,
+    )
+    savgol_order: int = setting(
+        2, 'Savitzky-Golay polynomial order.', low=1, high=10, read_only=True
+    )
+    goal_tolerance: float = setting(
+        0.01,
+        'Largest allowed distance (m) of a demonstration end point from the mean goal.',
+        low=0.0,
+        read_only=True,
+    )
+    align_goals: bool = setting(
+        False,
+        'Translate demonstrations to end at the mean goal instead of failing when they '
+        'end further apart than goal_tolerance.',
+        read_only=True,
+    )
+    hidden_neurons: int = setting(
+        _LEARNER.hidden_neurons,
+        'Hidden neurons R of the network.',
+        low=1,
+        high=100_000,
+        read_only=True,
+    )
+    regularization: float = setting(
+        _LEARNER.regularization,
+        'Ridge regularisation epsilon of the readout.',
+        low=0.0,
+        low_inclusive=False,
+        read_only=True,
+    )
+    samples_per_iteration: int = setting(
+        _LEARNER.n_candidates,
+        'Candidate constraint samples N_C drawn in the workspace (and on its border) per '
+        'iteration.',
+        low=1,
+        read_only=True,
+    )
+    max_iterations: int = setting(
+        _LEARNER.max_iterations,
+        'Cap on constraint-sampling iterations before training fails.',
+        low=1,
+        read_only=True,
+    )
+    workspace_margin: float = setting(
+        _LEARNER.workspace_margin,
+        'Workspace = bounding box of data and goal grown by this fraction of its largest side '
+        'on every side.',
+        low=0.0,
+        low_inclusive=False,
+        read_only=True,
+    )
+    input_gain: float = setting(
+        _LEARNER.input_gain,
+        'Scale of the random input weights and biases (inputs normalised to the workspace).',
+        low=0.0,
+        low_inclusive=False,
+        read_only=True,
+    )
+    seed: int = setting(
+        0, 'Seed of the network weights and of constraint sampling.', low=0, read_only=True
+    )
+    certify: bool = setting(
+        True,
+        'Prove stability on the whole workspace; if the proof fails nothing is written. '
+        'false: skip it and write an uncertified model.',
+        read_only=True,
+    )
+    output: str = setting('', 'Model file to write (JSON); required.', read_only=True)
+    overwrite: bool = setting(False, 'Replace an existing model file and report.', read_only=True)
+    report_dir: str = setting(
+        '', 'Directory for <model>_report.yaml and .png (empty: next to the model).', read_only=True
+    )
+    plot: bool = setting(True, 'Draw the PNG report (false saves about a second).', read_only=True)
+
+    def __post_init__(self) -> None:
+        """Check every value against its type and range, naming the parameter."""
+        try:
+            check_all(self)
+        except SettingError as error:
+            raise ConfigError(str(error)) from None
+
+    @classmethod
+    def from_parameters(cls, values: Mapping[str, Any]) -> TrainerConfig:
+        """Build a config from loosely typed values (ROS parameters, YAML), checking each.
+
+        Numbers given as integers are accepted for float parameters, a single string for a
+        string list; ``None`` (an unset ROS parameter) means the default.
+
+        Raises
+        ------
+        ConfigError
+            Naming the parameter, the expected type and the value received.
+        """
+        try:
+            return from_values(cls, values)
+        except SettingError as error:
+            raise ConfigError(
+                str(error).replace('unknown parameter(s)', 'unknown trainer parameter(s)')
+            ) from None
+
+
+def parameter_defaults() -> dict[str, Any]:
+    """Return ``{name: default}`` for every trainer parameter, lists as lists (ROS/YAML form)."""
+    return defaults(TrainerConfig)
+
+
+def parameter_descriptions() -> dict[str, str]:
+    """Return ``{name: description}`` for every trainer parameter."""
+    return descriptions(TrainerConfig)
+
+
+__all__ = ['ConfigError', 'TrainerConfig', 'parameter_defaults', 'parameter_descriptions']
