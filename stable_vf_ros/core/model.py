@@ -22,8 +22,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from stable_vf_ros.core.certificate.result import Certificate
 from stable_vf_ros.core.elm import ExtremeLearningMachine
 from stable_vf_ros.core.files import to_plain, write_text_atomically
+from stable_vf_ros.core.quaternion import normalized
 from stable_vf_ros.core.workspace import Workspace
 
 FORMAT_TAG = 'stable_vf_ros/model'
@@ -61,8 +63,8 @@ class StableVectorField:
         Quaternion (x, y, z, w) to hold at the goal; stored normalised.
     report : dict, optional
         Training report.
-    certificate : dict, optional
-        Certificate as a dict; ``certified`` is True only if it says so.
+    certificate : Certificate, optional
+        The stability proof; ``certified`` is True only if it proves this field.
     """
 
     def __init__(self, elm: ExtremeLearningMachine, lyapunov_matrix: ArrayLike,
@@ -70,7 +72,7 @@ class StableVectorField:
                  units: str = 'm', axes: Sequence[str] | None = None,
                  goal_orientation: ArrayLike | None = None,
                  report: dict[str, Any] | None = None,
-                 certificate: dict[str, Any] | None = None) -> None:
+                 certificate: Certificate | None = None) -> None:
         self.elm = elm
         n_dims = elm.n_dims
         self.goal = np.array(goal, dtype=float).reshape(-1)
@@ -115,16 +117,38 @@ class StableVectorField:
         return self.workspace.high
 
     @property
+    def certificate(self) -> Certificate | None:
+        """The stability proof stored with the model (None: never certified)."""
+        return self._certificate
+
+    @certificate.setter
+    def certificate(self, certificate: Certificate | None) -> None:
+        if certificate is not None and not isinstance(certificate, Certificate):
+            raise TypeError(f'certificate must be a Certificate, got {type(certificate)!r}')
+        self._certificate = certificate
+        # Verified once here, not on every access: it hashes the whole field.
+        self._certified = bool(certificate is not None and certificate.certified
+                               and certificate.field_digest == self.field_digest())
+
+    @property
     def certified(self) -> bool:
         """True only if the stored certificate proves *this* field stable on Omega.
 
         The certificate carries the digest of the field it proved (:meth:`field_digest`): a
         file whose weights, P, goal or Omega were edited afterwards is not certified, whatever
-        its flag says.
+        its flag says. Checked when the certificate is attached or loaded.
         """
-        certificate = self.certificate
-        return bool(isinstance(certificate, dict) and certificate.get('certified') is True
-                    and certificate.get('field_digest') == self.field_digest())
+        return self._certified
+
+    def certificate_statement(self) -> str:
+        """One line on the stability guarantee, for logs and reports."""
+        certificate = self._certificate
+        if certificate is None:
+            return 'NOT certified: no certificate (certify is false)'
+        if certificate.certified and not self._certified:
+            return ('NOT certified: the certificate is about another field (the model was '
+                    'changed after it was proven)')
+        return certificate.statement
 
     def field_digest(self) -> str:
         """Return the sha256 of everything that defines the field, P, x* and Omega."""
@@ -217,7 +241,8 @@ class StableVectorField:
                 'axes': list(self.axes),
                 'goal_orientation': self.goal_orientation,
                 'report': self.report,
-                'certificate': self.certificate,
+                'certificate': (None if self._certificate is None
+                                else self._certificate.to_dict()),
             }),
         }
 
@@ -255,9 +280,8 @@ class StableVectorField:
             output_weights=arrays['elm.output_weights'],
             output_scale=_positive(norm['output_scale'], 'normalisation.output_scale'))
         orientation = content.get('goal_orientation')
-        certificate = content.get('certificate')
-        if certificate is not None and not isinstance(certificate, dict):
-            raise ValueError(f'certificate must be an object, got {type(certificate).__name__}')
+        stored = content.get('certificate')
+        certificate = None if stored is None else Certificate.from_dict(stored)
         return cls(elm, arrays['lyapunov.P'], arrays['goal'],
                    Workspace(arrays['workspace.low'], arrays['workspace.high']),
                    frame_id=content['frame_id'], units=content['units'], axes=content['axes'],
@@ -321,11 +345,13 @@ def validated_metadata(n_dims: int, axes: Sequence[str] | None,
     if goal_orientation is None:
         return names, None
     quaternion = np.array(goal_orientation, dtype=float).reshape(-1)
-    norm = float(np.linalg.norm(quaternion)) if quaternion.shape == (4,) else 0.0
-    if not (math.isfinite(norm) and norm > 0):
+    try:
+        if quaternion.shape != (4,):
+            raise ValueError('not 4 values')
+        return names, normalized(quaternion)
+    except ValueError:
         raise ValueError(f'goal_orientation must be a non-zero finite quaternion (x, y, z, w), '
-                         f'got {goal_orientation!r}')
-    return names, quaternion / norm
+                         f'got {goal_orientation!r}') from None
 
 
 def load_model(path: str | os.PathLike[str]) -> StableVectorField:

@@ -1,9 +1,18 @@
-"""Unit-quaternion helpers (no rclpy).
+"""Unit-quaternion helpers: the one quaternion convention of the package (no rclpy).
 
-Quaternions are arrays of shape (4,) (or (n, 4) where a function says so) in ROS order
-``(x, y, z, w)``. The one quaternion module of the package: TF composition, demonstration
-averaging and the generator's orientation law all use it. Rotation vectors
-(axis times angle, radians) are arrays of shape (3,).
+Convention
+----------
+* Arrays of shape (4,) (or (n, 4) where a function says so) in ROS order ``(x, y, z, w)``,
+  Hamilton product, ``q * v * q^-1`` rotates v.
+* q and -q are one rotation. Every quaternion the package normalises is made canonical:
+  unit norm and ``w >= 0`` (:func:`normalized`, and :func:`normalized_scalar` on the
+  generator's per-pose path). Laws that compare two orientations take the short way
+  regardless of sign (:func:`slerp`, :func:`world_error`).
+* A quaternion counts as unit when its norm is within :data:`UNIT_TOLERANCE` of 1 (ROS
+  publishers round); zero or non-finite quaternions are errors, never silently the identity.
+
+TF composition, demonstration averaging, the model file and the generator's orientation law all
+use this module. Rotation vectors (axis times angle, radians) are arrays of shape (3,).
 """
 
 from __future__ import annotations
@@ -17,11 +26,14 @@ FloatArray = NDArray[np.float64]
 
 IDENTITY_QUATERNION: FloatArray = np.array([0.0, 0.0, 0.0, 1.0])
 
+UNIT_TOLERANCE = 1e-3
+"""Largest accepted distance of a quaternion's norm from 1 (rounding, not a broken message)."""
+
 # Below this rotation angle exp/log use their series so that tiny errors do not divide by ~0.
 _SMALL_ANGLE = 1e-8
 
 
-def is_valid_quaternion(quaternion: ArrayLike, *, tolerance: float = 1e-3) -> bool:
+def is_valid_quaternion(quaternion: ArrayLike, *, tolerance: float = UNIT_TOLERANCE) -> bool:
     """Return whether ``quaternion`` is finite and of unit norm within ``tolerance``.
 
     Parameters
@@ -43,24 +55,56 @@ def is_valid_quaternion(quaternion: ArrayLike, *, tolerance: float = 1e-3) -> bo
 
 
 def normalized(quaternion: ArrayLike) -> FloatArray:
-    """Return ``quaternion`` scaled to unit norm with ``w >= 0`` (one of the two equivalents).
+    """Return quaternions scaled to unit norm and made canonical (``w >= 0``).
 
     Parameters
     ----------
-    quaternion : array, shape (4,)
-        Non-zero quaternion ``(x, y, z, w)``.
+    quaternion : array, shape (4,) or (n, 4)
+        Non-zero, finite quaternions ``(x, y, z, w)``.
 
     Returns
     -------
-    array, shape (4,)
-        Unit quaternion with non-negative scalar part.
+    array, shape (4,) or (n, 4)
+        Unit quaternions with non-negative scalar part.
+
+    Raises
+    ------
+    ValueError
+        A zero or non-finite quaternion (naming the first one).
     """
     q = np.asarray(quaternion, dtype=float)
-    norm = float(np.linalg.norm(q))
-    if not math.isfinite(norm) or norm == 0.0:
-        raise ValueError(f'cannot normalize quaternion {q.tolist()}')
-    q = q / norm
-    return -q if q[3] < 0.0 else q
+    norms = np.linalg.norm(q, axis=-1, keepdims=True)
+    bad = ~(np.isfinite(norms) & (norms > 0.0))
+    if bad.any():
+        first = q.reshape(-1, 4)[int(np.flatnonzero(bad.reshape(-1))[0])]
+        raise ValueError(f'cannot normalize quaternion {first.tolist()}')
+    unit = q / norms
+    return np.where(unit[..., 3:4] < 0.0, -unit, unit)
+
+
+def normalized_scalar(x: float, y: float, z: float, w: float
+                      ) -> tuple[float, float, float, float] | None:
+    """:func:`normalized` on plain floats for one (near-)unit quaternion, or None if invalid.
+
+    The generator's per-pose path: no allocation. Invalid means non-finite, or a norm more
+    than :data:`UNIT_TOLERANCE` away from 1 (a broken message, not rounding).
+
+    Parameters
+    ----------
+    x, y, z, w : float
+        The quaternion.
+
+    Returns
+    -------
+    tuple of 4 float or None
+        The canonical unit quaternion.
+    """
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if not (math.isfinite(norm) and abs(norm - 1.0) <= UNIT_TOLERANCE):
+        return None
+    if w < 0.0:
+        norm = -norm
+    return x / norm, y / norm, z / norm, w / norm
 
 
 def multiply(first: ArrayLike, second: ArrayLike) -> FloatArray:
@@ -122,26 +166,6 @@ def rotate(quaternion: ArrayLike, vectors: ArrayLike) -> FloatArray:
     return v + w * t + np.cross(u, t)
 
 
-def normalize_quaternions(quaternions: ArrayLike) -> FloatArray:
-    """Scale quaternions to unit norm, tolerantly (for round-off, not for validation).
-
-    Parameters
-    ----------
-    quaternions : array, shape (n, 4)
-        Quaternions ``(x, y, z, w)``; (near-)zero ones become the identity.
-
-    Returns
-    -------
-    array, shape (n, 4)
-        Unit quaternions (sign kept, unlike :func:`normalized`).
-    """
-    q = np.asarray(quaternions, dtype=float)
-    norms = np.linalg.norm(q, axis=-1, keepdims=True)
-    out = np.where(norms > 1e-12, q / np.where(norms > 1e-12, norms, 1.0), 0.0)
-    out[..., 3] = np.where(norms[..., 0] > 1e-12, out[..., 3], 1.0)
-    return out
-
-
 def slerp(first: ArrayLike, second: ArrayLike, fraction: ArrayLike) -> FloatArray:
     """Interpolate spherically between unit quaternions, the short way round.
 
@@ -169,7 +193,7 @@ def slerp(first: ArrayLike, second: ArrayLike, fraction: ArrayLike) -> FloatArra
     safe = np.where(near, 1.0, sin_theta)
     w0 = np.where(near, 1.0 - t, np.sin((1.0 - t) * theta) / safe)
     w1 = np.where(near, t, np.sin(t * theta) / safe)
-    return normalize_quaternions(w0[:, None] * q0 + w1[:, None] * q1)
+    return normalized(w0[:, None] * q0 + w1[:, None] * q1)
 
 
 def log_map(quaternion: ArrayLike) -> FloatArray:

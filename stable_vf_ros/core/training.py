@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from threadpoolctl import threadpool_limits
 
+from stable_vf_ros.core.certificate.result import Certificate
 from stable_vf_ros.core.constraints import (
     ConstraintBuilder,
     ConstraintSet,
@@ -417,7 +418,7 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
                       'goal_orientation': orientation}
     sampling: dict[str, Any] = {}
     state: _SamplingState | None = None
-    certificate: dict[str, Any] | None = None
+    certificate: Certificate | None = None
     timings['certificate'] = 0.0
     for certificate_round in range(settings.certificate_rounds + 1):
         try:
@@ -438,9 +439,8 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
         certificate = _certify(candidate, lyapunov, settings)
         timings['certificate'] += time.perf_counter() - tick
         if progress is not None:
-            progress(f'certificate (round {certificate_round}): '
-                     + str(certificate.get('statement', f"certified: {certificate['certified']}")))
-        if certificate['certified'] or certificate_round == settings.certificate_rounds:
+            progress(f'certificate (round {certificate_round}): {certificate.statement}')
+        if certificate.certified or certificate_round == settings.certificate_rounds:
             break
         if not _add_counterexamples(state, builder, certificate):
             break
@@ -476,22 +476,21 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
         from stable_vf_ros.core.certificate import dense_check
 
         tick = time.perf_counter()
-        certificate['field_digest'] = model.field_digest()  # the proof is about this field
-        model.certificate = certificate
-        report['certified'] = model.certified
+        # The proof is about this field: bind it by its digest.
+        certificate = dataclasses.replace(certificate, field_digest=model.field_digest())
         # Once, on the final field: an independent sampled check next to the proof.
         report['dense_check'] = dict(dense_check(
             model.velocity, lyapunov.P, lyapunov.goal, space.low, space.high,
             n_points=settings.dense_check_points, seed=seed,
             exclusion_radius=sampling['exclusion_radius']))
         timings['dense_check'] = time.perf_counter() - tick
-        if certificate['certified'] and not report['dense_check'].get('passed', False):
+        if certificate.certified and not report['dense_check'].get('passed', False):
             # A sound proof implies a clean dense check; disagreement means a bug: refuse.
-            certificate['certified'] = False
-            certificate['statement'] = ('not certified: the dense check found violations the '
-                                        'proof missed (please report this as a bug): '
-                                        + str(certificate.get('statement', '')))
-            report['certified'] = False
+            certificate = certificate.with_verdict(
+                False, 'not certified: the dense check found violations the proof missed '
+                       f'(please report this as a bug): {certificate.statement}')
+        model.certificate = certificate
+        report['certified'] = model.certified
     timings['total'] = time.perf_counter() - started
     report['timings'] = timings
     model.report = report
@@ -512,7 +511,7 @@ def _merged_sampling_stats(earlier: dict[str, Any], latest: dict[str, Any]) -> d
 
 
 def _add_counterexamples(state: _SamplingState, builder: ConstraintBuilder,
-                         certificate: dict[str, Any]) -> bool:
+                         certificate: Certificate) -> bool:
     """Add the certificate's failing cell centres to the pools; False if it listed none."""
     from stable_vf_ros.core.certificate import counterexample_points
 
@@ -525,15 +524,12 @@ def _add_counterexamples(state: _SamplingState, builder: ConstraintBuilder,
 
 
 def _certify(model: StableVectorField, lyapunov: QuadraticLyapunov,
-             settings: FitOptions) -> dict[str, Any]:
-    """Run the rigorous certificate; returns it as a plain dict."""
+             settings: FitOptions) -> Certificate:
+    """Run the rigorous certificate."""
     from stable_vf_ros.core.certificate import certify_field
 
     a_matrix, b_vector, c_matrix = model.elm.affine_form()
     space = model.workspace
-    result = certify_field(a_matrix, b_vector, c_matrix, lyapunov.P, lyapunov.goal,
-                           space.low, space.high, time_budget=settings.certificate_time_budget,
-                           axis_names=model.axes)
-    certificate = dict(result.to_dict())
-    certificate['certified'] = bool(result.certified)
-    return certificate
+    return certify_field(a_matrix, b_vector, c_matrix, lyapunov.P, lyapunov.goal,
+                         space.low, space.high, time_budget=settings.certificate_time_budget,
+                         axis_names=model.axes)

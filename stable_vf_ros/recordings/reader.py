@@ -29,7 +29,7 @@ import yaml
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from stable_vf_ros.core.quaternion import normalize_quaternions
+from stable_vf_ros.core.quaternion import normalized
 from stable_vf_ros.recordings import mcap_fast, tf_chain
 from stable_vf_ros.recordings.samples import (
     CleanPoses,
@@ -373,9 +373,14 @@ def _read_tf(path: Path, reader: AnyReader, types: dict[str, set[str]], tf_topic
     resolved: list[tf_chain.ChainStep] = []
     for step, key in zip(steps, keys, strict=True):
         poses = cleaned[key]
+        try:
+            rotations = normalized(poses.orientations)
+        except ValueError as err:
+            raise RecordingError(f'{path}: link {key[0]}->{key[1]} of {name}: '
+                                 f'transform.rotation: {err}') from None
         link = tf_chain.LinkSamples(key[0], key[1], key not in dynamic,
                                     (poses.stamps_ns - origin_ns) / 1e9, poses.positions,
-                                    normalize_quaternions(poses.orientations))
+                                    rotations)
         resolved.append(tf_chain.ChainStep(link, step.inverted))
     try:
         composed = tf_chain.compose(resolved)

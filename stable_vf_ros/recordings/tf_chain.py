@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stable_vf_ros.core.quaternion import conjugate, multiply, normalize_quaternions, rotate, slerp
+from stable_vf_ros.core.quaternion import conjugate, multiply, normalized, rotate, slerp
 
 
 class TfChainError(ValueError):
@@ -170,7 +170,7 @@ def compose(steps: list[ChainStep]) -> ComposedTrack:
             t_link = -rotate(q_link, t_link)
         # (R, t) * (R_link, t_link) = (R R_link, t + R t_link)
         translation = translation + rotate(rotation, t_link)
-        rotation = normalize_quaternions(multiply(rotation, q_link))
+        rotation = normalized(multiply(rotation, q_link))
     notes = [f'TF chain {names}: stamps from {driving.name} ({len(times)} transforms)']
     others = [s.link.name for _, s in dynamic if s.link is not driving]
     if others:

@@ -47,7 +47,6 @@ from stable_vf_ros.runtime.supervisor import (
     GeneratorLogic,
     GeneratorState,
     StopReason,
-    describe_certificate,
 )
 
 NODE_NAME = 'stable_vf_generator'
@@ -115,7 +114,7 @@ class GeneratorNode(Node):
             lambda: self.config, self._apply_config))
         self.get_logger().info(
             f'model {self._model_path}: axes {tuple(model.axes)}, goal {self.logic.goal.tolist()}'
-            f', frame {self.logic.frame_id!r}, {describe_certificate(model)}')
+            f', frame {self.logic.frame_id!r}, {model.certificate_statement()}')
         if not model.certified:
             self.get_logger().warning('running an UNCERTIFIED model (allow_uncertified is true)')
 

@@ -44,20 +44,19 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from stable_vf_ros.core import quaternion as quat
+from stable_vf_ros.core.integrate import rollout, step
 from stable_vf_ros.core.settings import specs
 from stable_vf_ros.runtime.config import GeneratorConfig, GeneratorConfigError
 
 FloatArray = NDArray[np.float64]
 
 AXIS_INDEX = {'x': 0, 'y': 1, 'z': 2}
-# ROS publishers round quaternions; a norm this far from 1 is a broken message, not rounding.
-_QUATERNION_TOLERANCE = 1e-3
 
 
 class VectorFieldModel(Protocol):
@@ -70,6 +69,10 @@ class VectorFieldModel(Protocol):
     frame_id: str
     goal_orientation: FloatArray | None
     certified: bool
+
+    def certificate_statement(self) -> str:
+        """Return one line on the stability guarantee."""
+        ...
 
     def velocity_at(self, point: FloatArray) -> FloatArray:
         """Return the field at one point, shape (n_dims,) -> (n_dims,)."""
@@ -347,24 +350,21 @@ class GeneratorLogic:
                           float(orientation[2]), float(orientation[3]))  # type: ignore[index]
         p = self._position
         p[0], p[1], p[2] = px, py, pz
-        norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
-        if norm == 0.0 and self.config.orientation_gain == 0.0:
+        if qx == qy == qz == qw == 0.0 and self.config.orientation_gain == 0.0:
             # Position-only publishers leave the quaternion zero: with orientation free
             # it is not used, so read it as the identity instead of an invalid pose.
-            qw = norm = 1.0
-        # math.isfinite on the sums: one NaN/inf anywhere makes them non-finite.
-        self._pose_valid = (math.isfinite(px + py + pz) and math.isfinite(norm)
-                            and abs(norm - 1.0) <= _QUATERNION_TOLERANCE)
-        if not self._pose_valid:
+            qw = 1.0
+        unit = quat.normalized_scalar(qx, qy, qz, qw)
+        # math.isfinite on the sum: one NaN/inf anywhere makes it non-finite.
+        self._pose_valid = unit is not None and math.isfinite(px + py + pz)
+        if unit is None or not self._pose_valid:
             if self.state is not GeneratorState.STOPPED:
                 self._stop(StopReason.INVALID_POSE,
                            f'pose position {[px, py, pz]} orientation {[qx, qy, qz, qw]} is '
                            f'not finite or not a unit quaternion')
             return PoseVerdict.INVALID
-        if qw < 0.0:
-            norm = -norm
         q = self._orientation
-        q[0], q[1], q[2], q[3] = qx / norm, qy / norm, qz / norm, qw / norm
+        q[0], q[1], q[2], q[3] = unit
         if self._goal_q is None:
             self._goal_q = q.copy()
         if self._off_goal is None:
@@ -610,8 +610,6 @@ class GeneratorLogic:
         array, shape (path_points + 1, 3)
             Positions.
         """
-        from stable_vf_ros import rollout  # the learner package; imported lazily
-
         cfg = self.config
         dt = cfg.path_horizon / cfg.path_points
         x0 = snapshot.position[self._model_idx] - snapshot.offset
@@ -840,51 +838,8 @@ class GeneratorLogic:
 
     def _integrate(self, x: FloatArray) -> FloatArray:
         """RK4 over the look-ahead on the clipped field, kept inside Omega."""
-        h = self._dt_sub
-        half, sixth = 0.5 * h, h / 6.0
-        field = self._clipped_field
         state = x.copy()
         for _ in range(self.config.substeps):
-            k1 = field(state)
-            k2 = field(state + half * k1)
-            k3 = field(state + half * k2)
-            k4 = field(state + h * k3)
-            k2 += k3
-            k2 *= 2.0
-            k1 += k2
-            k1 += k4
-            k1 *= sixth
-            state += k1
+            state = step(self._clipped_field, state, self._dt_sub)
         # n.v <= 0 on the border keeps the exact flow inside; clipping removes RK4's overshoot.
         return np.clip(state, self._low, self._high, out=state)
-
-
-def describe_certificate(model: Any) -> str:
-    """Return a one-line statement of the model's stability certificate for the start log.
-
-    Parameters
-    ----------
-    model : VectorFieldModel
-        A learned model with ``certified`` and ``report``.
-
-    Returns
-    -------
-    str
-        The certificate statement from the training report, or a notice that there is none.
-    """
-    report = getattr(model, 'report', None) or {}
-    statement: Any = None
-    for certificate in (getattr(model, 'certificate', None),
-                        report.get('certificate') if isinstance(report, dict) else None):
-        if isinstance(certificate, dict):
-            statement = certificate.get('statement') or certificate.get('summary')
-        elif isinstance(certificate, str):
-            statement = certificate
-        if statement:
-            break
-    if not statement:
-        return 'certified (no statement stored)' if bool(model.certified) else 'NOT certified'
-    text = str(statement)
-    if bool(model.certified):
-        return text if text.lower().startswith('certified') else f'certified: {text}'
-    return f'NOT certified: {text}'

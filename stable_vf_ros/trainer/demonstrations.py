@@ -494,7 +494,7 @@ def average_quaternion(quaternions: np.ndarray) -> np.ndarray:
     ndarray, shape (4,)
         Unit quaternion (x, y, z, w) with w >= 0.
     """
-    unit = quaternions / np.linalg.norm(quaternions, axis=1, keepdims=True)
+    unit = normalized(quaternions)
     _, vectors = np.linalg.eigh(unit.T @ unit)
     return normalized(vectors[:, -1])
 

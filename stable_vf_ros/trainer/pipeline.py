@@ -197,7 +197,7 @@ def fit_model(config: TrainerConfig, data: TrainingData, log: LogFunction | None
     log(f'learned in {report.get("timings", {}).get("total", float("nan")):.2f} s: '
         f'{report.get("iterations")} iteration(s), #U1 = {report.get("n_U1")}, '
         f'#U2 = {report.get("n_U2")}, E_tr = {report.get("E_tr", float("nan")):.3g}, '
-        f'S/N_s = {report.get("S_over_Ns")}; {certificate_statement(model)}')
+        f'S/N_s = {report.get("S_over_Ns")}; {model.certificate_statement()}')
     return model
 
 
@@ -237,7 +237,7 @@ def train_from_recordings(config: TrainerConfig, *,
     timings['fit_s'] = time.perf_counter() - stage
     if config.certify and not bool(model.certified):
         raise CertificateError(
-            'the stability certificate failed: ' + certificate_statement(model) +
+            'the stability certificate failed: ' + model.certificate_statement() +
             '. Nothing was written. Try more regularization, fewer hidden_neurons or a larger '
             'max_iterations; certify:=false writes the model without a certificate')
 
@@ -254,7 +254,7 @@ def train_from_recordings(config: TrainerConfig, *,
         report_module.write_report_yaml(staged[paths.report], report)
     log(f'wrote {paths.model} and {paths.report}'
         + (f' and {paths.plot}' if paths.plot else '')
-        + f' in {timings["total_s"]:.2f} s ({certificate_statement(model)})')
+        + f' in {timings["total_s"]:.2f} s ({model.certificate_statement()})')
     return TrainingOutcome(model=model, paths=paths, data=data, report=report, timings=timings)
 
 
@@ -265,14 +265,6 @@ def _describe_data(data: TrainingData) -> str:
             f'{sum(d.duration for d in demos):.2f} s in frame {data.frame_id!r}; goal '
             f'{np.round(data.goal.goal, 4).tolist()} (end-point spread {data.goal.spread:.4g} m'
             f'{", aligned" if data.goal.aligned else ""})')
-
-
-def certificate_statement(model: Any) -> str:
-    """Return the model certificate's one-line statement (or that there is none)."""
-    certificate = model.certificate or {}
-    if certificate.get('statement'):
-        return str(certificate['statement'])
-    return 'certified' if model.certified else 'no certificate (certify is false)'
 
 
 @contextlib.contextmanager

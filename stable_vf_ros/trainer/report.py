@@ -114,7 +114,7 @@ def build_report(config: TrainerConfig, data: TrainingData, model: Any,
         ``parameters``, ``timings``.
     """
     learned = model.report
-    certificate = model.certificate or {}
+    certificate = model.certificate
     demos = data.demonstrations
     report: dict[str, Any] = {
         'report_version': REPORT_VERSION,
@@ -150,16 +150,9 @@ def build_report(config: TrainerConfig, data: TrainingData, model: Any,
             'timings_s': learned.get('timings'),
         },
         'certificate': {
+            **(certificate.summary() if certificate is not None else {}),
             'certified': bool(model.certified),
-            'statement': certificate.get('statement',
-                                         'not run (certify is false)' if not certificate
-                                         else None),
-            **{key: certificate[key] for key in (
-                'ball_radius', 'equilibrium_radius', 'linearisation_radius', 'decay_rate',
-                'cells_checked', 'cells_failed', 'cells_unresolved', 'border_cells_checked',
-                'border_cells_failed', 'worst_interior_bound', 'worst_border_bound',
-                'failing_cells', 'failing_border_cells', 'time_s', 'timed_out')
-               if key in certificate},
+            'statement': model.certificate_statement(),
             'dense_check': learned.get('dense_check'),
         },
         'reproduction': [{

@@ -176,7 +176,7 @@ def refine_if_uncertified(record: dict[str, Any], x: np.ndarray, v: np.ndarray, 
     record['certified_by_fit'] = refit.certified
     record['certificate_rounds'] = refit.report['certificate_rounds']
     record['refit_seconds'] = refit.report['timings']['total']
-    record['refit_statement'] = refit.certificate['statement']
+    record['refit_statement'] = refit.certificate_statement()
 
 
 def convergence(velocity: Callable[[np.ndarray], np.ndarray], model: Any,

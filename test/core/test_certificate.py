@@ -9,16 +9,13 @@ import pytest
 from numpy.testing import assert_array_less
 from scipy.special import expit
 
-from stable_vf_ros.core.certificate import (
+from stable_vf_ros.core.certificate import certify_field, counterexample_points, dense_check
+from stable_vf_ros.core.certificate.ball import close_ball, hessian_bound
+from stable_vf_ros.core.certificate.bounds import (
     SIGMOID_SECOND_DERIVATIVE_MAX,
-    _AffineCoefficients,
-    _box_bounds,
-    _close_ball,
-    _hessian_bound,
-    _Network,
-    certify_field,
-    counterexample_points,
-    dense_check,
+    AffineCoefficients,
+    Network,
+    box_bounds,
 )
 
 LOW_2D = np.array([-1.0, -1.0])
@@ -98,17 +95,17 @@ def test_every_box_bound_is_at_least_the_sampled_maximum(kind):
         goal = rng.uniform(-1, 1, n_dims)
         q = rng.normal(size=(n_dims, n_dims))
         p_matrix = q @ q.T + 0.1 * np.eye(n_dims)
-        net = _Network(a_matrix, b_vector, c_matrix)
+        net = Network(a_matrix, b_vector, c_matrix)
         centre = rng.uniform(-1, 1, (1, n_dims))
         half_width = rng.uniform(0, 1, (1, n_dims)) * 10 ** rng.uniform(-3, 0)
         if kind == 'lyapunov':
-            coef = _AffineCoefficients(np.zeros(n_hidden), c_matrix.T @ p_matrix, goal)
+            coef = AffineCoefficients(np.zeros(n_hidden), c_matrix.T @ p_matrix, goal)
         else:
             axis = int(rng.integers(n_dims))
-            coef = _AffineCoefficients(rng.choice([-1.0, 1.0]) * c_matrix[axis],
+            coef = AffineCoefficients(rng.choice([-1.0, 1.0]) * c_matrix[axis],
                                        np.zeros((n_hidden, n_dims)), goal)
             half_width[0, axis] = 0.0
-        bounds = _box_bounds(net, coef, centre, half_width)
+        bounds = box_bounds(net, coef, centre, half_width)
         corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * n_dims)).reshape(n_dims, -1).T
         x = centre + half_width * np.vstack([rng.uniform(-1, 1, (10_000, n_dims)), corners])
         weights = coef.w0 + (x - coef.origin) @ coef.W.T
@@ -122,8 +119,8 @@ def test_every_box_bound_is_at_least_the_sampled_maximum(kind):
 def test_box_bound_overestimate_shrinks_quadratically_with_the_box():
     rng = np.random.default_rng(11)
     a_matrix, b_vector, c_matrix = elm_fit_of_linear_field(GOAL_2D, np.eye(2), LOW_2D, HIGH_2D)
-    net = _Network(a_matrix, b_vector, c_matrix)
-    coef = _AffineCoefficients(np.zeros(100), c_matrix.T, GOAL_2D)
+    net = Network(a_matrix, b_vector, c_matrix)
+    coef = AffineCoefficients(np.zeros(100), c_matrix.T, GOAL_2D)
     centre = np.array([[-0.5, 0.6]])
     overestimates = []
     for half in (1e-1, 1e-2):
@@ -131,7 +128,7 @@ def test_box_bound_overestimate_shrinks_quadratically_with_the_box():
         x = centre + half_width * np.vstack([rng.uniform(-1, 1, (20_000, 2)),
                                              [[1, 1], [1, -1], [-1, 1], [-1, -1]]])
         sampled = np.sum(((x - GOAL_2D) @ c_matrix) * expit(x @ a_matrix.T + b_vector), axis=1)
-        overestimates.append(_box_bounds(net, coef, centre, half_width).upper[0] - sampled.max())
+        overestimates.append(box_bounds(net, coef, centre, half_width).upper[0] - sampled.max())
     assert 0 <= overestimates[1] < overestimates[0] / 30
 
 
@@ -139,10 +136,10 @@ def test_box_bound_overestimate_shrinks_quadratically_with_the_box():
 @pytest.mark.parametrize('radius', [0.01, 0.3])
 def test_hessian_bound_controls_taylor_remainder_and_jacobian_variation(regularization, radius):
     rng = np.random.default_rng(3)
-    net = _Network(*elm_fit_of_linear_field(GOAL_2D, [[1.0, -0.5], [0.5, 1.0]], LOW_2D, HIGH_2D,
+    net = Network(*elm_fit_of_linear_field(GOAL_2D, [[1.0, -0.5], [0.5, 1.0]], LOW_2D, HIGH_2D,
                                             n_hidden=40, input_gain=6.0,
                                             regularization=regularization))
-    hessian = _hessian_bound(net, GOAL_2D, radius)
+    hessian = hessian_bound(net, GOAL_2D, radius)
     z_goal = net.A @ GOAL_2D + net.b
     v_goal = net.C @ expit(z_goal)
     slope_goal = expit(z_goal) * (1 - expit(z_goal))
@@ -166,9 +163,9 @@ def test_hessian_bound_controls_taylor_remainder_and_jacobian_variation(regulari
 def test_ball_closure_radii_hold_on_samples():
     net_arrays = elm_fit_of_linear_field(GOAL_2D, [[1.0, -0.5], [0.5, 1.0]], LOW_2D, HIGH_2D,
                                          input_gain=6.0)
-    net = _Network(*net_arrays)
+    net = Network(*net_arrays)
     p_matrix = np.array([[1.0, 0.2], [0.2, 0.6]])
-    ball = _close_ball(net, p_matrix, GOAL_2D, r_max=2.0)
+    ball = close_ball(net, p_matrix, GOAL_2D, r_max=2.0)
     assert ball.holds, ball.reason
     assert 0 < ball.equilibrium_radius < ball.linearisation_radius <= ball.ball_radius
     rng = np.random.default_rng(0)

@@ -11,6 +11,7 @@ import sys
 import numpy as np
 import numpy.testing as npt
 import pytest
+from certificates import make_certificate
 
 import stable_vf_ros
 from stable_vf_ros import ModelFileError, StableVectorField, load_model
@@ -31,8 +32,8 @@ def make_model(n_dims: int = 3, n_hidden: int = 100, seed: int = 0) -> StableVec
     model = StableVectorField(elm, np.diag(np.linspace(0.1, 1.0, n_dims)), np.zeros(n_dims),
                               space, frame_id='base_link', units='m',
                               goal_orientation=[0.0, 0.0, 0.0, 2.0], report=report,
-                              certificate={'certified': True, 'radius': 1e-3})
-    model.certificate['field_digest'] = model.field_digest()
+                              certificate=None)
+    model.certificate = make_certificate(n_dims=n_dims, field_digest=model.field_digest())
     return model
 
 

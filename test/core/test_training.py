@@ -11,6 +11,7 @@ import pytest
 
 import stable_vf_ros
 from stable_vf_ros import FitOptions, TrainingError, Workspace, fit
+from stable_vf_ros.core.certificate import Certificate
 
 
 def lasa_shape(name: str, n_demos: int = 3, every: int = 2) -> tuple[np.ndarray, np.ndarray]:
@@ -126,12 +127,12 @@ def test_certificate_is_attached_and_decides_certified(
     x, v = sshape
     model = fit(x, v, np.zeros(2), seed=0, certify=True, evaluation_starts=0,
                 dense_check_points=20_000)
-    assert isinstance(model.certificate, dict)
+    assert isinstance(model.certificate, Certificate)
     # the S-shape at the defaults is provable: the proof went through for this very field
-    assert model.certified, model.certificate['statement']
-    assert model.certificate['certified'] is True
-    assert model.certificate['field_digest'] == model.field_digest()
-    assert model.certificate['statement'].startswith('certified')
+    assert model.certified, model.certificate_statement()
+    assert model.certificate is not None and model.certificate.certified is True
+    assert model.certificate.field_digest == model.field_digest()
+    assert model.certificate.statement.startswith('certified')
     assert model.report['certified'] is True
     assert 'dense_check' in model.report
     assert model.report['dense_check']['lyapunov_violations'] == 0

@@ -7,7 +7,14 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.spatial.transform import Rotation, Slerp
 
-from stable_vf_ros.core.quaternion import conjugate, multiply, normalize_quaternions, rotate, slerp
+from stable_vf_ros.core.quaternion import (
+    conjugate,
+    multiply,
+    normalized,
+    normalized_scalar,
+    rotate,
+    slerp,
+)
 from stable_vf_ros.recordings.tf_chain import (
     ChainStep,
     LinkSamples,
@@ -61,9 +68,16 @@ def test_slerp_matches_scipy_and_takes_the_short_way() -> None:
         assert_same_rotation(slerp(q0, sign * q1, fractions), expected)
 
 
-def test_normalize_turns_zero_into_identity() -> None:
-    got = normalize_quaternions(np.array([[0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 2.0, 0.0]]))
-    assert_allclose(got, [[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 1.0, 0.0]])
+def test_one_convention_unit_norm_and_w_non_negative() -> None:
+    got = normalized(np.array([[0.0, 0.0, 2.0, 0.0], [0.0, 0.6, 0.0, -0.8], [1.0, 1.0, 1.0, 1.0]]))
+    assert_allclose(got, [[0.0, 0.0, 1.0, 0.0], [0.0, -0.6, 0.0, 0.8], [0.5, 0.5, 0.5, 0.5]])
+    assert_allclose(normalized([0.0, 0.0, 0.0, -3.0]), [0.0, 0.0, 0.0, 1.0])
+    assert_allclose(normalized_scalar(0.0, 0.6, 0.0, -0.8), (0.0, -0.6, 0.0, 0.8))
+    assert normalized_scalar(0.0, 0.0, 0.0, 0.5) is None  # not rounding: a broken message
+    assert normalized_scalar(float('nan'), 0.0, 0.0, 1.0) is None
+    for bad in ([0.0, 0.0, 0.0, 0.0], [float('nan'), 0.0, 0.0, 1.0]):
+        with pytest.raises(ValueError, match='cannot normalize'):
+            normalized(np.array([[0.0, 0.0, 0.0, 1.0], bad]))
 
 
 def test_find_chain_through_common_ancestor() -> None:

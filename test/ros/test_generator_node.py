@@ -22,6 +22,8 @@ from conftest import REPO_ROOT, install_prefix, installed_executable, ros_env, w
 from numpy.testing import assert_allclose
 from spiral_demos import spiral_demonstrations
 
+import stable_vf_ros
+
 pytestmark = pytest.mark.ros
 
 FRAME = 'world'
@@ -39,8 +41,6 @@ def synthetic_demonstrations() -> tuple[np.ndarray, np.ndarray]:
 @pytest.fixture(scope='module')
 def trained(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """A certified and an uncertified model file, and the loaded certified model."""
-    import stable_vf_ros
-
     x, v = synthetic_demonstrations()
     workspace = stable_vf_ros.Workspace(WORKSPACE_LOW, WORKSPACE_HIGH)
     directory = tmp_path_factory.mktemp('models')
@@ -50,7 +50,7 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
                                   frame_id=FRAME, hidden_neurons=30)
         if model.certified:
             break
-        statements.append(model.certificate['statement'])
+        statements.append(model.certificate_statement())
     else:
         pytest.fail(f'no certified model for a plain spiral in 6 seeds: {statements}')
     certified_path = directory / 'certified.json'
@@ -487,13 +487,8 @@ def test_pose_mode_publishes_integrated_target(ros: Any, trained: dict[str, Any]
         robot.wait_ready(process)
         commands = settle_commands(robot, (-0.2, 0.9))
         assert commands
-        x, h = np.array([-0.2, 0.9]), 0.05
-        for _ in range(4):  # RK4, 4 steps of 0.05 s
-            k1 = model.velocity(x)
-            k2 = model.velocity(x + 0.5 * h * k1)
-            k3 = model.velocity(x + 0.5 * h * k2)
-            k4 = model.velocity(x + h * k3)
-            x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        # RK4 (checked against the exact solution in test_rollout), 4 steps of 0.05 s
+        x = stable_vf_ros.rollout(model, np.array([-0.2, 0.9]), 0.05, 4)[-1]
         target = commands[-1].pose.position
         assert commands[-1].header.frame_id == FRAME
         assert_allclose([target.x, target.y], x, rtol=1e-9)

@@ -8,6 +8,7 @@ import pathlib
 import numpy as np
 import pytest
 import yaml
+from certificates import make_certificate
 from demo_bags import GOAL, STARTS, about_z, synthetic_demonstrations, write_demo_bag
 from numpy.testing import assert_allclose
 
@@ -135,7 +136,8 @@ def test_a_failed_certificate_writes_nothing(demo_bag: pathlib.Path, tmp_path: p
 
     def fit_with_failed_certificate(config: TrainerConfig, *args: object):
         model = real_fit_model(dataclasses.replace(config, certify=False), *args)
-        model.certificate = {'certified': False, 'statement': 'not certified: 3 cells fail'}
+        model.certificate = make_certificate(certified=False,
+                                             statement='not certified: 3 cells fail')
         return model
 
     monkeypatch.setattr(pipeline, 'fit_model', fit_with_failed_certificate)
