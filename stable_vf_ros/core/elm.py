@@ -169,4 +169,4 @@ def ridge_readout(hidden: NDArray[np.float64], targets: NDArray[np.float64],
     """
     gram = hidden.T @ hidden + regularization * np.eye(hidden.shape[1])
     # numpy only (no scipy), so that loading and running a model stays cheap to import.
-    return np.linalg.solve(gram, hidden.T @ targets).T
+    return np.asarray(np.linalg.solve(gram, hidden.T @ targets).T, dtype=np.float64)

@@ -255,9 +255,11 @@ def world_error(current: ArrayLike, goal: ArrayLike) -> FloatArray:
     array, shape (3,)
         Rotation vector (radians) expressed in the frame the quaternions are given in.
     """
-    c, g = current, goal
+    c = np.asarray(current, dtype=float)
+    g = np.asarray(goal, dtype=float)
     return np.array(world_error_scalar(float(c[0]), float(c[1]), float(c[2]), float(c[3]),
-                                       float(g[0]), float(g[1]), float(g[2]), float(g[3])))
+                                       float(g[0]), float(g[1]), float(g[2]), float(g[3])),
+                    dtype=float)
 
 
 def world_error_scalar(cx: float, cy: float, cz: float, cw: float,

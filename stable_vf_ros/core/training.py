@@ -414,7 +414,7 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
                                  eps=settings.solver_eps, solver=settings.solver)
     builder = ConstraintBuilder(elm, lyapunov, decay_margin=settings.decay_margin,
                                 border_margin=settings.border_margin)
-    model_metadata = {'frame_id': frame_id, 'units': units, 'axes': model_axes,
+    model_metadata: dict[str, Any] = {'frame_id': frame_id, 'units': units, 'axes': model_axes,
                       'goal_orientation': orientation}
     sampling: dict[str, Any] = {}
     state: _SamplingState | None = None

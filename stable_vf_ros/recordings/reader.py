@@ -250,7 +250,7 @@ def _read_generic(reader: AnyReader, topic: str, msgtype: str, where: str) -> Ra
     frame_id: str | None = None
     child_frame_id = ''
     for connection, receive, raw in reader.messages(connections=connections):
-        msg = reader.deserialize(raw, connection.msgtype)
+        msg: Any = reader.deserialize(raw, connection.msgtype)
         position, orientation, child = _pose_of(msg, msgtype)
         frame = msg.header.frame_id
         if frame_id is None:
@@ -308,8 +308,12 @@ def _strip(frame: str) -> str:
     return frame[1:] if frame.startswith('/') else frame
 
 
+# Per TF link: (header stamp, receive time) pairs and (x, y, z, qx, qy, qz, qw) values.
+_LinkArrays = tuple['array[int]', 'array[float]']
+
+
 def _read_tf_links(reader: AnyReader, tf_topic: str, types: dict[str, set[str]],
-                   ) -> tuple[dict[tuple[str, str], tuple[array, array]], set[tuple[str, str]]]:
+                   ) -> tuple[dict[tuple[str, str], _LinkArrays], set[tuple[str, str]]]:
     """Collect every transform of ``tf_topic`` and ``tf_topic + '_static'`` per link.
 
     Returns ``{(parent, child): (stamps and receive times as int64 pairs, 7 doubles each)}``
@@ -318,10 +322,10 @@ def _read_tf_links(reader: AnyReader, tf_topic: str, types: dict[str, set[str]],
     static_topic = f'{tf_topic}_static'
     topics = [t for t in (tf_topic, static_topic) if set(TF_TYPES) & types.get(t, set())]
     connections = [c for c in reader.connections if c.topic in topics]
-    samples: dict[tuple[str, str], tuple[array, array]] = {}
+    samples: dict[tuple[str, str], _LinkArrays] = {}
     dynamic: set[tuple[str, str]] = set()
     for connection, receive, raw in reader.messages(connections=connections):
-        msg = reader.deserialize(raw, connection.msgtype)
+        msg: Any = reader.deserialize(raw, connection.msgtype)
         for transform in msg.transforms:
             key = (_strip(transform.header.frame_id), _strip(transform.child_frame_id))
             t, q, stamp = (transform.transform.translation, transform.transform.rotation,
@@ -334,7 +338,7 @@ def _read_tf_links(reader: AnyReader, tf_topic: str, types: dict[str, set[str]],
     return samples, dynamic
 
 
-def _link_raw(samples: tuple[array, array], parent: str, child: str) -> RawPoses:
+def _link_raw(samples: _LinkArrays, parent: str, child: str) -> RawPoses:
     times = np.frombuffer(samples[0], dtype=np.int64).reshape(-1, 2)
     table = np.frombuffer(samples[1], dtype=np.float64).reshape(-1, 7)
     return RawPoses(times[:, 0].copy(), times[:, 1].copy(), table[:, :3].copy(),
@@ -508,7 +512,7 @@ def read_pose_messages(path: str | Path, topic: str) -> PoseMessages:
         receive, stamps, frames = array('q'), array('q'), []
         values = array('d')
         for _, log_time, raw in reader.messages(connections=connections):
-            msg = reader.deserialize(raw, msgtype)
+            msg: Any = reader.deserialize(raw, msgtype)
             position, orientation, _ = _pose_of(msg, msgtype)
             receive.append(log_time)
             stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)

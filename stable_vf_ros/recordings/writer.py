@@ -50,13 +50,13 @@ class MessageFactory:
         """Return std_msgs/Header."""
         return self.types['std_msgs/msg/Header'](stamp=self.time(ns), frame_id=frame_id)
 
-    def vector3(self, values: Sequence[float]) -> Any:
+    def vector3(self, values: Sequence[float] | np.ndarray) -> Any:
         """Return geometry_msgs/Vector3 of shape-(3,) values."""
         return self.types['geometry_msgs/msg/Vector3'](
             x=float(values[0]), y=float(values[1]), z=float(values[2]))
 
-    def pose_stamped(self, ns: int, frame_id: str, position: Sequence[float],
-                     orientation: Sequence[float]) -> Any:
+    def pose_stamped(self, ns: int, frame_id: str, position: Sequence[float] | np.ndarray,
+                     orientation: Sequence[float] | np.ndarray) -> Any:
         """Return geometry_msgs/PoseStamped (position (3,), quaternion x, y, z, w (4,))."""
         point = self.types['geometry_msgs/msg/Point'](
             x=float(position[0]), y=float(position[1]), z=float(position[2]))
@@ -139,7 +139,7 @@ class McapRecorder:
         with self._lock:
             self._closed = True
             try:
-                self._writer.finish()
+                self._writer.finish()  # type: ignore[no-untyped-call]
                 self._stream.close()
             except BaseException:
                 self._staged.abort()

@@ -33,6 +33,7 @@ from rclpy.qos import (
     qos_profile_sensor_data,
 )
 from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import try_shutdown
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 
@@ -40,10 +41,9 @@ from stable_vf_ros.core.model import load_model
 from stable_vf_ros.core.settings import SettingError, from_values
 from stable_vf_ros.ros import pose_intake
 from stable_vf_ros.ros.parameters import ParameterError, declare_settings, live_update_callback
-from stable_vf_ros.runtime.config import GeneratorConfig
+from stable_vf_ros.runtime.config import GeneratorConfig, GeneratorConfigError
 from stable_vf_ros.runtime.supervisor import (
     Command,
-    GeneratorConfigError,
     GeneratorLogic,
     GeneratorState,
     StopReason,
@@ -139,9 +139,12 @@ class GeneratorNode(Node):
         self._omega_pub = self.create_publisher(Bool, 'omega_exit', OMEGA_EXIT_QOS)
         self._own_true_windows: list[tuple[int, int]] = []
         # Transient local hears latched values; volatile also hears default-QoS publishers.
+        # Two-argument callbacks get the MessageInfo (source stamp); rclpy's hint lacks that.
         self._omega_subs = [
-            self.create_subscription(Bool, 'omega_exit', self._on_omega_exit, OMEGA_EXIT_QOS),
-            self.create_subscription(Bool, 'omega_exit', self._on_omega_exit, 10),
+            self.create_subscription(Bool, 'omega_exit', self._on_omega_exit,  # type: ignore[arg-type]
+                                     OMEGA_EXIT_QOS),
+            self.create_subscription(Bool, 'omega_exit', self._on_omega_exit,  # type: ignore[arg-type]
+                                     10),
         ]
         if config.output == 'twist':
             self._cmd_pub = self.create_publisher(TwistStamped, 'cmd_twist', 10)
@@ -421,7 +424,8 @@ def main(args: Sequence[str] | None = None) -> int:
     # down first, so that the stop command still goes out before the node is destroyed.
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, signal.default_int_handler)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=None if args is None else list(args),
+               signal_handler_options=SignalHandlerOptions.NO)
     node: GeneratorNode | None = None
     exit_code = 0
     try:
@@ -442,7 +446,7 @@ def main(args: Sequence[str] | None = None) -> int:
             if node.fault:
                 exit_code = 1
             node.destroy_node()
-        rclpy.try_shutdown()
+        try_shutdown()
     return exit_code
 
 

@@ -28,6 +28,7 @@ from typing import Any
 
 import rclpy
 from geometry_msgs.msg import PoseStamped
+from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -99,7 +100,7 @@ def run_live(poses: PoseMessages, *, publish_topic: str, rate: float, keep_stamp
         if msgtype:
             explicit[name] = msgtype
         topics.append(name)
-    context = rclpy.Context()
+    context = Context()
     rclpy.init(args=list(ros_args) if ros_args else None, context=context)
     node = Node(NODE_NAME, context=context)
     executor = SingleThreadedExecutor(context=context)

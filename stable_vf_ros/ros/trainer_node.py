@@ -22,6 +22,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import try_shutdown
 
 from stable_vf_ros.ros.parameters import ParameterError, declare_settings, override_names
 from stable_vf_ros.trainer.pipeline import (
@@ -119,7 +120,8 @@ def main(args: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(args=None if args is None else list(args),
+                   signal_handler_options=SignalHandlerOptions.NO)
     except Exception as error:  # e.g. a malformed --ros-args or params file
         print(f'[{NODE_NAME}] cannot start: {error}', file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -134,7 +136,7 @@ def main(args: Sequence[str] | None = None) -> int:
     finally:
         if node is not None:
             node.destroy_node()
-        rclpy.try_shutdown()
+        try_shutdown()
     return exit_code
 
 

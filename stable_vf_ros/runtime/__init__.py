@@ -5,11 +5,7 @@ Builds on :mod:`stable_vf_ros.core` and :mod:`stable_vf_ros.recordings`;
 :mod:`stable_vf_ros.ros.generator_node` is its ROS adapter.
 """
 
-from stable_vf_ros.runtime.supervisor import (
-    GeneratorConfig,
-    GeneratorConfigError,
-    GeneratorLogic,
-    StopReason,
-)
+from stable_vf_ros.runtime.config import GeneratorConfig, GeneratorConfigError
+from stable_vf_ros.runtime.supervisor import GeneratorLogic, StopReason
 
 __all__ = ['GeneratorConfig', 'GeneratorConfigError', 'GeneratorLogic', 'StopReason']

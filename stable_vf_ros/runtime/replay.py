@@ -19,8 +19,8 @@ from stable_vf_ros.core.model import load_model
 from stable_vf_ros.core.settings import SettingError, from_values
 from stable_vf_ros.recordings.reader import PoseMessages, read_pose_messages
 from stable_vf_ros.recordings.writer import McapRecorder, MessageFactory
-from stable_vf_ros.runtime.config import GeneratorConfig
-from stable_vf_ros.runtime.supervisor import Command, GeneratorConfigError, GeneratorLogic
+from stable_vf_ros.runtime.config import GeneratorConfig, GeneratorConfigError
+from stable_vf_ros.runtime.supervisor import Command, GeneratorLogic
 
 GENERATOR_NODE_NAME = 'stable_vf_generator'
 POSE_STAMPED = 'geometry_msgs/msg/PoseStamped'

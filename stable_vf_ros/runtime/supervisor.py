@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Protocol
@@ -62,13 +62,44 @@ AXIS_INDEX = {'x': 0, 'y': 1, 'z': 2}
 class VectorFieldModel(Protocol):
     """What the generator needs from a learned model (see :func:`stable_vf_ros.fit`)."""
 
-    goal: FloatArray
-    workspace_low: FloatArray
-    workspace_high: FloatArray
-    axes: tuple[str, ...]
-    frame_id: str
-    goal_orientation: FloatArray | None
-    certified: bool
+    @property
+    def goal(self) -> FloatArray:
+        """Attractor x*, shape (n_dims,)."""
+        ...
+
+    @property
+    def workspace_low(self) -> FloatArray:
+        """Lower corner of Omega, shape (n_dims,)."""
+        ...
+
+    @property
+    def workspace_high(self) -> FloatArray:
+        """Upper corner of Omega, shape (n_dims,)."""
+        ...
+
+    @property
+    def axes(self) -> tuple[str, ...]:
+        """Pose axis of each model dimension."""
+        ...
+
+    @property
+    def frame_id(self) -> str:
+        """Frame of the model's positions."""
+        ...
+
+    @property
+    def goal_orientation(self) -> FloatArray | None:
+        """Quaternion to hold at the goal, or None."""
+        ...
+
+    @property
+    def certified(self) -> bool:
+        """Whether the executed field is proven stable."""
+        ...
+
+    def velocity(self, x: FloatArray) -> FloatArray:
+        """Return the field at points of shape (n, n_dims)."""
+        ...
 
     def certificate_statement(self) -> str:
         """Return one line on the stability guarantee."""
@@ -307,7 +338,7 @@ class GeneratorLogic:
         self._max_v = config.max_linear_speed
 
     # ----------------------------------------------------------------------------- inputs
-    def on_pose(self, frame_id: str, position: ArrayLike, orientation: ArrayLike, *,
+    def on_pose(self, frame_id: str, position: Iterable[float], orientation: Iterable[float], *,
                 received_at: float | None = None) -> PoseVerdict:
         """Take a pose from ``current_pose``.
 
@@ -345,9 +376,8 @@ class GeneratorLogic:
         self._pose_time = now
         self._have_pose = True
         self._input_serial += 1
-        px, py, pz = float(position[0]), float(position[1]), float(position[2])  # type: ignore[index]
-        qx, qy, qz, qw = (float(orientation[0]), float(orientation[1]),  # type: ignore[index]
-                          float(orientation[2]), float(orientation[3]))  # type: ignore[index]
+        px, py, pz = (float(value) for value in position)
+        qx, qy, qz, qw = (float(value) for value in orientation)
         p = self._position
         p[0], p[1], p[2] = px, py, pz
         if qx == qy == qz == qw == 0.0 and self.config.orientation_gain == 0.0:

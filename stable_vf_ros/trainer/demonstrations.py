@@ -328,7 +328,7 @@ def savgol_velocity(positions: np.ndarray, dt: float,
 
 
 def motion_ranges(speed: np.ndarray, dt: float,
-                  options: SegmentationOptions) -> list[tuple[int, int]]:
+                  options: SegmentationOptions) -> list[tuple[int, int, int]]:
     """Index ranges of motion between long rests, with rest at both ends trimmed.
 
     Parameters

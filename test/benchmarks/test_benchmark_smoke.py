@@ -41,7 +41,6 @@ def test_benchmark_runs_on_one_shape_and_one_seed(tmp_path, capsys):
     for heading in ('## Time per 2-D model', '## Paper protocol, S-shape (Tab. 1)',
                     '## LPV-DS protocol'):
         assert heading in table
-    assert '| LPV-DS (PC-GMM, O2), best of Figueroa & Billard 2018 | 5.19 | 0.062 |' in table
     assert '| -4 | with |' in table and '| -4 | without |' in table
     records = json.loads(output.with_suffix('.json').read_text())
     assert [r['protocol'] for r in records] == ['paper', 'lpv']
@@ -56,6 +55,8 @@ def test_benchmark_runs_on_one_shape_and_one_seed(tmp_path, capsys):
     paper, lpv = records
     assert paper['eps'] == 1e-4 and paper['n_U1'] >= 0
     assert lpv['test_rmse'] > 0 and 0 <= lpv['test_e_dot'] <= 2
+    # the table shows this run's figures, not only the anchors
+    assert f"| Sshape | {lpv['test_rmse']:.2f} | {lpv['test_e_dot']:.3f} |" in table
 
 
 def test_unknown_shape_is_rejected():

@@ -193,7 +193,7 @@ def test_stable_tanh_field_is_certified_and_statement_is_json_ready():
     assert set(payload['faces']) == {'x0_low', 'x0_high', 'x1_low', 'x1_high'}
 
 
-def test_elm_with_100_neurons_is_certified_in_two_seconds():
+def test_elm_with_100_neurons_is_certified():
     net = elm_fit_of_linear_field(GOAL_2D, [[1.0, -0.5], [0.5, 1.0]], LOW_2D, HIGH_2D,
                                   input_gain=6.0, regularization=1e-10)
     p_matrix = np.array([[1.0, 0.2], [0.2, 0.6]])
@@ -203,7 +203,6 @@ def test_elm_with_100_neurons_is_certified_in_two_seconds():
     # ridge regression leaves v(x*) != 0: the claim then names the equilibrium's offset
     assert certificate.goal_velocity_norm > 0
     assert 0 < certificate.equilibrium_radius < certificate.ball_radius
-    assert certificate.time_s > 0  # its speed is a benchmark figure, not a test
 
 
 def test_three_dimensional_field_is_certified():

@@ -20,3 +20,13 @@ def test_ruff_is_clean() -> None:
          'stable_vf_ros', 'test', 'setup.py'],
         cwd=REPO_ROOT, capture_output=True, text=True, timeout=120, check=False)
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_mypy_is_clean(tmp_path) -> None:
+    """Strict type check of the package (``.ci/mypy.ini``); zero errors."""
+    result = subprocess.run(
+        [sys.executable, '-m', 'mypy', '--config-file', str(REPO_ROOT / '.ci' / 'mypy.ini'),
+         '--cache-dir', str(tmp_path / 'mypy_cache')],
+        cwd=REPO_ROOT, capture_output=True, text=True, timeout=600, check=False)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert 'Success: no issues found' in result.stdout

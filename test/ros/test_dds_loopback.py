@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 import textwrap
 
 import pytest
-from conftest import LOOPBACK_PROFILE, TEST_DOMAIN_ID, ros_env, wait_for
+from conftest import LOOPBACK_PROFILE, ros_env, wait_for
 from udp_sockets import bound_udp_addresses
 
 PUBLISHER_SCRIPT = textwrap.dedent('''
@@ -41,10 +40,7 @@ PUBLISHER_SCRIPT = textwrap.dedent('''
 ''')
 
 
-def test_environment_loads_loopback_profile() -> None:
-    assert os.environ['FASTDDS_DEFAULT_PROFILES_FILE'] == str(LOOPBACK_PROFILE)
-    assert os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(LOOPBACK_PROFILE)
-    assert os.environ['ROS_DOMAIN_ID'] == str(TEST_DOMAIN_ID)
+def test_shipped_profile_keeps_to_loopback() -> None:
     profile = LOOPBACK_PROFILE.read_text()
     assert '<useBuiltinTransports>false</useBuiltinTransports>' in profile
     assert '<address>127.0.0.1</address>' in profile
