@@ -23,6 +23,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Path
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (
@@ -53,6 +54,7 @@ NODE_NAME = 'stable_vf_generator'
 OWN_TRUE_WINDOWS_KEPT = 8
 OWN_STAMP_SLACK_NS = 1_000_000
 SPIN_TIMEOUT_S = 0.1
+STOP_ACK_TIMEOUT_S = 2.0
 class GeneratorStartupError(RuntimeError):
     """The generator cannot start (bad parameter, unreadable or uncertified model)."""
 
@@ -384,13 +386,24 @@ class GeneratorNode(Node):
                 deadline = now + period_ns - (now - deadline) % period_ns
 
     def publish_stop(self, reason: StopReason, detail: str) -> None:
-        """Stop the logic and publish its stop command while the context is still up."""
+        """Stop the logic and publish its stop command while the context is still up.
+
+        Waits (up to :data:`STOP_ACK_TIMEOUT_S`) until every subscriber acknowledged it: the
+        process may end right after this, and a stop command still in a send queue is lost.
+        """
         try:
             with self._lock:
                 command = self.logic.stop(reason, detail)
+                published = False
                 if command is not None and self.context.ok():
                     self._publish_command(command)
+                    published = True
                 self._flush_events()
+            if published and not self._cmd_pub.wait_for_all_acked(
+                    Duration(seconds=STOP_ACK_TIMEOUT_S)):
+                self.get_logger().warning(
+                    f'the stop command was not acknowledged by every subscriber within '
+                    f'{STOP_ACK_TIMEOUT_S} s')
         except Exception as error:  # shutting down anyway: report, do not mask the cause
             self.get_logger().error(f'could not publish the stop command: {error!r}')
 

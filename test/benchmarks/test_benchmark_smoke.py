@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import benchmark_lasa
 import numpy as np
@@ -56,7 +57,8 @@ def test_benchmark_runs_on_one_shape_and_one_seed(tmp_path, capsys):
     assert paper['eps'] == 1e-4 and paper['n_U1'] >= 0
     assert lpv['test_rmse'] > 0 and 0 <= lpv['test_e_dot'] <= 2
     # the table shows this run's figures, not only the anchors
-    assert f"| Sshape | {lpv['test_rmse']:.2f} | {lpv['test_e_dot']:.3f} |" in table
+    row = rf"\| Sshape( \*)? \| {lpv['test_rmse']:.2f} \| {lpv['test_e_dot']:.3f} \|"
+    assert re.search(row, table), row
 
 
 def test_unknown_shape_is_rejected():
