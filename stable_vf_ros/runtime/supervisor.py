@@ -128,6 +128,7 @@ class StopReason(StrEnum):
     DISABLED = 'disabled'
     SHUTDOWN = 'shutdown'
     FAULT = 'fault'
+    INVALID_COMMAND = 'invalid_command'
 
 
 class PoseVerdict(StrEnum):
@@ -774,14 +775,20 @@ class GeneratorLogic:
                 v *= self._max_v / speed
         return v
 
-    def _field_command(self) -> Command:
+    def _field_command(self) -> Command | None:
         # The command is a function of the latest pose and goal only: compute it once per new
         # input, not once per tick (poses often arrive slower than the command rate).
         if self._computed_serial != self._input_serial:
-            if self.config.output == 'twist':
-                self._twist_command()
-            else:
+            command = self._twist_command() if self.config.output == 'twist' else \
                 self._pose_command()
+            values = (*command.linear, *command.angular) if command.kind == 'twist' else \
+                (*command.position, *command.orientation)
+            if not math.isfinite(math.fsum(values)):
+                # Never publish what the field cannot vouch for: stop with the reason.
+                self._stop(StopReason.INVALID_COMMAND, (
+                    f'the model gave a non-finite {command.kind} command {list(values)} at '
+                    f'state {self._position[self._model_idx].tolist()}'))
+                return self._stop_command()
             self._computed_serial = self._input_serial
         return self._command
 

@@ -16,18 +16,17 @@ On any failure the temporary files are removed and nothing is left behind.
 
 from __future__ import annotations
 
-import contextlib
-import os
+import hashlib
 import pathlib
-import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from stable_vf_ros.core.training import fit
+from stable_vf_ros.trainer import outputs
 from stable_vf_ros.trainer import report as report_module
 from stable_vf_ros.trainer.config import (
     ConfigError,
@@ -66,14 +65,17 @@ class TrainingOutcome:
     timings: dict[str, float]
 
 
-def resolve_outputs(config: TrainerConfig) -> OutputPaths:
+def resolve_outputs(config: TrainerConfig, log: LogFunction | None = None) -> OutputPaths:
     """Work out and check the output paths before any work is done.
+
+    Leftovers of an interrupted run for the same outputs are cleaned up first
+    (:func:`~stable_vf_ros.trainer.outputs.recover`; what was done is logged).
 
     Raises
     ------
     ConfigError
-        ``output`` empty, its directory (or ``report_dir``) missing, or an output that exists
-        without ``overwrite``.
+        ``output`` empty, its directory (or ``report_dir``) missing or not writable, or an
+        output that exists without ``overwrite``.
     """
     if not config.output.strip():
         raise ConfigError('parameter output is empty: set the model file to write, '
@@ -88,6 +90,12 @@ def resolve_outputs(config: TrainerConfig) -> OutputPaths:
         raise ConfigError(f'output {model} is a directory; give a file name')
     paths = OutputPaths(model=model, report=report_dir / f'{model.stem}_report.yaml',
                         plot=report_dir / f'{model.stem}_report.png' if config.plot else None)
+    try:
+        outputs.check_writable(paths)
+    except outputs.OutputError as error:
+        raise ConfigError(str(error)) from None
+    for note in outputs.recover(paths):
+        (log or _silent)(f'note: {note}')
     if not config.overwrite:
         existing = [str(path) for path in paths.all() if path.exists()]
         if existing:
@@ -227,7 +235,7 @@ def train_from_recordings(config: TrainerConfig, *,
     log = log or _silent
     timings: dict[str, float] = {}
     started = time.perf_counter()
-    paths = resolve_outputs(config)
+    paths = resolve_outputs(config, log)
     data = load_training_data(config, log)
     timings['read_and_preprocess_s'] = time.perf_counter() - started
     log(_describe_data(data))
@@ -244,8 +252,10 @@ def train_from_recordings(config: TrainerConfig, *,
     stage = time.perf_counter()
     reproductions = report_module.reproduce(model, data.demonstrations)
     report = report_module.build_report(config, data, model, reproductions, paths, timings)
-    with _staged(paths, config.overwrite) as staged:
+    with outputs.output_set(paths, overwrite=config.overwrite) as staged:
         model.save(staged[paths.model], overwrite=True)
+        report['files']['model_sha256'] = hashlib.sha256(
+            staged[paths.model].read_bytes()).hexdigest()
         if paths.plot is not None:
             report_module.plot_report(staged[paths.plot], model, data, reproductions)
         timings['report_s'] = time.perf_counter() - stage
@@ -265,82 +275,6 @@ def _describe_data(data: TrainingData) -> str:
             f'{sum(d.duration for d in demos):.2f} s in frame {data.frame_id!r}; goal '
             f'{np.round(data.goal.goal, 4).tolist()} (end-point spread {data.goal.spread:.4g} m'
             f'{", aligned" if data.goal.aligned else ""})')
-
-
-@contextlib.contextmanager
-def _staged(paths: OutputPaths, overwrite: bool) -> Iterator[dict[pathlib.Path, pathlib.Path]]:
-    """Yield a temporary path beside every output; move them all into place on success.
-
-    Without ``overwrite`` an output that appeared meanwhile is not replaced (hard link, which
-    fails on an existing name). If anything fails, every temporary file and every output
-    already moved in this call is removed, and with ``overwrite`` the files they replaced are
-    put back (kept as hard-linked backups until the end).
-    """
-    staged: dict[pathlib.Path, pathlib.Path] = {}
-    committed: list[pathlib.Path] = []
-    backups: dict[pathlib.Path, pathlib.Path] = {}
-    try:
-        for path in paths.all():
-            handle, name = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp',
-                                            dir=path.parent)
-            os.close(handle)
-            staged[path] = pathlib.Path(name)
-        yield staged
-        mode = _default_file_mode()
-        if overwrite:
-            backups = _back_up(staged)
-        for path, temporary in staged.items():
-            # mkstemp makes 0600 files; outputs get the permissions open() would give them.
-            os.chmod(temporary, mode)
-            _commit(temporary, path, overwrite)
-            committed.append(path)
-    except BaseException:
-        for path in committed:
-            path.unlink(missing_ok=True)
-        for path, backup in backups.items():
-            # rename() between two links of one file does nothing: that output was never
-            # replaced, so the backup is simply dropped (in finally).
-            if not (path.exists() and os.path.samefile(path, backup)):
-                os.replace(backup, path)  # what the user had comes back
-        raise
-    finally:
-        for temporary in [*staged.values(), *backups.values()]:
-            temporary.unlink(missing_ok=True)
-
-
-def _back_up(staged: dict[pathlib.Path, pathlib.Path]) -> dict[pathlib.Path, pathlib.Path]:
-    """Hard-link every existing output to a backup name beside it (cheap, same inode)."""
-    backups: dict[pathlib.Path, pathlib.Path] = {}
-    for path, temporary in staged.items():
-        if path.exists():
-            backup = temporary.with_name(temporary.name + '.previous')
-            os.link(path, backup)
-            backups[path] = backup
-    return backups
-
-
-def _commit(temporary: pathlib.Path, path: pathlib.Path, overwrite: bool) -> None:
-    """Move ``temporary`` to ``path`` atomically; without ``overwrite`` never replace a file."""
-    if overwrite:
-        os.replace(temporary, path)
-        return
-    try:
-        os.link(temporary, path)
-    except FileExistsError:
-        raise ConfigError(f'{path} appeared while training; not replaced (overwrite is '
-                          'false)') from None
-    except OSError:
-        # File systems without hard links: the pre-check in resolve_outputs has to do.
-        if path.exists():
-            raise ConfigError(f'{path} exists; not replaced (overwrite is false)') from None
-        os.replace(temporary, path)
-
-
-def _default_file_mode() -> int:
-    """Return the mode a new file gets from ``open`` under the current umask."""
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
 
 
 def _silent(_message: str) -> None:

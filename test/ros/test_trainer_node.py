@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import pathlib
 import signal
 import subprocess
@@ -232,3 +233,49 @@ def test_an_interrupted_training_exits_130_and_leaves_nothing(tmp_path: pathlib.
     assert process.returncode == 130, log
     assert 'interrupted' in log
     assert list(out.iterdir()) == []
+
+
+def test_an_unwritable_output_directory_is_refused_before_reading(tmp_path: pathlib.Path) -> None:
+    bag = write_demo_bag(tmp_path / 'demos')
+    result = run_installed('trainer', '--ros-args', '-p', f'bags:=[{bag}]',
+                           '-p', 'output:=/sys/model.json', *SMALL)
+    log = result.stdout + result.stderr
+    assert result.returncode == 2, log
+    assert '/sys is not writable' in log
+    assert 'demonstration(s)' not in log  # refused before any recording was read
+
+
+@pytest.mark.parametrize('step', range(1, 6))
+def test_trainer_killed_at_any_commit_step_leaves_all_old_or_all_new(
+        tmp_path: pathlib.Path, step: int) -> None:
+    """SIGKILL the installed trainer before each file operation of its commit (plot off:
+    report, then model); the next run recovers, and the set is the old one or the new one."""
+    from stable_vf_ros.trainer.outputs import KILL_AT_STEP_VARIABLE
+
+    bag = write_demo_bag(tmp_path / 'demos')
+    out = tmp_path / 'out'
+    out.mkdir()
+    old = {'model.json': 'old model', 'model_report.yaml': 'old report'}
+    for name, text in old.items():
+        (out / name).write_text(text)
+    arguments = ['--ros-args', '-p', f'output:={out / "model.json"}', '-p', 'overwrite:=true',
+                 '-p', 'plot:=false', '-p', 'certify:=false', '-p', 'hidden_neurons:=30']
+    killed = subprocess.run(
+        [str(installed_executable('trainer')), *arguments, '-p', f'bags:=[{bag}]'],
+        env={**ros_env(), KILL_AT_STEP_VARIABLE: str(step)}, capture_output=True, text=True,
+        timeout=120, check=False)
+    assert killed.returncode == -signal.SIGKILL, killed.stdout + killed.stderr
+    # The next run (here one that then fails on a missing bag) cleans up first.
+    after = run_installed('trainer', *arguments, '-p', f'bags:=[{tmp_path / "missing"}]')
+    assert after.returncode == 2, after.stdout + after.stderr
+    assert 'interrupted run' in after.stdout + after.stderr
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ['model.json', 'model_report.yaml'], names
+    texts = {name: (out / name).read_text() for name in names}
+    if step <= 2:  # before the journal: the previous set, untouched
+        assert texts == old
+    else:  # after it: the new set, completed
+        assert stable_vf_ros.load_model(out / 'model.json').n_dims == 3
+        report = yaml.safe_load(texts['model_report.yaml'])
+        assert report['files']['model_sha256'] == hashlib.sha256(
+            (out / 'model.json').read_bytes()).hexdigest()

@@ -558,3 +558,25 @@ def test_planned_path_follows_the_moved_field_and_off_axis_law() -> None:
     assert_allclose(path[-1, 2], 0.2 + 0.3 * math.exp(-3.0), atol=1e-12)
     logic.on_pose('world', (math.nan, 0.0, 0.0), IDENTITY)
     assert logic.planned_path() is None
+
+
+@pytest.mark.parametrize('output', ['twist', 'pose'])
+def test_a_non_finite_command_is_never_published(output: str) -> None:
+    """A field that returns NaN at a valid pose inside Omega: stop, never a NaN command."""
+    model = planar_model(gain_matrix=np.array([[np.nan, 0.0], [0.0, 1.0]]))
+    logic, clock = make_logic(model, output=output, max_linear_speed=0.0)
+    logic.on_pose('world', (0.2, 0.1, 0.0), IDENTITY)
+    first = logic.tick()
+    assert logic.state is GeneratorState.STOPPED
+    assert logic.stop_reason is StopReason.INVALID_COMMAND
+    assert first is not None and first.is_stop
+    values = first.linear if output == 'twist' else first.position
+    assert np.all(np.isfinite(values))
+    if output == 'twist':
+        assert np.all(first.linear == 0.0) and np.all(first.angular == 0.0)
+    else:
+        assert_allclose(first.position, [0.2, 0.1, 0.0])  # the last safe pose
+    clock.now += 0.01
+    logic.on_pose('world', (0.2, 0.1, 0.0), IDENTITY)
+    assert logic.tick() is None  # silence after the stop
+    assert any('non-finite' in event.message for event in logic.drain_events())

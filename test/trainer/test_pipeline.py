@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 import pathlib
 
 import numpy as np
@@ -112,18 +113,21 @@ def test_a_failed_overwrite_puts_back_what_the_user_had(demo_bag: pathlib.Path,
     output = tmp_path / 'model.json'
     output.write_text('old model')
     (tmp_path / 'model_report.yaml').write_text('old report')
-    real_commit = pipeline._commit
-    calls: list[pathlib.Path] = []
+    from stable_vf_ros.trainer import outputs
 
-    def commit_then_fail(temporary: pathlib.Path, path: pathlib.Path, overwrite: bool) -> None:
-        calls.append(path)
-        if len(calls) == 2:  # the model is already replaced when the report fails
-            raise OSError('disk full while moving the report')
-        real_commit(temporary, path, overwrite)
+    real_replace = os.replace
+    calls: list[object] = []
 
-    monkeypatch.setattr(pipeline, '_commit', commit_then_fail)
+    def replace_then_fail(source: object, target: object) -> None:
+        calls.append(target)
+        if len(calls) == 2:  # the report is already replaced when the model fails
+            raise OSError('disk full while moving the model')
+        real_replace(source, target)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(outputs.os, 'replace', replace_then_fail)
     with pytest.raises(OSError, match='disk full'):
         train(demo_bag, output, overwrite=True, plot=False)
+    monkeypatch.undo()
     assert len(calls) == 2
     assert output.read_text() == 'old model'
     assert (tmp_path / 'model_report.yaml').read_text() == 'old report'
