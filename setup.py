@@ -27,9 +27,9 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'trainer = stable_vf_ros.ros.trainer_node:main',
-            'generator = stable_vf_ros.ros.generator_node:main',
-            'replay = stable_vf_ros.ros.replay:main',
+            'trainer = stable_vf_ros.ros.entry_points:trainer',
+            'generator = stable_vf_ros.ros.entry_points:generator',
+            'replay = stable_vf_ros.ros.entry_points:replay',
             'make_example_bag = stable_vf_ros.recordings.example_bag:main',
         ],
     },

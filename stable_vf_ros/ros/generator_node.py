@@ -12,7 +12,6 @@ services ``~/reset`` (std_srvs/Trigger) and ``~/enable`` (std_srvs/SetBool).
 
 from __future__ import annotations
 
-import signal
 import sys
 import threading
 import time
@@ -41,6 +40,7 @@ from std_srvs.srv import SetBool, Trigger
 from stable_vf_ros.core.model import load_model
 from stable_vf_ros.core.settings import SettingError, from_values
 from stable_vf_ros.ros import pose_intake
+from stable_vf_ros.ros.entry_points import install_interrupt_handlers
 from stable_vf_ros.ros.parameters import ParameterError, declare_settings, live_update_callback
 from stable_vf_ros.runtime.config import GeneratorConfig, GeneratorConfigError
 from stable_vf_ros.runtime.supervisor import (
@@ -435,8 +435,7 @@ def main(args: Sequence[str] | None = None) -> int:
     """
     # Ctrl-C / SIGTERM raise KeyboardInterrupt here instead of rclpy shutting the context
     # down first, so that the stop command still goes out before the node is destroyed.
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    install_interrupt_handlers()
     rclpy.init(args=None if args is None else list(args),
                signal_handler_options=SignalHandlerOptions.NO)
     node: GeneratorNode | None = None

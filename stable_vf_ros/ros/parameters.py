@@ -106,19 +106,21 @@ def live_update_callback(get_config: Callable[[], ConfigT], apply: Callable[[Con
     return on_set
 
 
-def override_names(argv: Sequence[str], node_name: str) -> set[str]:
-    """Return the names of the parameters the command line sets for ``node_name``.
+def command_line_parameters(argv: Sequence[str], node_name: str) -> dict[str, Any]:
+    """Return the parameters the command line sets for ``node_name``, the way rcl reads them.
 
-    Reads ``-p name:=value`` / ``--param`` (also ``node:name:=value``) and every
-    ``--params-file`` section that applies to the node (its name, ``/name`` or ``/**``) from
-    the ``--ros-args`` blocks of ``argv``: rclpy has no public getter for the overrides.
+    ``--params-file`` sections that apply to the node (``/**``, then its name or ``/name``),
+    in order, then ``-p name:=value`` / ``--param`` (also ``node:name:=value``), later ones
+    winning; values are YAML, as ``ros2 run`` parses them. Used by the one-shot trainer,
+    which reads its parameters without joining the DDS graph (and by the unknown-name check).
 
     Raises
     ------
     ParameterError
-        A params file that cannot be read.
+        A params file that cannot be read, or a malformed ``-p`` assignment.
     """
-    names: set[str] = set()
+    from_files: dict[str, Any] = {}
+    from_arguments: dict[str, Any] = {}
     in_ros_args = False
     items = list(argv)
     for index, item in enumerate(items):
@@ -127,41 +129,47 @@ def override_names(argv: Sequence[str], node_name: str) -> set[str]:
         elif item == '--':
             in_ros_args = False
         elif in_ros_args and item in ('-p', '--param') and index + 1 < len(items):
-            assignment = items[index + 1].split(':=', 1)[0]
+            assignment, separator, text = items[index + 1].partition(':=')
+            if not separator:
+                raise ParameterError(f'-p {items[index + 1]!r}: expected name:=value')
             target, _, name = assignment.rpartition(':')
             if target in ('', node_name, f'/{node_name}'):
-                names.add(name)
+                try:
+                    from_arguments[name] = yaml.safe_load(text) if text else ''
+                except yaml.YAMLError as error:
+                    raise ParameterError(f'-p {name}: value {text!r} is not YAML: '
+                                         f'{error}') from None
         elif in_ros_args and item == '--params-file' and index + 1 < len(items):
-            names.update(_file_names(items[index + 1], node_name))
-    return names
+            from_files.update(_file_parameters(items[index + 1], node_name))
+    return {**from_files, **from_arguments}
 
 
-def _file_names(path: str, node_name: str) -> set[str]:
+def _file_parameters(path: str, node_name: str) -> dict[str, Any]:
     try:
         document = yaml.safe_load(pathlib.Path(path).read_text(encoding='utf-8')) or {}
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
         raise ParameterError(f'cannot read params file {path}: {error}') from None
-    names: set[str] = set()
+    values: dict[str, Any] = {}
     if not isinstance(document, dict):
-        return names
-    for key in (node_name, f'/{node_name}', '/**'):
+        raise ParameterError(f'params file {path} is not a map of node names')
+    for key in ('/**', node_name, f'/{node_name}'):
         section = document.get(key)
         if isinstance(section, dict) and isinstance(section.get('ros__parameters'), dict):
-            names.update(_flat_names(section['ros__parameters']))
-    return names
+            values.update(_flat_parameters(section['ros__parameters']))
+    return values
 
 
-def _flat_names(section: dict[str, Any], prefix: str = '') -> set[str]:
+def _flat_parameters(section: dict[str, Any], prefix: str = '') -> dict[str, Any]:
     """Nested YAML maps are dotted parameter names (``qos_overrides./topic...``)."""
-    names: set[str] = set()
+    values: dict[str, Any] = {}
     for key, value in section.items():
         name = f'{prefix}{key}'
         if isinstance(value, dict):
-            names.update(_flat_names(value, f'{name}.'))
+            values.update(_flat_parameters(value, f'{name}.'))
         else:
-            names.add(name)
-    return names
+            values[name] = value
+    return values
 
 
-__all__ = ['ParameterError', 'declare_settings', 'descriptor', 'live_update_callback',
-           'override_names']
+__all__ = ['ParameterError', 'command_line_parameters', 'declare_settings', 'descriptor',
+           'live_update_callback']

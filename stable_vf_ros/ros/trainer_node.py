@@ -1,9 +1,12 @@
-"""ROS 2 adapter of the trainer: ``ros2 run stable_vf_ros trainer --ros-args -p bags:=[...] ...``.
+"""The trainer: ``ros2 run stable_vf_ros trainer --ros-args -p bags:=[...] ...``.
 
-Node ``stable_vf_trainer``, one shot: it declares the parameters of
-:class:`~stable_vf_ros.trainer.pipeline.TrainerConfig` (defaults in ``config/trainer.yaml``),
-trains through :func:`~stable_vf_ros.trainer.pipeline.train_from_recordings`, logs progress,
-writes the model and the report, and exits.
+One shot, named ``stable_vf_trainer`` for its parameters: it reads the parameters of
+:class:`~stable_vf_ros.trainer.config.TrainerConfig` (defaults in ``config/trainer.yaml``)
+from the command line (``-p``, ``--params-file``), trains through
+:func:`~stable_vf_ros.trainer.pipeline.train_from_recordings`, logs progress with the ROS
+logger, writes the model and the report, and exits. It never talks to other nodes, so it does
+not join the DDS graph: no participant, no sockets, no shared-memory segments to leave behind
+when it is killed.
 
 Exit codes: 0 model written; 2 bad parameters or unusable recordings (one error line says
 which); 3 training finished but the stability certificate failed (nothing written); 1 anything
@@ -12,19 +15,16 @@ else (the traceback is logged at debug level); 130 interrupted.
 
 from __future__ import annotations
 
-import signal
 import sys
 import traceback
 from collections.abc import Sequence
-from typing import Any
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import try_shutdown
 
-from stable_vf_ros.ros.parameters import ParameterError, declare_settings, override_names
+from stable_vf_ros.ros.entry_points import install_interrupt_handlers
+from stable_vf_ros.ros.parameters import ParameterError, command_line_parameters
 from stable_vf_ros.trainer.pipeline import (
     CertificateError,
     ConfigError,
@@ -35,47 +35,42 @@ from stable_vf_ros.trainer.pipeline import (
 
 NODE_NAME = 'stable_vf_trainer'
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT, EXIT_NOT_CERTIFIED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
-# Overrides rclpy or the middleware read themselves, not trainer parameters.
+# Parameters rclpy or the middleware read themselves, not trainer parameters.
 _FOREIGN_PARAMETERS = ('use_sim_time', 'qos_overrides.')
 
 
-class TrainerNode(Node):
-    """Declares the trainer parameters and runs one training.
+class Trainer:
+    """Reads the trainer parameters from a command line and runs one training.
 
     Parameters
     ----------
     argv : sequence of str
-        The command line: parameters it sets that the trainer does not know are an error
-        (a misspelt parameter must not be ignored silently).
-    **kwargs
-        Passed to :class:`rclpy.node.Node`.
+        The command line with its ``--ros-args``; a parameter it sets that the trainer does
+        not know is an error (a misspelt parameter must not be ignored silently).
     """
 
-    def __init__(self, *, argv: Sequence[str] = (), **kwargs: Any) -> None:
-        super().__init__(NODE_NAME, **kwargs)
-        self._declare_error = ''
-        try:
-            self._overridden = override_names(argv, self.get_name())
-            self._values = declare_settings(self, TrainerConfig)
-        except ParameterError as error:  # reported by read_config, with exit code 2
-            self._declare_error = str(error)
-            self._overridden, self._values = set(), {}
+    def __init__(self, argv: Sequence[str]) -> None:
+        self.logger = rclpy.logging.get_logger(NODE_NAME)
+        self._argv = list(argv)
 
     def read_config(self) -> TrainerConfig:
         """Return the parameters as a checked config (raises ConfigError naming a bad one)."""
-        if self._declare_error:
-            raise ConfigError(self._declare_error)
+        try:
+            values = command_line_parameters(self._argv, NODE_NAME)
+        except ParameterError as error:
+            raise ConfigError(str(error)) from None
         declared = parameter_defaults()
-        unknown = sorted(name for name in self._overridden
+        unknown = sorted(name for name in values
                          if name not in declared and not name.startswith(_FOREIGN_PARAMETERS))
         if unknown:
             raise ConfigError(f'unknown parameter(s) {", ".join(unknown)}; the trainer takes '
                               f'{", ".join(declared)}')
-        return TrainerConfig.from_parameters(self._values)
+        return TrainerConfig.from_parameters(
+            {name: value for name, value in values.items() if name in declared})
 
     def run(self) -> int:
         """Train once; log one clear line on failure. Returns the process exit code."""
-        logger = self.get_logger()
+        logger = self.logger
         try:
             outcome = train_from_recordings(self.read_config(), log=logger.info)
         except CertificateError as error:
@@ -112,33 +107,25 @@ def main(args: Sequence[str] | None = None) -> int:
     int
         See the module docstring.
     """
-    # The node never spins: training runs in this thread, so SIGINT / SIGTERM must raise
-    # KeyboardInterrupt here (rclpy's own handler would only shut the context down and let
-    # training run on). Staged outputs are removed on the way out.
-    # SIGINT explicitly too: a shell without job control starts background jobs with SIGINT
-    # ignored, and Python then installs no handler of its own.
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    # Training runs in this thread: SIGINT / SIGTERM must raise KeyboardInterrupt here
+    # (installed first by the console script, see entry_points; again here for callers of
+    # main()), and staged outputs are removed on the way out.
+    install_interrupt_handlers()
     try:
         rclpy.init(args=None if args is None else list(args),
                    signal_handler_options=SignalHandlerOptions.NO)
     except Exception as error:  # e.g. a malformed --ros-args or params file
         print(f'[{NODE_NAME}] cannot start: {error}', file=sys.stderr)
         return EXIT_BAD_INPUT
-    node: TrainerNode | None = None
     exit_code = EXIT_FAILURE
     try:
-        node = TrainerNode(argv=sys.argv if args is None else args)
-        exit_code = node.run()
-    except (KeyboardInterrupt, ExternalShutdownException):
+        exit_code = Trainer(sys.argv if args is None else args).run()
+    except KeyboardInterrupt:
         rclpy.logging.get_logger(NODE_NAME).warning('interrupted: no model written')
         exit_code = EXIT_INTERRUPTED
     finally:
-        if node is not None:
-            node.destroy_node()
         try_shutdown()
     return exit_code
-
 
 if __name__ == '__main__':
     sys.exit(main())

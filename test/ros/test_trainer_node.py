@@ -3,20 +3,31 @@
 from __future__ import annotations
 
 import hashlib
+import os
 import pathlib
 import signal
 import subprocess
+import sys
+from typing import Any
 
 import numpy as np
 import pytest
 import yaml
 from bag_factory import BagRecord, FieldsMsg, truncate_file, write_bag, write_pose_bag
-from conftest import REPO_ROOT, install_prefix, installed_executable, ros_env, run_installed
+from conftest import (
+    REPO_ROOT,
+    install_prefix,
+    installed_executable,
+    ros_env,
+    run_installed,
+    wait_for,
+)
 from demo_bags import GOAL, STARTS, synthetic_demonstrations, write_demo_bag
 
 import stable_vf_ros
 from stable_vf_ros.trainer.pipeline import (
     ConfigError,
+    TrainerConfig,
     parameter_defaults,
     parameter_descriptions,
 )
@@ -36,47 +47,69 @@ def test_trainer_yaml_lists_every_parameter_with_its_default() -> None:
     assert all(len(text) > 15 for text in parameter_descriptions().values())
 
 
-def test_node_declares_every_parameter_with_a_description(ros) -> None:
-    from stable_vf_ros.ros.trainer_node import TrainerNode
+def trainer_for(*ros_args: str) -> Any:
+    from stable_vf_ros.ros.trainer_node import Trainer
 
-    node = ros.add_node(TrainerNode(context=ros.context))
-    names = list(parameter_defaults())
-    descriptors = node.describe_parameters(names)
-    assert [d.description for d in descriptors] == [parameter_descriptions()[n] for n in names]
-    config = node.read_config()
+    return Trainer(['trainer', '--ros-args', *ros_args])
+
+
+def test_defaults_and_descriptions_come_from_the_settings() -> None:
+    config = trainer_for().read_config()
+    assert config == TrainerConfig()
     assert config.axes == ('x', 'y', 'z') and config.bags == () and not config.overwrite
+    assert all(len(text) > 15 for text in parameter_descriptions().values())
 
 
-def test_node_reads_typed_overrides_the_way_the_command_line_gives_them(ros) -> None:
-    from rclpy.parameter import Parameter
-
-    from stable_vf_ros.ros.trainer_node import TrainerNode
-
-    node = ros.add_node(TrainerNode(context=ros.context, parameter_overrides=[
-        Parameter('bags', value=['a.mcap', 'b']), Parameter('time_windows', value=[1, 2]),
-        Parameter('split_gap', value=1), Parameter('axes', value='xy'),
-        Parameter('certify', value=False)]))
-    config = node.read_config()
+def test_trainer_reads_typed_values_the_way_the_command_line_gives_them(
+        tmp_path: pathlib.Path) -> None:
+    params = tmp_path / 'params.yaml'
+    params.write_text("/**:\n  ros__parameters:\n    seed: 4\n    split_gap: 2.0\n"
+                      "stable_vf_trainer:\n  ros__parameters:\n    split_gap: 3\n"
+                      "    axes: ['x', 'y']\n")
+    config = trainer_for('--params-file', str(params), '-p', 'bags:=[a.mcap, b]',
+                         '-p', 'time_windows:=[1, 2]', '-p', 'certify:=false',
+                         '-p', 'stable_vf_trainer:seed:=5').read_config()
     assert config.bags == ('a.mcap', 'b') and config.time_windows == (1.0, 2.0)
-    assert config.split_gap == 1.0 and config.axes == ('xy',) and config.certify is False
+    assert config.split_gap == 3.0 and config.axes == ('x', 'y') and config.certify is False
+    assert config.seed == 5  # -p wins over the params file; node-specific over /**
+    assert trainer_for('-p', 'axes:=xy').read_config().axes == ('xy',)
+    with pytest.raises(ConfigError, match='split_gap'):
+        trainer_for('-p', 'split_gap:=-1.0').read_config()
+    with pytest.raises(ConfigError, match='hidden_neurons: expected an integer'):
+        trainer_for('-p', 'hidden_neurons:=many').read_config()
 
 
-def test_node_rejects_a_misspelt_parameter(ros, tmp_path: pathlib.Path) -> None:
-    from stable_vf_ros.ros.trainer_node import TrainerNode
-
-    node = ros.add_node(TrainerNode(context=ros.context, argv=[
-        'trainer', '--ros-args', '-p', 'bag:=demo.mcap']))
+def test_trainer_rejects_a_misspelt_parameter(tmp_path: pathlib.Path) -> None:
     with pytest.raises(ConfigError, match=r"unknown parameter.*bag; the trainer takes bags"):
-        node.read_config()
+        trainer_for('-p', 'bag:=demo.mcap').read_config()
     params = tmp_path / 'params.yaml'
     params.write_text('/**:\n  ros__parameters:\n    use_sim_time: false\n'
                       'stable_vf_trainer:\n  ros__parameters:\n    outptu: m.json\n'
                       '    qos_overrides:\n      /tf:\n        depth: 5\n'
                       'other_node:\n  ros__parameters:\n    not_ours: 1\n')
-    node = ros.add_node(TrainerNode(context=ros.context, argv=[
-        'trainer', '--ros-args', '--params-file', str(params), '-p', 'other_node:x:=1']))
     with pytest.raises(ConfigError, match=r'unknown parameter\(s\) outptu;'):
-        node.read_config()
+        trainer_for('--params-file', str(params), '-p', 'other_node:x:=1').read_config()
+
+
+def test_the_trainer_never_joins_the_dds_graph(tmp_path: pathlib.Path) -> None:
+    """One shot: no participant, so a killed trainer leaves no DDS sockets or shm behind."""
+    bag = write_demo_bag(tmp_path / 'demos')
+    process = subprocess.Popen(
+        [str(installed_executable('trainer')), '--ros-args', '-p', f'bags:=[{bag}]',
+         '-p', f'output:={tmp_path / "model.json"}', '-p', 'hidden_neurons:=200'],
+        env=ros_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        for line in process.stdout:  # training has started: rclpy is up
+            if 'learning from' in line:
+                break
+        sockets = [link for link in (pathlib.Path(f'/proc/{process.pid}/fd')).iterdir()
+                   if os.readlink(link).startswith('socket:')]
+        maps = pathlib.Path(f'/proc/{process.pid}/maps').read_text()
+    finally:
+        process.kill()
+        process.wait(timeout=30)
+    assert sockets == []
+    assert '/dev/shm/fastrtps' not in maps  # Fast DDS maps its shared-memory segments there
 
 
 def assert_reproduces(model: stable_vf_ros.StableVectorField, columns: list[int]) -> None:
@@ -279,3 +312,49 @@ def test_trainer_killed_at_any_commit_step_leaves_all_old_or_all_new(
         report = yaml.safe_load(texts['model_report.yaml'])
         assert report['files']['model_sha256'] == hashlib.sha256(
             (out / 'model.json').read_bytes()).hexdigest()
+
+
+def test_console_scripts_install_interrupt_handlers_before_the_heavy_imports() -> None:
+    """A SIGINT can only be lost before the handler exists: keep that window tiny."""
+    code = ('import sys, signal; from stable_vf_ros.ros import entry_points; '
+            'print(sorted(m for m in ("numpy", "rclpy", "scipy", "yaml") if m in sys.modules))')
+    result = subprocess.run([sys.executable, '-c', code], env=ros_env(), capture_output=True,
+                            text=True, timeout=60, check=True)
+    assert result.stdout.strip() == '[]'
+    code = ('from importlib.metadata import distribution; print(sorted('
+            'f"{e.name}={e.value}" for e in distribution("stable-vf-ros").entry_points))')
+    result = subprocess.run([sys.executable, '-c', code], env=ros_env(), capture_output=True,
+                            text=True, timeout=60, check=True)
+    for name in ('trainer', 'generator', 'replay'):
+        assert f'{name}=stable_vf_ros.ros.entry_points:{name}' in result.stdout, result.stdout
+
+
+def _catches(pid: int, number: int) -> bool:
+    status = pathlib.Path(f'/proc/{pid}/status').read_text()
+    caught = int(next(line.split()[1] for line in status.splitlines()
+                      if line.startswith('SigCgt:')), 16)
+    return bool(caught & (1 << (number - 1)))
+
+
+def test_sigint_inherited_as_ignored_still_interrupts_early(tmp_path: pathlib.Path) -> None:
+    """A background job of a shell without job control starts with SIGINT ignored."""
+    bag = write_demo_bag(tmp_path / 'demos')
+    out = tmp_path / 'out'
+    out.mkdir()
+    process = subprocess.Popen(
+        [str(installed_executable('trainer')), '--ros-args', '-p', f'bags:=[{bag}]', '-p',
+         f'output:={out / "model.json"}'], env=ros_env(), stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    try:
+        assert wait_for(lambda: process.poll() is not None or _catches(process.pid,
+                                                                       signal.SIGINT), 30.0)
+        process.send_signal(signal.SIGINT)  # as early as the handler exists
+        log, _ = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert process.returncode == 130, log
+    assert 'interrupted' in log
+    assert list(out.iterdir()) == []
