@@ -607,3 +607,38 @@ def test_live_parameters_are_checked_and_applied(ros: Any, trained: dict[str, An
         result = set_one('max_linear_speed', 3)  # an integer, as `ros2 param set` may give
         assert result.successful, result.reason
     assert "parameters changed: max_linear_speed = 0.05" in (tmp_path / 'gen.log').read_text()
+
+
+def test_a_10_khz_pose_flood_is_survived_and_followed(ros: Any, trained: dict[str, Any],
+                                                      tmp_path: pathlib.Path) -> None:
+    """Poses far faster than the command rate: the generator keeps running on the latest.
+
+    (Rates and latency under the flood are benchmark figures; this checks behaviour.)
+    """
+    model = trained['model']
+    robot = Robot(ros)
+    with generator_process(trained['path'], tmp_path / 'gen.log') as process:
+        robot.wait_ready(process)
+        settle_commands(robot, (0.0, 0.0))
+        flood = robot.pose_message((-0.3, 0.9))
+        published = 0
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:  # as fast as Python publishes: about 10 kHz here
+            for _ in range(100):
+                flood.header.stamp = robot.node.get_clock().now().to_msg()
+                robot.pose_pub.publish(flood)
+            published += 100
+            robot.ros.spin_once(0.0)
+        assert process.poll() is None, 'the generator died under the flood'
+        commands = settle_commands(robot, (-0.3, 0.9))
+        expected = expected_twist(model, np.array([-0.3, 0.9]))
+        for msg in commands:
+            assert_allclose(linear(msg)[:2], expected, rtol=1e-9)
+        assert robot.latest_diagnostics(lambda d: d['state'] == 'running',
+                                        keep_pose=(-0.3, 0.9))
+        commands = settle_commands(robot, (1.0, -0.2))  # and it follows the next pose
+        assert_allclose(linear(commands[-1])[:2], expected_twist(model, np.array([1.0, -0.2])),
+                        rtol=1e-9)
+    assert published >= 2_000
+    log = (tmp_path / 'gen.log').read_text()
+    assert log.count('stopped (') == log.count('stopped (shutdown)'), log  # no other stop
