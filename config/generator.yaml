@@ -39,5 +39,7 @@ stable_vf_generator:
     allow_uncertified: false
     # Start enabled; false waits for ~/enable true.
     start_enabled: true
+    # Run only models signed with this key file (the trainer's signing_key_file); '': signatures are not checked.
+    require_signature_key_file: ''
     # 'executor': rclpy timer and pose callback; 'thread': own loop thread that takes the poses itself (opt-in for 1 kHz, relies on rclpy internals). Allowed: 'executor' or 'thread'.
     timer_mode: 'executor'

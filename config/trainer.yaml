@@ -59,3 +59,5 @@ stable_vf_trainer:
     report_dir: ''
     # Draw the PNG report (false saves about a second).
     plot: true
+    # Sign the model file with HMAC-SHA256 using this key file (at least 16 bytes); a generator with require_signature_key_file runs only models signed with it. Empty: unsigned.
+    signing_key_file: ''

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from stable_vf_ros.core import signing
 from stable_vf_ros.core.certificate.result import Certificate
 from stable_vf_ros.core.elm import ExtremeLearningMachine
 from stable_vf_ros.core.files import to_plain, write_text_atomically
@@ -246,15 +247,28 @@ class StableVectorField:
             }),
         }
 
-    def save(self, path: str | os.PathLike[str], *, overwrite: bool = False) -> pathlib.Path:
+    def save(self, path: str | os.PathLike[str], *, overwrite: bool = False,
+             signing_key: bytes | None = None) -> pathlib.Path:
         """Write the model file atomically (:func:`~stable_vf_ros.core.files.staged_path`).
+
+        Parameters
+        ----------
+        path : path
+            The model file.
+        overwrite : bool
+            Replace an existing file.
+        signing_key : bytes, optional
+            Sign the file with HMAC-SHA256 (:mod:`stable_vf_ros.core.signing`).
 
         Raises
         ------
         FileExistsError
             If ``path`` exists and ``overwrite`` is False.
         """
-        text = json.dumps(_document(self.to_content()), sort_keys=True, allow_nan=False)
+        document = _document(self.to_content())
+        if signing_key is not None:
+            document['signature'] = signing.signature(document['sha256'], signing_key)
+        text = json.dumps(document, sort_keys=True, allow_nan=False)
         return write_text_atomically(path, text, overwrite=overwrite)
 
     @classmethod
@@ -354,14 +368,23 @@ def validated_metadata(n_dims: int, axes: Sequence[str] | None,
                          f'got {goal_orientation!r}') from None
 
 
-def load_model(path: str | os.PathLike[str]) -> StableVectorField:
+def load_model(path: str | os.PathLike[str], *,
+               signature_key: bytes | None = None) -> StableVectorField:
     """Read a model file written by :meth:`StableVectorField.save`.
+
+    Parameters
+    ----------
+    path : path
+        The model file.
+    signature_key : bytes, optional
+        Require a valid HMAC-SHA256 signature by this key (:mod:`stable_vf_ros.core.signing`).
 
     Raises
     ------
     ModelFileError
         Naming the file, if it is missing, not JSON (e.g. truncated), not a stable_vf_ros model
-        file, of another version, fails its checksum, or has inconsistent fields or shapes.
+        file, of another version, fails its checksum or the required signature, or has
+        inconsistent fields or shapes.
     """
     source = pathlib.Path(path)
     try:
@@ -391,6 +414,11 @@ def load_model(path: str | os.PathLike[str]) -> StableVectorField:
     if document.get('sha256') != checksum:
         raise ModelFileError(f'{source}: checksum mismatch (file corrupt or edited): stored '
                              f'{document.get("sha256")!r}, computed {checksum!r}')
+    if signature_key is not None:
+        problem = signing.verify(document.get('signature'), checksum, signature_key)
+        if problem:
+            raise ModelFileError(f'{source}: refused: a signature by the required key is '
+                                 f'needed, and {problem}')
     try:
         return StableVectorField.from_content(content)
     except (KeyError, TypeError, ValueError) as error:

@@ -39,6 +39,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from stable_vf_ros.core.model import load_model
 from stable_vf_ros.core.settings import SettingError, from_values
+from stable_vf_ros.core.signing import SigningKeyError, load_key
 from stable_vf_ros.ros import pose_intake
 from stable_vf_ros.ros.entry_points import install_interrupt_handlers
 from stable_vf_ros.ros.parameters import ParameterError, declare_settings, live_update_callback
@@ -102,7 +103,7 @@ class GeneratorNode(Node):
             config = from_values(GeneratorConfig, declare_settings(self, GeneratorConfig))
         except (ParameterError, SettingError) as error:
             raise GeneratorStartupError(str(error)) from error
-        model = self._load_model(config.model_path)
+        model = self._load_model(config.model_path, config.require_signature_key_file)
         try:
             self.logic = GeneratorLogic(model, config, clock=time.monotonic)
         except GeneratorConfigError as error:
@@ -177,12 +178,16 @@ class GeneratorNode(Node):
             f'{config.output} commands at {config.rate_hz} Hz ({timer_mode} timer), state '
             f'{self.logic.status()}')
 
-    def _load_model(self, path: str) -> Any:
+    def _load_model(self, path: str, key_file: str) -> Any:
         self._model_path = path
         if not path:
             raise GeneratorStartupError('parameter model_path is empty: give the model file')
         try:
-            return load_model(path)
+            key = load_key(key_file) if key_file else None
+        except SigningKeyError as error:
+            raise GeneratorStartupError(f'parameter require_signature_key_file: {error}') from None
+        try:
+            return load_model(path, signature_key=key)
         except (OSError, ValueError) as error:
             raise GeneratorStartupError(f'cannot load model_path {path!r}: {error}') from error
 

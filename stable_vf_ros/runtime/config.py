@@ -76,6 +76,12 @@ class GeneratorConfig:
     start_enabled: bool = setting(
         True, 'Start enabled; false waits for ~/enable true.', read_only=True
     )
+    require_signature_key_file: str = setting(
+        '',
+        "Run only models signed with this key file (the trainer's signing_key_file); "
+        "'': signatures are not checked.",
+        read_only=True,
+    )
     timer_mode: str = setting(
         'executor',
         "'executor': rclpy timer and pose callback; 'thread': own loop thread "

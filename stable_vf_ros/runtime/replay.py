@@ -17,6 +17,7 @@ import yaml
 
 from stable_vf_ros.core.model import load_model
 from stable_vf_ros.core.settings import SettingError, from_values
+from stable_vf_ros.core.signing import load_key
 from stable_vf_ros.recordings.reader import PoseMessages, read_pose_messages
 from stable_vf_ros.recordings.writer import McapRecorder, MessageFactory
 from stable_vf_ros.runtime.config import GeneratorConfig, GeneratorConfigError
@@ -184,7 +185,9 @@ def run_offline(bag: str, topic: str, model_path: str, output: str, *,
     """
     config = config_from_parameters(parameters)
     try:
-        model = load_model(model_path)
+        key = (load_key(config.require_signature_key_file)
+               if config.require_signature_key_file else None)
+        model = load_model(model_path, signature_key=key)
     except (OSError, ValueError) as error:
         raise ReplayError(f'cannot load model {model_path!r}: {error}') from error
     poses = read_pose_messages(bag, topic)

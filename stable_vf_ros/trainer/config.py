@@ -175,6 +175,13 @@ class TrainerConfig:
         '', 'Directory for <model>_report.yaml and .png (empty: next to the model).', read_only=True
     )
     plot: bool = setting(True, 'Draw the PNG report (false saves about a second).', read_only=True)
+    signing_key_file: str = setting(
+        '',
+        'Sign the model file with HMAC-SHA256 using this key file (at least 16 bytes); a '
+        'generator with require_signature_key_file runs only models signed with it. Empty: '
+        'unsigned.',
+        read_only=True,
+    )
 
     def __post_init__(self) -> None:
         """Check every value against its type and range, naming the parameter."""

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from stable_vf_ros.core import signing
 from stable_vf_ros.core.training import fit
 from stable_vf_ros.trainer import outputs
 from stable_vf_ros.trainer import report as report_module
@@ -236,6 +237,7 @@ def train_from_recordings(config: TrainerConfig, *,
     timings: dict[str, float] = {}
     started = time.perf_counter()
     paths = resolve_outputs(config, log)
+    signing_key = signing.load_key(config.signing_key_file) if config.signing_key_file else None
     data = load_training_data(config, log)
     timings['read_and_preprocess_s'] = time.perf_counter() - started
     log(_describe_data(data))
@@ -253,7 +255,9 @@ def train_from_recordings(config: TrainerConfig, *,
     reproductions = report_module.reproduce(model, data.demonstrations)
     report = report_module.build_report(config, data, model, reproductions, paths, timings)
     with outputs.output_set(paths, overwrite=config.overwrite) as staged:
-        model.save(staged[paths.model], overwrite=True)
+        model.save(staged[paths.model], overwrite=True, signing_key=signing_key)
+        report['files']['signed_with_key'] = (None if signing_key is None
+                                              else signing.key_id(signing_key))
         report['files']['model_sha256'] = hashlib.sha256(
             staged[paths.model].read_bytes()).hexdigest()
         if paths.plot is not None:

@@ -196,3 +196,31 @@ def test_loading_side_imports_neither_rclpy_nor_the_solvers() -> None:
                             env=env, timeout=60, check=True)
     assert result.stdout.strip() == '[]'
     assert stable_vf_ros.fit.__module__ == 'stable_vf_ros.core.training'
+
+
+def test_signed_model_files_refuse_forgery(tmp_path: pathlib.Path) -> None:
+    from stable_vf_ros.core.signing import SigningKeyError, load_key
+
+    key_file = tmp_path / 'site.key'
+    key_file.write_text('correct horse battery staple\n')
+    key = load_key(key_file)
+    other = b'another key of enough length'
+    path = make_model().save(tmp_path / 'model.json', signing_key=key)
+    assert load_model(path, signature_key=key).certified
+    assert load_model(path).certified  # without a required key the signature is not checked
+    with pytest.raises(ModelFileError, match='signed with another key'):
+        load_model(path, signature_key=other)
+    unsigned = make_model().save(tmp_path / 'unsigned.json')
+    with pytest.raises(ModelFileError, match='not signed'):
+        load_model(unsigned, signature_key=key)
+    # A forger edits the field and recomputes the sha256, but cannot recompute the HMAC.
+    rewrite(path, lambda document: document['content']['elm']['output_weights'][0]
+            .__setitem__(0, 5.0), fix_checksum=True)
+    with pytest.raises(ModelFileError, match='does not match its content'):
+        load_model(path, signature_key=key)
+    short = tmp_path / 'short.key'
+    short.write_text('abc')
+    with pytest.raises(SigningKeyError, match='at least 16 bytes'):
+        load_key(short)
+    with pytest.raises(SigningKeyError, match=r'no_such\.key'):
+        load_key(tmp_path / 'no_such.key')

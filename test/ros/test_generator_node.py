@@ -255,6 +255,31 @@ def test_installed_params_file_lists_every_parameter_with_the_node_default() -> 
     assert values == defaults(GeneratorConfig)
 
 
+def test_a_required_signature_refuses_unsigned_and_forged_models(
+        trained: dict[str, Any], tmp_path: pathlib.Path) -> None:
+    key_file = tmp_path / 'site.key'
+    key_file.write_text('a site key of enough length\n')
+    signed = tmp_path / 'signed.json'
+    trained['model'].save(signed, signing_key=key_file.read_bytes().strip())
+    executable = str(installed_executable('generator'))
+
+    def start(model: pathlib.Path, key: pathlib.Path) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([executable, '--ros-args', '-p', f'model_path:={model}',
+                               '-p', f'require_signature_key_file:={key}'],
+                              env=ros_env(), capture_output=True, text=True, timeout=60)
+
+    for model, key, words in ((trained['path'], key_file, 'not signed'),
+                              (signed, tmp_path / 'missing.key', 'missing.key')):
+        result = start(model, key)
+        assert result.returncode == 1, result.stdout + result.stderr
+        assert words in result.stdout + result.stderr
+    robot_log = tmp_path / 'gen.log'
+    with generator_process(signed, robot_log, require_signature_key_file=key_file) as process:
+        assert wait_for(lambda: 'commands at' in robot_log.read_text() or
+                        process.poll() is not None, 30.0)
+        assert process.poll() is None, robot_log.read_text()
+
+
 def test_bad_model_path_and_uncertified_model_exit_nonzero(trained: dict[str, Any],
                                                            tmp_path: pathlib.Path) -> None:
     executable = str(installed_executable('generator'))

@@ -86,7 +86,7 @@ def test_an_unwritable_directory_is_found_before_any_work() -> None:
 
 KILLED_WRITER = textwrap.dedent('''
     import pathlib, sys
-    sys.path[:0] = [{root!r}, {test!r}]
+    sys.path[:0] = [{root!r}, {test!r}, {test!r} + '/..']
     from test_outputs import NEW, output_paths, write_set
     write_set(output_paths(pathlib.Path(sys.argv[1])), NEW, overwrite=True)
 ''')
