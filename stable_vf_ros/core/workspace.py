@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Iterable
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -30,6 +31,7 @@ class Workspace:
 
     low: NDArray[np.float64]
     high: NDArray[np.float64]
+    _bounds: tuple[tuple[float, float], ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         low = np.array(self.low, dtype=float).reshape(-1) if np.ndim(self.low) <= 1 else None
@@ -47,6 +49,8 @@ class Workspace:
         high.setflags(write=False)
         object.__setattr__(self, 'low', low)
         object.__setattr__(self, 'high', high)
+        # Plain floats for the per-pose check of the generator (numpy scalars cost more).
+        object.__setattr__(self, '_bounds', tuple(zip(low.tolist(), high.tolist(), strict=True)))
 
     @classmethod
     def around(cls, x: ArrayLike, goal: ArrayLike, margin: float = DEFAULT_MARGIN) -> Workspace:
@@ -121,6 +125,24 @@ class Workspace:
         inside = np.all((points >= self.low - tolerance) & (points <= self.high + tolerance),
                         axis=-1)
         return bool(inside) if points.ndim == 1 else inside
+
+    def contains_values(self, values: Iterable[float]) -> bool:
+        """:meth:`contains` for one point given as plain floats, without numpy (hot paths).
+
+        Parameters
+        ----------
+        values : iterable of float
+            The point's coordinates, ``n_dims`` of them.
+        """
+        for value, (low, high) in zip(values, self._bounds, strict=True):
+            if not low <= value <= high:
+                return False
+        return True
+
+    def translated(self, offset: ArrayLike) -> Workspace:
+        """Return the box moved by ``offset``, shape (n_dims,) (e.g. with a moved goal)."""
+        shift = np.asarray(offset, dtype=float)
+        return Workspace(self.low + shift, self.high + shift)
 
     def require_inside(self, point: ArrayLike, what: str = 'goal') -> None:
         """Raise ValueError naming ``what`` unless ``point`` is strictly inside the box.

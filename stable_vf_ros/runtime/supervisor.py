@@ -52,6 +52,7 @@ from numpy.typing import ArrayLike, NDArray
 from stable_vf_ros.core import quaternion as quat
 from stable_vf_ros.core.integrate import rollout, step
 from stable_vf_ros.core.settings import specs
+from stable_vf_ros.core.workspace import Workspace
 from stable_vf_ros.runtime.config import GeneratorConfig, GeneratorConfigError
 
 FloatArray = NDArray[np.float64]
@@ -262,16 +263,18 @@ class GeneratorLogic:
         self._off_idx = np.array([i for i in range(3) if i not in set(self._model_idx.tolist())],
                                  dtype=int)
         self._model_goal = np.asarray(model.goal, dtype=float).copy()
-        self._low0 = np.asarray(model.workspace_low, dtype=float).copy()
-        self._high0 = np.asarray(model.workspace_high, dtype=float).copy()
         n_dims = self._model_idx.size
-        if self._model_goal.shape != (n_dims,) or self._low0.shape != (n_dims,):
+        try:
+            self._omega0 = Workspace(model.workspace_low, model.workspace_high)
+        except ValueError as error:
+            raise GeneratorConfigError(f'model workspace: {error}') from None
+        if self._model_goal.shape != (n_dims,) or self._omega0.n_dims != n_dims:
             raise GeneratorConfigError(
-                f'model goal/workspace shapes {self._model_goal.shape}/{self._low0.shape} do '
-                f'not match its {n_dims} axes')
+                f'model goal/workspace shapes {self._model_goal.shape}/{self._omega0.low.shape} '
+                f'do not match its {n_dims} axes')
         self._offset = np.zeros(n_dims)
         self._goal_moved = False
-        self._set_workspace(self._low0.copy(), self._high0.copy())
+        self._set_workspace(self._omega0)
         self._goal = self._model_goal.copy()
         self._off_goal: FloatArray | None = None
         goal_q = getattr(model, 'goal_orientation', None)
@@ -444,17 +447,17 @@ class GeneratorLogic:
                 q_new = quat.normalized(q)
         goal = p[self._model_idx]
         offset = goal - self._model_goal
-        low, high = self._low0 + offset, self._high0 + offset
+        moved = self._omega0.translated(offset)
         if self._have_pose and self._pose_valid:
             x = self._position[self._model_idx]
-            if np.any(x < low) or np.any(x > high):
+            if not moved.contains(x):
                 return False, (f'goal {goal.tolist()} refused: the current state {x.tolist()} '
-                               f'would be outside the moved workspace [{low.tolist()}, '
-                               f'{high.tolist()}]')
+                               f'would be outside the moved workspace [{moved.low.tolist()}, '
+                               f'{moved.high.tolist()}]')
         self._input_serial += 1
         self._offset, self._goal = offset, goal
         self._goal_moved = bool(np.any(offset != 0.0))
-        self._set_workspace(low, high)
+        self._set_workspace(moved)
         self._off_goal = p[self._off_idx].copy()
         self._refresh_axis_tables()
         if q_new is not None:
@@ -704,16 +707,12 @@ class GeneratorLogic:
         return parameter_frame or model_frame
 
     def _inside_omega(self, position: FloatArray) -> bool:
-        for index, low, high in self._bounds:
-            if not low <= position[index] <= high:
-                return False
-        return True
+        return self._omega.contains_values([position[i] for i in self._model_index_list])
 
-    def _set_workspace(self, low: FloatArray, high: FloatArray) -> None:
-        self._low, self._high = low, high
-        # Plain floats for the per-pose check (numpy scalar comparisons cost more).
-        self._bounds = [(int(i), float(lo), float(hi))
-                        for i, lo, hi in zip(self._model_idx, low, high, strict=True)]
+    def _set_workspace(self, omega: Workspace) -> None:
+        self._omega = omega
+        self._low, self._high = omega.low, omega.high
+        self._model_index_list = self._model_idx.tolist()
 
     def _pose_refusal(self, now: float) -> str:
         """Return why the latest pose cannot be run from ('' when it can)."""

@@ -23,6 +23,7 @@ from stable_vf_ros.core.certificate.cover import (
     grid,
 )
 from stable_vf_ros.core.certificate.result import Certificate, finite_or_none
+from stable_vf_ros.core.workspace import Workspace
 
 INITIAL_CELLS = 256  # coarse start: refinement goes only where the bound needs it
 
@@ -54,11 +55,10 @@ def _validated(a_matrix: ArrayLike, b_vector: ArrayLike, c_matrix: ArrayLike,
     p = 0.5 * (p + p.T)
     if np.linalg.eigvalsh(p)[0] <= 0.0:
         raise ValueError('certify_field: P is not positive definite')
-    if np.any(high_v <= low_v):
-        raise ValueError(f'certify_field: empty workspace, low {low_v} high {high_v}')
-    if np.any(goal_v <= low_v) or np.any(goal_v >= high_v):
-        raise ValueError(f'certify_field: goal {goal_v} is not strictly inside the workspace '
-                         f'[{low_v}, {high_v}]')
+    try:
+        Workspace(low_v, high_v).require_inside(goal_v)
+    except ValueError as error:
+        raise ValueError(f'certify_field: {error}') from None
     return Network(a, b, c), p, goal_v, low_v, high_v
 
 
