@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 STAGING_PREFIX = '.stable_vf.'
-"""Prefix of every temporary name; leftovers of killed runs carry it (see :func:`leftovers`)."""
+"""Prefix of every temporary name: leftovers of killed runs are recognisable by it."""
 
 
 def to_plain(value: Any) -> Any:
@@ -66,7 +66,7 @@ def file_mode() -> int:
     return 0o666 & ~umask
 
 
-def _fsync_tree(path: pathlib.Path) -> None:
+def fsync_tree(path: pathlib.Path) -> None:
     """Flush a file, or every file of a directory tree, to disk."""
     targets = [path] if path.is_file() else [p for p in path.rglob('*') if p.is_file()]
     for target in targets:
@@ -74,7 +74,7 @@ def _fsync_tree(path: pathlib.Path) -> None:
             os.fsync(stream.fileno())
 
 
-def _fsync_directory(path: pathlib.Path) -> None:
+def fsync_directory(path: pathlib.Path) -> None:
     """Make a rename in ``path`` durable (best effort: not every file system allows it)."""
     with contextlib.suppress(OSError):
         descriptor = os.open(path, os.O_RDONLY)
@@ -137,7 +137,7 @@ class StagedPath:
         try:
             if not self.directory:
                 os.chmod(self.temp, file_mode())  # the permissions open() would have given
-            _fsync_tree(self.temp)
+            fsync_tree(self.temp)
             if self.directory:
                 self._commit_directory()
             elif self.overwrite:
@@ -149,7 +149,7 @@ class StagedPath:
                     raise FileExistsError(
                         f'{self.target} appeared meanwhile; not replaced (overwrite is false)'
                     ) from None
-            _fsync_directory(self.target.parent)
+            fsync_directory(self.target.parent)
         finally:
             self.abort()
         return self.target
@@ -203,11 +203,5 @@ def write_text_atomically(target: str | os.PathLike[str], text: str, *,
     return pathlib.Path(target)
 
 
-def leftovers(directory: str | os.PathLike[str]) -> list[pathlib.Path]:
-    """Return the staging directories that killed runs left in ``directory``."""
-    return sorted(path for path in pathlib.Path(directory).glob(f'{STAGING_PREFIX}*')
-                  if path.is_dir())
-
-
-__all__ = ['STAGING_PREFIX', 'StagedPath', 'file_mode', 'leftovers', 'staged_path', 'to_plain',
-           'write_text_atomically']
+__all__ = ['STAGING_PREFIX', 'StagedPath', 'file_mode', 'fsync_directory', 'fsync_tree',
+           'staged_path', 'to_plain', 'write_text_atomically']

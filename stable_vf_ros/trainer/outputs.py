@@ -27,7 +27,7 @@ import shutil
 import signal
 from collections.abc import Iterator
 
-from stable_vf_ros.core.files import STAGING_PREFIX, file_mode
+from stable_vf_ros.core.files import STAGING_PREFIX, file_mode, fsync_directory, fsync_tree
 from stable_vf_ros.trainer.data import OutputPaths
 
 JOURNAL = 'COMMIT'
@@ -48,20 +48,6 @@ def _step(number: int) -> None:
     """Commit step ``number`` begins (the kill test stops the process here)."""
     if os.environ.get(KILL_AT_STEP_VARIABLE) == str(number):
         os.kill(os.getpid(), signal.SIGKILL)
-
-
-def _fsync(path: pathlib.Path) -> None:
-    with open(path, 'rb') as stream:
-        os.fsync(stream.fileno())
-
-
-def _fsync_directory(path: pathlib.Path) -> None:
-    with contextlib.suppress(OSError):  # not every file system can sync a directory
-        descriptor = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(descriptor)
-        finally:
-            os.close(descriptor)
 
 
 def check_writable(paths: OutputPaths) -> None:
@@ -160,7 +146,7 @@ def output_set(paths: OutputPaths, *, overwrite: bool
         mode = file_mode()
         for temporary in staged.values():
             os.chmod(temporary, mode)  # the permissions open() would have given
-            _fsync(temporary)
+            fsync_tree(temporary)
         _step(2)
         for path in order:
             backups[path] = None
@@ -174,8 +160,8 @@ def output_set(paths: OutputPaths, *, overwrite: bool
         journal = stages[paths.model] / JOURNAL
         journal.write_text(json.dumps([[str(staged[path]), str(path)] for path in order]),
                            encoding='utf-8')
-        _fsync(journal)
-        _fsync_directory(journal.parent)
+        fsync_tree(journal)
+        fsync_directory(journal.parent)
         for number, path in enumerate(order, start=3):
             _step(number)
             if overwrite:
@@ -189,7 +175,7 @@ def output_set(paths: OutputPaths, *, overwrite: bool
                 os.unlink(staged[path])
             placed.append(path)
         for directory in {path.parent for path in order}:
-            _fsync_directory(directory)
+            fsync_directory(directory)
         _step(3 + len(order))
     except BaseException:
         for path in placed:  # undo in this process: the previous set comes back whole
