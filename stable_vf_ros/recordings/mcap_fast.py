@@ -5,7 +5,12 @@ arrays kept). Inside a decompressed chunk, runs of message records of equal size
 one vectorised comparison of their 9-byte record headers, and their CDR payloads are decoded
 with fixed offsets (the pose follows the frame_id string, 8-aligned). Lone records are gathered
 and decoded the same way, grouped by size. Chunks the summary index shows to hold none of the
-topic's messages are skipped without decompressing them.
+topic's messages are skipped without decompressing them, but only when the summary's CRC is set
+and matches. Message index records are never used (the chunk CRC does not cover them): every
+chunk read is walked, and the count found is compared with the summary's statistics.
+
+:func:`scan_messages` walks the whole data section the same way for any message type, without
+trusting an index, so that what the rosbags reader returns can be checked against it.
 
 Anything this decoder does not recognise (other schemas, other encapsulations, sizes that do not
 match the PoseStamped layout) makes :func:`read_pose_stamped` return None, so the caller can use
@@ -18,7 +23,9 @@ from __future__ import annotations
 
 import struct
 import zlib
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 import zstandard
@@ -35,6 +42,7 @@ OP_CHUNK = 0x06
 OP_MESSAGE_INDEX = 0x07
 OP_CHUNK_INDEX = 0x08
 OP_DATA_END = 0x0F
+OP_STATISTICS = 0x0B
 POSE_STAMPED = 'geometry_msgs/msg/PoseStamped'
 #: Offsets inside a message record: opcode (1) + length (8) + channel (2) + sequence (4)
 #: + log_time (8) + publish_time (8), then the CDR payload.
@@ -100,8 +108,8 @@ class _Decoder:
         self.wanted: set[int] = set()
         self.frame: bytes | None = None
         self.parts: list[RawPoses] = []
-        # True once the summary listed the channels: message indexes can then replace walking.
-        self.channels_known = False
+        # Messages of the wanted channels found, to compare with the summary's statistics.
+        self.count = 0
 
     def schema(self, body: bytes | memoryview) -> None:
         (schema_id,) = _U16.unpack_from(body, 0)
@@ -119,23 +127,12 @@ class _Decoder:
             raise _UnsupportedError
         self.wanted.add(channel_id)
 
-    def chunk(self, records: bytes | memoryview, index: dict[int, list[bytes]],
-              indexed: bool) -> None:
-        """Decode one chunk's records, through its message indexes when they can be trusted.
+    def chunk(self, records: bytes | memoryview) -> None:
+        """Decode one chunk's records by walking them.
 
-        ``index`` maps wanted channel ids to the entry arrays of the message index records that
-        followed the chunk; ``indexed`` says such records exist for this chunk at all.
+        The chunk's message index records are not used: the chunk CRC does not cover them, so
+        a damaged index would silently hide messages. The records themselves are CRC-checked.
         """
-        if indexed and self.channels_known:
-            if not index:
-                return  # the index lists no message of the topic in this chunk
-            offsets = np.sort(np.concatenate(
-                [np.frombuffer(entries, dtype='<u8').reshape(-1, 2)[:, 1]
-                 for parts in index.values() for entries in parts]).astype(np.int64))
-            if len(offsets) > 1 and np.any(offsets[1:] == offsets[:-1]):
-                offsets = np.unique(offsets)
-            if self._decode_offsets(np.frombuffer(records, dtype=np.uint8), offsets):
-                return
         self.records(records)
 
     def records(self, buf: bytes | memoryview) -> None:
@@ -153,6 +150,9 @@ class _Decoder:
             if stop > end:
                 raise McapFormatError(f'record at chunk offset {pos} runs past the chunk end')
             if op == OP_MESSAGE:
+                if length < PAYLOAD_AT - 9:
+                    raise McapFormatError(f'message record at chunk offset {pos} is too short '
+                                          f'({length} bytes)')
                 stride = stop - pos
                 if stop + 9 <= end and buf[stop:stop + 9] == buf[pos:pos + 9]:
                     count = _run_length(u8, pos, stride, end)
@@ -167,31 +167,20 @@ class _Decoder:
             pos = stop
         offsets = np.concatenate([*runs, np.asarray(singles, dtype=np.int64)])
         if len(offsets):
-            self._decode_offsets(u8, np.sort(offsets), checked=True)
+            self._decode_offsets(u8, np.sort(offsets))
 
-    def _decode_offsets(self, u8: np.ndarray, offsets: np.ndarray, *,
-                        checked: bool = False) -> bool:
-        """Decode the message records starting at ``offsets`` (sorted) that are on the topic.
-
-        Unless ``checked`` (offsets found by walking), offsets come from an index: they are
-        verified to be in-bounds message records of the topic, and False is returned if not.
-        """
-        end = len(u8)
+    def _decode_offsets(self, u8: np.ndarray, offsets: np.ndarray) -> None:
+        """Decode the message records starting at ``offsets`` (sorted) that are on the topic."""
         if not len(offsets):
-            return True
-        if not checked and (offsets[0] < 0 or offsets[-1] + PAYLOAD_AT > end
-                            or np.any(u8[offsets] != OP_MESSAGE)):
-            return False
+            return
         sizes = _every_byte(u8, '<u8')[offsets + 1].astype(np.int64) + 9
         channels = _every_byte(u8, '<u2')[offsets + CHANNEL_AT]
         mine = np.isin(channels, np.fromiter(self.wanted, dtype=np.uint16, count=len(self.wanted)))
-        if not checked and (not mine.all() or np.any(offsets + sizes > end)):
-            return False
         if not mine.all():
             offsets, sizes = offsets[mine], sizes[mine]
         if len(offsets):
             self.parts.append(self._decode(u8, offsets, sizes))
-        return True
+            self.count += len(offsets)
 
     def _decode(self, u8: np.ndarray, offsets: np.ndarray, sizes: np.ndarray) -> RawPoses:
         """Decode PoseStamped message records at ``offsets`` (k,) of sizes ``sizes`` (k,)."""
@@ -270,40 +259,79 @@ def _chunk_records(body: bytes) -> bytes | memoryview:
     return records
 
 
-def _read_summary(stream: object, summary_start: int, summary_end: int,
-                  decoder: _Decoder) -> set[int]:
-    """Learn schemas and channels from the summary; return chunks holding none of the topic.
 
-    The returned start offsets are chunks whose message index lists other channels only.
+
+@dataclass
+class Summary:
+    """What the summary section says, trusted only as far as its CRC allows.
+
+    Attributes
+    ----------
+    verified : bool
+        The footer's summary CRC is set and matches: the chunk index may be used to skip chunks.
+    chunk_channels : list of (int, set of int)
+        Start offset of every chunk and the channels its message indexes list.
+    channel_counts : dict, optional
+        Messages per channel id from the Statistics record (None without one).
     """
-    stream.seek(summary_start)  # type: ignore[attr-defined]
-    summary = stream.read(summary_end - summary_start)  # type: ignore[attr-defined]
-    chunk_channels: list[tuple[int, set[int]]] = []
-    have_channels = False
+
+    verified: bool = False
+    chunk_channels: list[tuple[int, set[int]]] = field(default_factory=list)
+    channel_counts: dict[int, int] | None = None
+
+
+def _read_summary(stream: BinaryIO, summary_start: int, footer: bytes, footer_at: int,
+                  decoder: _Decoder | None) -> Summary:
+    """Parse the summary section (schemas and channels go to ``decoder``)."""
+    stream.seek(summary_start)
+    summary = stream.read(footer_at - summary_start)
+    (summary_crc,) = _U32.unpack_from(footer, 25)
+    result = Summary(verified=bool(summary_crc)
+                     and zlib.crc32(footer[:25], zlib.crc32(summary)) == summary_crc)
     pos = 0
     while pos + 9 <= len(summary):
         op, length = _RECORD_HEAD.unpack_from(summary, pos)
         body = summary[pos + 9:pos + 9 + length]
-        if op == OP_SCHEMA:
+        if op == OP_SCHEMA and decoder is not None:
             decoder.schema(body)
-        elif op == OP_CHANNEL:
-            have_channels = True
+        elif op == OP_CHANNEL and decoder is not None:
             decoder.channel(body)
         elif op == OP_CHUNK_INDEX:
             (chunk_start,) = _U64.unpack_from(body, 16)
             (map_size,) = _U32.unpack_from(body, 32)
             ids = {entry[0] for entry in struct.iter_unpack('<HQ', body[36:36 + map_size])}
-            chunk_channels.append((chunk_start, ids))
+            result.chunk_channels.append((chunk_start, ids))
+        elif op == OP_STATISTICS:
+            (map_size,) = _U32.unpack_from(body, 42)
+            result.channel_counts = dict(struct.iter_unpack('<HQ', body[46:46 + map_size]))
         pos += 9 + length
-    if not have_channels:
-        return set()
-    decoder.channels_known = True
-    # Chunks without message indexes (empty id set) are always read.
-    return {start for start, ids in chunk_channels if ids and not ids & decoder.wanted}
+    return result
+
+
+def _open_mcap(stream: BinaryIO, file_size: int) -> tuple[int, bytes]:
+    """Check magic and footer; return ``(summary_start or 0, footer bytes)``."""
+    if stream.read(8) != MAGIC:
+        raise McapFormatError('not an MCAP file (bad magic)')
+    if file_size < 8 + FOOTER_SIZE:
+        raise McapFormatError('file too short for an MCAP footer: truncated')
+    stream.seek(file_size - FOOTER_SIZE)
+    footer = stream.read(FOOTER_SIZE)
+    if footer[-8:] != MAGIC or footer[0] != 0x02:
+        raise McapFormatError('no MCAP footer at the end of the file: truncated or '
+                              'still being written')
+    (summary_start,) = _U64.unpack_from(footer, 9)
+    if summary_start and not 8 <= summary_start <= file_size - FOOTER_SIZE:
+        raise McapFormatError(f'footer points to a summary at {summary_start}, outside '
+                              'the file: corrupt')
+    return summary_start, footer
 
 
 def read_pose_stamped(path: Path, topic: str, where: str) -> RawPoses | None:
     """Read every PoseStamped message of ``topic`` in the MCAP file ``path``.
+
+    Chunks are decoded by walking their (CRC-checked) records, never through the message
+    indexes; the summary's chunk index is used to skip chunks only when the summary CRC is set
+    and matches. When the summary has statistics, the number of messages found must match them.
 
     Parameters
     ----------
@@ -323,7 +351,7 @@ def read_pose_stamped(path: Path, topic: str, where: str) -> RawPoses | None:
     Raises
     ------
     McapFormatError
-        Truncated or corrupt file.
+        Truncated or corrupt file, or fewer / more messages than the summary counts.
     RecordingError
         header.frame_id changes within the topic.
     """
@@ -331,27 +359,26 @@ def read_pose_stamped(path: Path, topic: str, where: str) -> RawPoses | None:
     try:
         with path.open('rb') as stream:
             file_size = path.stat().st_size
-            if stream.read(8) != MAGIC:
-                raise McapFormatError('not an MCAP file (bad magic)')
-            if file_size < 8 + FOOTER_SIZE:
-                raise McapFormatError('file too short for an MCAP footer: truncated')
-            stream.seek(file_size - FOOTER_SIZE)
-            footer = stream.read(FOOTER_SIZE)
-            if footer[-8:] != MAGIC or footer[0] != 0x02:
-                raise McapFormatError('no MCAP footer at the end of the file: truncated or '
-                                      'still being written')
-            (summary_start,) = _U64.unpack_from(footer, 9)
-            if summary_start and not 8 <= summary_start <= file_size - FOOTER_SIZE:
-                raise McapFormatError(f'footer points to a summary at {summary_start}, outside '
-                                      'the file: corrupt')
-            data_end = summary_start or file_size - FOOTER_SIZE
-            skip = (_read_summary(stream, summary_start, file_size - FOOTER_SIZE, decoder)
-                    if summary_start else set())
-            _walk_data_section(stream, decoder, data_end, skip)
+            summary_start, footer = _open_mcap(stream, file_size)
+            footer_at = file_size - FOOTER_SIZE
+            summary = (_read_summary(stream, summary_start, footer, footer_at, decoder)
+                       if summary_start else Summary())
+            skip: set[int] = set()
+            if summary.verified and decoder.wanted:
+                # Chunks without message indexes (empty id set) are always read.
+                skip = {start for start, ids in summary.chunk_channels
+                        if ids and not ids & decoder.wanted}
+            _walk_data_section(stream, decoder, summary_start or footer_at, skip)
     except _UnsupportedError:
         return None
     except struct.error as err:
         raise McapFormatError(f'corrupt record: {err}') from err
+    if summary.channel_counts is not None and decoder.wanted:
+        expected = sum(summary.channel_counts.get(channel, 0) for channel in decoder.wanted)
+        if expected != decoder.count:
+            raise McapFormatError(
+                f'the summary statistics count {expected} messages on {topic}, the data section '
+                f'holds {decoder.count}: records lost or the summary is damaged')
     if decoder.parts and decoder.frame is None:  # pragma: no cover - decode sets the frame
         raise McapFormatError('decoded poses without a frame')
     if len(decoder.parts) == 1:
@@ -359,16 +386,13 @@ def read_pose_stamped(path: Path, topic: str, where: str) -> RawPoses | None:
     return concatenate(decoder.parts, decoder._frame_name())
 
 
-def _walk_data_section(stream: object, decoder: _Decoder, data_end: int, skip: set[int]) -> None:
-    read = stream.read  # type: ignore[attr-defined]
-    seek = stream.seek  # type: ignore[attr-defined]
+def _walk_data_section(stream: BinaryIO, decoder: _Decoder, data_end: int,
+                       skip: set[int]) -> None:
+    read = stream.read
+    seek = stream.seek
     seek(8)
     pos = 8
     pending = bytearray()
-    # A chunk is decoded once the message index records that follow it have been seen.
-    chunk: bytes | memoryview | None = None
-    index: dict[int, list[bytes]] = {}
-    indexed = False
     while pos < data_end:
         head = read(9)
         if len(head) < 9:
@@ -378,23 +402,11 @@ def _walk_data_section(stream: object, decoder: _Decoder, data_end: int, skip: s
         if stop > data_end:
             raise McapFormatError(f'record at file offset {pos} runs past the data section: '
                                   'truncated or corrupt')
-        if op == OP_MESSAGE_INDEX and chunk is not None:
-            indexed = True
-            body = read(length)
-            (channel_id,) = _U16.unpack_from(body, 0)
-            if channel_id in decoder.wanted:
-                (size,) = _U32.unpack_from(body, 2)
-                index.setdefault(channel_id, []).append(body[6:6 + size])
-            pos = stop
-            continue
-        if chunk is not None:
-            decoder.chunk(chunk, index, indexed)
-            chunk, index, indexed = None, {}, False
         if op == OP_CHUNK and pos not in skip:
             body = read(length)
             if len(body) != length:
                 raise McapFormatError(f'chunk at file offset {pos} cut off: truncated')
-            chunk = _chunk_records(body)
+            decoder.chunk(_chunk_records(body))
         elif op == OP_MESSAGE:
             pending += head
             pending += read(length)
@@ -410,7 +422,195 @@ def _walk_data_section(stream: object, decoder: _Decoder, data_end: int, skip: s
         else:
             seek(length, 1)
         pos = stop
-    if chunk is not None:
-        decoder.chunk(chunk, index, indexed)
     if pending:
         decoder.records(bytes(pending))
+
+
+@dataclass
+class ScanResult:
+    """Every message of an MCAP file found by walking its data section (no index used).
+
+    Attributes
+    ----------
+    topics : dict
+        ``{topic: set of (schema name, message encoding)}`` of every channel record seen.
+    digests : dict
+        ``{topic: [(log_time, crc32 of the payload), ...]}`` in file order, for the topics
+        asked for.
+    messages : dict
+        ``{topic: [(log_time, payload), ...]}`` in file order when payloads were kept.
+    """
+
+    topics: dict[str, set[tuple[str, str]]] = field(default_factory=dict)
+    digests: dict[str, list[tuple[int, int]]] = field(default_factory=dict)
+    messages: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict)
+
+
+class _Scanner:
+    """Walks records for :func:`scan_messages`."""
+
+    def __init__(self, topics: set[str] | None, keep: bool) -> None:
+        self.wanted_topics = topics
+        self.keep = keep
+        self.schemas: dict[int, tuple[str, str]] = {}
+        self.channels: dict[int, tuple[str, str, str]] = {}
+        self.counts: dict[int, int] = {}
+        self.result = ScanResult()
+
+    def schema(self, body: bytes | memoryview) -> None:
+        (schema_id,) = _U16.unpack_from(body, 0)
+        name, at = _string(body, 2)
+        encoding, _ = _string(body, at)
+        self.schemas[schema_id] = (name, encoding)
+
+    def channel(self, body: bytes | memoryview) -> None:
+        channel_id, schema_id = struct.unpack_from('<HH', body, 0)
+        topic, at = _string(body, 4)
+        encoding, _ = _string(body, at)
+        previous = self.channels.get(channel_id)
+        entry = (topic, self.schemas.get(schema_id, ('', ''))[0], encoding)
+        if previous is not None and previous != entry:
+            raise McapFormatError(f'channel {channel_id} is defined twice differently')
+        self.channels[channel_id] = entry
+
+    def message(self, buf: bytes | memoryview, at: int, length: int, where: str) -> None:
+        if length < PAYLOAD_AT - 9:
+            raise McapFormatError(f'message record at {where} offset {at} is too short '
+                                  f'({length} bytes)')
+        (channel_id,) = _U16.unpack_from(buf, at + CHANNEL_AT)
+        (log_time,) = _U64.unpack_from(buf, at + LOG_TIME_AT)
+        self.counts[channel_id] = self.counts.get(channel_id, 0) + 1
+        channel = self.channels.get(channel_id)
+        if channel is None:
+            raise McapFormatError(f'message at {where} offset {at} on channel {channel_id}, '
+                                  'which no earlier channel record defines')
+        topic = channel[0]
+        if self.wanted_topics is None or topic in self.wanted_topics:
+            payload = bytes(buf[at + PAYLOAD_AT:at + 9 + length])
+            self.result.digests.setdefault(topic, []).append((log_time, zlib.crc32(payload)))
+            if self.keep:
+                self.result.messages.setdefault(topic, []).append((log_time, payload))
+
+    def records(self, buf: bytes | memoryview) -> None:
+        pos, end = 0, len(buf)
+        while pos < end:
+            if pos + 9 > end:
+                raise McapFormatError(f'record header cut off at chunk offset {pos}')
+            op, length = _RECORD_HEAD.unpack_from(buf, pos)
+            stop = pos + 9 + length
+            if stop > end:
+                raise McapFormatError(f'record at chunk offset {pos} runs past the chunk end')
+            if op == OP_MESSAGE:
+                self.message(buf, pos, length, 'chunk')
+            elif op == OP_SCHEMA:
+                self.schema(buf[pos + 9:stop])
+            elif op == OP_CHANNEL:
+                self.channel(buf[pos + 9:stop])
+            elif op == OP_CHUNK:
+                raise McapFormatError(f'chunk inside a chunk at chunk offset {pos}')
+            pos = stop
+
+
+def scan_messages(path: Path, topics: set[str] | None = None, *,
+                  keep: bool = False) -> ScanResult:
+    """Walk the whole data section of an MCAP file without using any index.
+
+    Every chunk is decompressed and its CRC checked, the data section CRC is checked when the
+    file has one, and the number of messages per channel is compared with the summary's
+    statistics when the file has them.
+
+    Parameters
+    ----------
+    path : Path
+        MCAP file.
+    topics : set of str, optional
+        Topics to digest (None: all).
+    keep : bool
+        Also keep the payloads of those topics.
+
+    Returns
+    -------
+    ScanResult
+
+    Raises
+    ------
+    McapFormatError
+        Truncated or corrupt file, checksum mismatch, messages the statistics do not count.
+    """
+    scanner = _Scanner(topics, keep)
+    try:
+        with path.open('rb') as stream:
+            file_size = path.stat().st_size
+            summary_start, footer = _open_mcap(stream, file_size)
+            footer_at = file_size - FOOTER_SIZE
+            data_end = summary_start or footer_at
+            stream.seek(8)
+            pos = 8
+            crc = zlib.crc32(MAGIC)
+            while pos < data_end:
+                head = stream.read(9)
+                if len(head) < 9:
+                    raise McapFormatError(f'record header cut off at file offset {pos}')
+                op, length = _RECORD_HEAD.unpack(head)
+                stop = pos + 9 + length
+                if stop > data_end:
+                    raise McapFormatError(f'record at file offset {pos} runs past the data '
+                                          'section: truncated or corrupt')
+                body = stream.read(length)
+                if op == OP_DATA_END:
+                    (stored,) = _U32.unpack_from(body, 0) if length >= 4 else (0,)
+                    if stored and stored != crc:
+                        raise McapFormatError('data section checksum mismatch')
+                    break
+                crc = zlib.crc32(body, zlib.crc32(head, crc))
+                if op == OP_CHUNK:
+                    scanner.records(_chunk_records(body))
+                elif op == OP_MESSAGE:
+                    scanner.message(head + body, 0, length, 'file')
+                elif op == OP_SCHEMA:
+                    scanner.schema(body)
+                elif op == OP_CHANNEL:
+                    scanner.channel(body)
+                pos = stop
+            statistics = (_read_summary(stream, summary_start, footer, footer_at, None)
+                          .channel_counts if summary_start else None)
+    except struct.error as err:
+        raise McapFormatError(f'corrupt record: {err}') from err
+    except UnicodeDecodeError as err:
+        raise McapFormatError(f'corrupt string in a record: {err}') from err
+    if statistics is not None:
+        for channel_id in set(statistics) | set(scanner.counts):
+            if statistics.get(channel_id, 0) != scanner.counts.get(channel_id, 0):
+                raise McapFormatError(
+                    f'the summary statistics count {statistics.get(channel_id, 0)} messages on '
+                    f'channel {channel_id}, the data section holds '
+                    f'{scanner.counts.get(channel_id, 0)}: records lost or the summary is damaged')
+    result = scanner.result
+    for topic, schema_name, encoding in scanner.channels.values():
+        result.topics.setdefault(topic, set()).add((schema_name, encoding))
+    return result
+
+
+def summary_lists_channels(path: Path) -> bool:
+    """Return whether the file's summary section holds channel records (readers use them).
+
+    False for files without a summary, or whose summary omits channels (written without
+    repeated channels): their topics can only be learned by walking the data section.
+    """
+    try:
+        with path.open('rb') as stream:
+            file_size = path.stat().st_size
+            summary_start, _ = _open_mcap(stream, file_size)
+            if not summary_start:
+                return False
+            stream.seek(summary_start)
+            summary = stream.read(file_size - FOOTER_SIZE - summary_start)
+    except (OSError, McapFormatError):
+        return False
+    pos = 0
+    while pos + 9 <= len(summary):
+        op, length = _RECORD_HEAD.unpack_from(summary, pos)
+        if op == OP_CHANNEL:
+            return True
+        pos += 9 + length
+    return False

@@ -13,16 +13,24 @@ Time, ordering and duplicate rules are in :mod:`stable_vf_ros.recordings.samples
 
 PoseStamped topics in MCAP storage take a fast path (:mod:`~stable_vf_ros.recordings.mcap_fast`);
 everything else is read with rosbags' ``AnyReader``. No rclpy here.
+
+No silent loss in MCAP storage: rosbags reads MCAP through its indexes, which no CRC covers, so
+what it returns is compared with a walk of the data section (receive time and payload CRC of
+every message); when they differ the walked messages are used (noted in the track's notes).
+Channels that only the data section defines (files written without repeated channels) are found
+by walking it too. The fast path never uses message indexes. Damage the walk cannot get past
+raises :class:`RecordingError` naming the file.
 """
 
 from __future__ import annotations
 
+import zlib
 from array import array
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path, PurePath
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import yaml
@@ -61,6 +69,9 @@ FIELDS = {
 }
 TF_FIELDS = FieldNames('transforms[].transform.translation', 'transforms[].transform.rotation')
 DEFAULT_TF_TOPIC = '/tf'
+#: One message: topic, message type, receive time (ns), serialised payload.
+Message = tuple[str, str, int, bytes]
+T = TypeVar('T')
 
 
 @dataclass(frozen=True)
@@ -173,7 +184,7 @@ def list_pose_topics(path: str | Path) -> list[tuple[str, str]]:
     """
     path = Path(path)
     with _open(path) as reader:
-        return _pose_like(_topic_types(reader))
+        return _pose_like(_discover_types(path, reader, _mcap_storage(path)))
 
 
 def _describe(pose_like: list[tuple[str, str]]) -> str:
@@ -239,9 +250,9 @@ def _pose_of(msg: Any, msgtype: str) -> tuple[Any, Any, Any]:
     return msg.transform.translation, msg.transform.rotation, msg.child_frame_id
 
 
-def _read_generic(reader: AnyReader, topic: str, msgtype: str, where: str) -> RawPoses:
-    """Deserialise every message of ``topic`` with rosbags."""
-    connections = [c for c in reader.connections if c.topic == topic]
+def _read_generic(messages: Iterable[Message], deserialize: Callable[[bytes, str], Any],
+                  where: str) -> RawPoses:
+    """Deserialise every message of one pose topic."""
     # Typed arrays keep 8 bytes per value (no Python objects per message): memory grows with
     # the poses kept, as on the fast path.
     header_ns = array('q')
@@ -249,8 +260,8 @@ def _read_generic(reader: AnyReader, topic: str, msgtype: str, where: str) -> Ra
     values = array('d')
     frame_id: str | None = None
     child_frame_id = ''
-    for connection, receive, raw in reader.messages(connections=connections):
-        msg = reader.deserialize(raw, connection.msgtype)
+    for _, msgtype, receive, raw in messages:
+        msg = deserialize(raw, msgtype)
         position, orientation, child = _pose_of(msg, msgtype)
         frame = msg.header.frame_id
         if frame_id is None:
@@ -268,6 +279,132 @@ def _read_generic(reader: AnyReader, topic: str, msgtype: str, where: str) -> Ra
     return RawPoses(np.frombuffer(header_ns, dtype=np.int64).copy(),
                     np.frombuffer(receive_ns, dtype=np.int64).copy(),
                     table[:, :3], table[:, 3:], frame_id or '', child_frame_id)
+
+
+@dataclass(frozen=True)
+class _McapStorage:
+    """The MCAP files of a recording and whether payloads are stored as written."""
+
+    files: tuple[Path, ...]
+    raw_payloads: bool
+
+
+def _mcap_storage(path: Path) -> _McapStorage | None:
+    """Return the MCAP storage files of a recording (any message compression), or None."""
+    if path.is_file():
+        return _McapStorage((path,), True) if path.suffix == '.mcap' else None
+    try:
+        info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+        if info.get('storage_identifier') != 'mcap':
+            return None
+        mode = (info.get('compression_mode') or 'none').lower()
+        files = [path / PurePath(name).name for name in info['relative_file_paths']]
+    except (OSError, KeyError, TypeError, AttributeError, yaml.YAMLError):
+        return None
+    if not files or not all(f.suffix == '.mcap' and f.is_file() for f in files):
+        return None
+    return _McapStorage(tuple(files), mode in ('', 'none'))
+
+
+def _scan(storage: _McapStorage, topics: set[str], *,
+          keep: bool = False) -> list[mcap_fast.ScanResult]:
+    """Walk every MCAP file of a recording (no index used); damage raises RecordingError."""
+    results = []
+    for file in storage.files:
+        try:
+            results.append(mcap_fast.scan_messages(file, topics, keep=keep))
+        except mcap_fast.McapFormatError as err:
+            raise RecordingError(f'{file}: corrupt or truncated MCAP file: {err}') from err
+    return results
+
+
+def _scan_types(storage: _McapStorage) -> dict[str, set[str]]:
+    """Return ``{topic: message types}`` of the CDR channels found by walking the files."""
+    types: dict[str, set[str]] = {}
+    for result in _scan(storage, set()):
+        for topic, kinds in result.topics.items():
+            types.setdefault(topic, set()).update(name for name, encoding in kinds
+                                                  if encoding == 'cdr' and name)
+    return types
+
+
+def _discover_types(path: Path, reader: AnyReader, storage: _McapStorage | None,
+                    ) -> dict[str, set[str]]:
+    """Return ``{topic: message types}``: rosbags' view, plus a scan where it may be blind.
+
+    rosbags learns MCAP channels from the summary when it has statistics; a file written
+    without repeated channels (or without a summary) has its channels only in the data
+    section, so it is walked.
+    """
+    types = _topic_types(reader)
+    if storage is not None and not all(mcap_fast.summary_lists_channels(file)
+                                       for file in storage.files):
+        for topic, msgtypes in _scan_types(storage).items():
+            types.setdefault(topic, set()).update(msgtypes)
+    return types
+
+
+def _deserializer(reader: AnyReader) -> Callable[[bytes, str], Any]:
+    """Return ``reader.deserialize``, falling back on the Jazzy types for channels it lacks."""
+    def deserialize(raw: bytes, msgtype: str) -> Any:
+        try:
+            return reader.deserialize(raw, msgtype)
+        except KeyError:  # a channel rosbags did not see (found by walking the data section)
+            return get_typestore(Stores.ROS2_JAZZY).deserialize_cdr(raw, msgtype)
+    return deserialize
+
+
+def _rosbags_messages(reader: AnyReader, topics: dict[str, str],
+                      seen: list[tuple[str, int, int]] | None) -> Iterator[Message]:
+    """Yield the messages of ``topics`` as rosbags reads them, noting each in ``seen``."""
+    connections = [c for c in reader.connections if c.topic in topics]
+    for connection, receive, raw in reader.messages(connections=connections):
+        if seen is not None:
+            seen.append((connection.topic, receive, zlib.crc32(raw)))
+        yield connection.topic, connection.msgtype, receive, raw
+
+
+def _read_verified(path: Path, reader: AnyReader, storage: _McapStorage | None,
+                   topics: dict[str, str], consume: Callable[[Iterable[Message]], T],
+                   where: str) -> tuple[T, tuple[str, ...]]:
+    """Read ``topics`` (``{topic: msgtype}``) with rosbags, checked against a scan for MCAP.
+
+    rosbags reads MCAP through its indexes (chunk index time ranges, channel counts), which no
+    CRC covers: a damaged index silently hides messages. For MCAP storage the data section is
+    walked as well, and the messages rosbags returned (receive time and payload CRC) must be
+    exactly those found there; otherwise the scanned messages are used (noted), or, with
+    per-message compression, the recording is refused.
+
+    Returns
+    -------
+    result, notes
+        What ``consume`` returned and notes for the report.
+    """
+    if storage is None:
+        return consume(_rosbags_messages(reader, topics, None)), ()
+    seen: list[tuple[str, int, int]] = []
+    known = {c.topic for c in reader.connections}
+    result = consume(_rosbags_messages(reader, topics, seen)) if set(topics) <= known else None
+    found = [(topic, receive, crc) for scan in _scan(storage, set(topics))
+             for topic, entries in scan.digests.items() for receive, crc in entries]
+    if not storage.raw_payloads:  # rosbags yields decompressed payloads: compare times only
+        found = [(topic, receive, 0) for topic, receive, _ in found]
+        seen = [(topic, receive, 0) for topic, receive, _ in seen]
+    if result is not None and sorted(seen) == sorted(found):
+        return result, ()
+    summary = (f'the recording\'s index lists {len(seen) if result is not None else 0} of the '
+               f'{len(found)} messages found by walking the data section (index or summary '
+               'damaged or incomplete)')
+    if not storage.raw_payloads:
+        raise RecordingError(f'{where}: {summary}; with per-message compression it cannot be '
+                             'read without the index')
+    messages = sorted(((receive, topic, payload) for scan in _scan(storage, set(topics),
+                                                                   keep=True)
+                       for topic, entries in scan.messages.items()
+                       for receive, payload in entries), key=lambda item: item[0])
+    return (consume((topic, topics[topic], receive, payload)
+                    for receive, topic, payload in messages),
+            (f'{summary}: read the messages by walking the data section',))
 
 
 def _read_fast(files: list[Path], topic: str, where: str) -> RawPoses | None:
@@ -293,13 +430,14 @@ def _read_fast(files: list[Path], topic: str, where: str) -> RawPoses | None:
     return raw
 
 
-def _track(path: Path, topic: str, msgtype: str, raw: RawPoses, where: str) -> PoseTrack:
+def _track(path: Path, topic: str, msgtype: str, raw: RawPoses, where: str,
+           read_notes: tuple[str, ...] = ()) -> PoseTrack:
     if not len(raw):
         raise RecordingError(f'{where}: the topic has no messages')
     time_source, notes = choose_time_source([raw], where)
     poses: CleanPoses = clean(raw, time_source, where, FIELDS[msgtype])
     return PoseTrack(str(path), topic, raw.frame_id, poses.stamps, poses.positions,
-                     poses.orientations, time_source, notes + poses.notes, msgtype,
+                     poses.orientations, time_source, read_notes + notes + poses.notes, msgtype,
                      raw.child_frame_id)
 
 
@@ -308,20 +446,28 @@ def _strip(frame: str) -> str:
     return frame[1:] if frame.startswith('/') else frame
 
 
-def _read_tf_links(reader: AnyReader, tf_topic: str, types: dict[str, set[str]],
+def _tf_topics(tf_topic: str, types: dict[str, set[str]]) -> dict[str, str]:
+    """Return ``{topic: TF message type}`` of ``tf_topic`` and ``tf_topic + '_static'``."""
+    topics = {}
+    for topic in (tf_topic, f'{tf_topic}_static'):
+        kinds = sorted(set(TF_TYPES) & types.get(topic, set()))
+        if kinds:
+            topics[topic] = kinds[0]
+    return topics
+
+
+def _read_tf_links(messages: Iterable[Message], deserialize: Callable[[bytes, str], Any],
+                   tf_topic: str,
                    ) -> tuple[dict[tuple[str, str], tuple[array, array]], set[tuple[str, str]]]:
     """Collect every transform of ``tf_topic`` and ``tf_topic + '_static'`` per link.
 
     Returns ``{(parent, child): (stamps and receive times as int64 pairs, 7 doubles each)}``
     in typed arrays (no Python object per transform), and the links seen on ``tf_topic``.
     """
-    static_topic = f'{tf_topic}_static'
-    topics = [t for t in (tf_topic, static_topic) if set(TF_TYPES) & types.get(t, set())]
-    connections = [c for c in reader.connections if c.topic in topics]
     samples: dict[tuple[str, str], tuple[array, array]] = {}
     dynamic: set[tuple[str, str]] = set()
-    for connection, receive, raw in reader.messages(connections=connections):
-        msg = reader.deserialize(raw, connection.msgtype)
+    for topic, msgtype, receive, raw in messages:
+        msg = deserialize(raw, msgtype)
         for transform in msg.transforms:
             key = (_strip(transform.header.frame_id), _strip(transform.child_frame_id))
             t, q, stamp = (transform.transform.translation, transform.transform.rotation,
@@ -329,7 +475,7 @@ def _read_tf_links(reader: AnyReader, tf_topic: str, types: dict[str, set[str]],
             times, values = samples.setdefault(key, (array('q'), array('d')))
             times.extend((stamp.sec * 1_000_000_000 + stamp.nanosec, receive))
             values.extend((t.x, t.y, t.z, q.x, q.y, q.z, q.w))
-            if connection.topic == tf_topic:
+            if topic == tf_topic:
                 dynamic.add(key)
     return samples, dynamic
 
@@ -341,14 +487,17 @@ def _link_raw(samples: tuple[array, array], parent: str, child: str) -> RawPoses
                     table[:, 3:].copy(), parent, child)
 
 
-def _read_tf(path: Path, reader: AnyReader, types: dict[str, set[str]], tf_topic: str,
-             tf_parent: str, tf_child: str) -> PoseTrack:
+def _read_tf(path: Path, reader: AnyReader, storage: _McapStorage | None,
+             types: dict[str, set[str]], tf_topic: str, tf_parent: str,
+             tf_child: str) -> PoseTrack:
     parent, child = _strip(tf_parent), _strip(tf_child)
     name = f'{tf_topic}:{parent}->{child}'
     if not any(set(TF_TYPES) & types.get(t, set()) for t in (tf_topic, f'{tf_topic}_static')):
         raise RecordingError(f'{path}: no {TF_MESSAGE} on {tf_topic!r} for tf_parent/tf_child; '
                              f'{_describe(_pose_like(types))}')
-    samples, dynamic = _read_tf_links(reader, tf_topic, types)
+    (samples, dynamic), read_notes = _read_verified(
+        path, reader, storage, _tf_topics(tf_topic, types),
+        lambda messages: _read_tf_links(messages, _deserializer(reader), tf_topic), str(path))
     raws = {key: _link_raw(link_samples, *key) for key, link_samples in samples.items()}
     # find_chain needs only the frame names: placeholders until the chain's links are cleaned.
     by_child: dict[str, list[tf_chain.LinkSamples]] = {}
@@ -386,8 +535,8 @@ def _read_tf(path: Path, reader: AnyReader, types: dict[str, set[str]], tf_topic
                              f'the chain; need at least 2 ({"; ".join(composed.notes)})')
     stamps = (origin_ns + np.round(composed.stamps * 1e9).astype(np.int64)) / 1e9
     return PoseTrack(str(path), name, parent, stamps, composed.positions,
-                     composed.orientations, time_source, notes + composed.notes, TF_MESSAGE,
-                     child)
+                     composed.orientations, time_source, read_notes + notes + composed.notes,
+                     TF_MESSAGE, child)
 
 
 def read_pose_track(path: str | Path, *, topic: str | None = None, tf_parent: str | None = None,
@@ -425,16 +574,27 @@ def read_pose_track(path: str | Path, *, topic: str | None = None, tf_parent: st
         raise RecordingError(f'{path}: give both tf_parent and tf_child (got '
                              f'tf_parent={tf_parent!r}, tf_child={tf_child!r})')
     with _open(path) as reader:
-        if not reader.message_count:
+        storage = _mcap_storage(path)
+        types = _discover_types(path, reader, storage)
+        if not reader.message_count and (storage is None or not any(
+                scan.digests for scan in _scan(storage, set(types)))):
             raise RecordingError(f'{path}: the recording contains no messages')
-        types = _topic_types(reader)
         if tf_parent is not None and tf_child is not None:
-            return _read_tf(path, reader, types, topic or DEFAULT_TF_TOPIC, tf_parent, tf_child)
+            return _read_tf(path, reader, storage, types, topic or DEFAULT_TF_TOPIC, tf_parent,
+                            tf_child)
+        if storage is not None and (topic not in types if topic else not any(
+                m in POSE_TYPES for _, m in _pose_like(types))):
+            # rosbags may be blind to channels defined only in the data section.
+            for name, msgtypes in _scan_types(storage).items():
+                types.setdefault(name, set()).update(msgtypes)
         topic, msgtype = _resolve_topic(path, types, topic)
         where = f'{path}: topic {topic!r}'
         raw = None
         if fast and msgtype == POSE_STAMPED and (files := _mcap_files(path)) is not None:
             raw = _read_fast(files, topic, where)
-        if raw is None:
-            raw = _read_generic(reader, topic, msgtype, where)
-        return _track(path, topic, msgtype, raw, where)
+        if raw is not None:
+            return _track(path, topic, msgtype, raw, where)
+        generic, notes = _read_verified(
+            path, reader, storage, {topic: msgtype},
+            lambda messages: _read_generic(messages, _deserializer(reader), where), where)
+        return _track(path, topic, msgtype, generic, where, notes)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -523,3 +524,82 @@ def test_reading_streams_memory_follows_poses_kept_not_file_size(tmp_path: Path)
     assert slow_peak < 0.5 * file_bytes, (slow_peak, file_bytes)
     kept = len(full) * (1 + 3 + 4) * 8
     assert full_peak < 4 * kept + 3 * 2**20, (full_peak, kept)
+
+
+# --- Damaged MCAP indexes: every message is returned, or the reading fails loudly ----------
+
+def _top_level_records(data: bytes) -> list[tuple[int, int, int]]:
+    """Return ``(opcode, start, body length)`` of every record after the MCAP magic."""
+    records, pos = [], 8
+    while pos + 9 <= len(data) - 8:
+        op, length = struct.unpack_from('<BQ', data, pos)
+        records.append((op, pos, length))
+        pos += 9 + length
+    return records
+
+
+def _eighty_poses_in_chunks(tmp_path: Path, msgtype: str = POSE_STAMPED) -> tuple[Path, np.ndarray]:
+    positions, orientations = _poses(80, seed=5)
+    path = write_pose_bag(tmp_path / 'bag.mcap', positions, orientations=orientations,
+                          msgtype=msgtype, storage='mcap', compression='zstd', chunk_size=1024)
+    return path, positions
+
+
+def test_damaged_message_index_loses_no_pose(tmp_path: Path) -> None:
+    path, positions = _eighty_poses_in_chunks(tmp_path)
+    data = bytearray(path.read_bytes())
+    indexes = [start for op, start, _ in _top_level_records(bytes(data)) if op == 0x07]
+    assert len(indexes) > 3
+    struct.pack_into('<H', data, indexes[1] + 9, 999)  # the index now names another channel
+    path.write_bytes(bytes(data))
+    for fast in (True, False):
+        track = read_pose_track(path, fast=fast)
+        assert len(track) == 80, fast
+        assert_array_equal(track.positions, positions)
+
+
+@pytest.mark.parametrize('msgtype', [POSE_STAMPED, ODOMETRY])
+def test_damaged_chunk_index_time_range_loses_no_message(tmp_path: Path, msgtype: str) -> None:
+    path, positions = _eighty_poses_in_chunks(tmp_path, msgtype)
+    data = bytearray(path.read_bytes())
+    chunk_indexes = [start for op, start, _ in _top_level_records(bytes(data)) if op == 0x08]
+    assert len(chunk_indexes) > 3
+    start_time = struct.unpack_from('<Q', data, chunk_indexes[2] + 9)[0]
+    struct.pack_into('<Q', data, chunk_indexes[2] + 9 + 8, start_time)  # message_end_time
+    path.write_bytes(bytes(data))
+    for fast in (True, False):
+        track = read_pose_track(path, fast=fast)
+        assert len(track) == 80, fast
+        assert_array_equal(track.positions, positions)
+    slow = read_pose_track(path, fast=False)
+    assert any('walking the data section' in note for note in slow.notes)
+
+
+def test_damaged_chunk_opcode_is_an_error_not_a_silent_loss(tmp_path: Path) -> None:
+    path, _ = _eighty_poses_in_chunks(tmp_path)
+    data = bytearray(path.read_bytes())
+    chunks = [start for op, start, _ in _top_level_records(bytes(data)) if op == 0x06]
+    data[chunks[1]] = 0x7F  # an unknown record: readers skip it, the statistics disagree
+    path.write_bytes(bytes(data))
+    for fast in (True, False):
+        with pytest.raises(RecordingError, match=r'bag\.mcap: .*statistics count'):
+            read_pose_track(path, fast=fast)
+
+
+@pytest.mark.parametrize('compression', ['none', 'zstd'])
+def test_mcap_with_channels_only_in_the_data_section(tmp_path: Path, compression: str) -> None:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    positions, _ = _poses(80, seed=6)
+    path = write_pose_bag(tmp_path / 'bag.mcap', positions, storage='mcap',
+                          compression=compression, chunk_size=2048,
+                          mcap_options={'index_types': IndexType.NONE,
+                                        'repeat_channels': False})
+    with path.open('rb') as stream:  # the mcap library reads the channels from the chunks
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        assert sum(1 for _ in reader.iter_decoded_messages()) == 80
+    assert list_pose_topics(path) == [('/pose', POSE_STAMPED)]
+    for fast in (True, False):
+        track = read_pose_track(path, fast=fast)
+        assert_array_equal(track.positions, positions)
