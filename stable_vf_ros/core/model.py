@@ -7,6 +7,13 @@ goal orientation, workspace), the normalisation, the ELM weights, the Lyapunov m
 training report and the certificate. ``sha256`` is the hex digest of the canonical JSON
 (sorted keys, no whitespace) of ``{"format", "version", "content"}``, so any corruption or
 truncation is detected on load. No pickle anywhere.
+
+Loading refuses, with :class:`ModelFileError` only, anything that is not such a file: files
+over :data:`MAX_FILE_BYTES`, JSON nested deeper than :data:`MAX_JSON_DEPTH`, integers or floats
+longer than :data:`MAX_NUMBER_CHARS` characters, the non-standard constants ``NaN`` /
+``Infinity``, arrays with non-finite, subnormal or larger than :data:`MAX_MAGNITUDE` entries,
+scales outside [:data:`MIN_SCALE`, :data:`MAX_SCALE`], and a field that is not finite at the
+goal, the workspace centre and the workspace corners.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ import json
 import math
 import os
 import pathlib
+import re
 import tempfile
 from collections.abc import Sequence
 from typing import Any
@@ -30,6 +38,16 @@ from stable_vf_ros.core.workspace import Workspace
 FORMAT_TAG = 'stable_vf_ros/model'
 FORMAT_VERSION = 1
 DEFAULT_AXES = ('x', 'y', 'z')
+#: Limits applied when loading (a model file is a few hundred kB; its numbers are doubles).
+MAX_FILE_BYTES = 256 * 2**20
+MAX_JSON_DEPTH = 64
+MAX_NUMBER_CHARS = 40
+MAX_MAGNITUDE = 1e12
+MIN_SCALE = 1e-12
+MAX_SCALE = 1e12
+#: Corners are evaluated at load up to this dimension (2**d points).
+MAX_CORNER_DIMS = 10
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
 
 
 class ModelFileError(ValueError):
@@ -330,13 +348,21 @@ def _array(value: Any, shape: tuple[int, ...], name: str) -> NDArray[np.float64]
         raise ValueError(f'field {name} has shape {array.shape}, expected {shape}')
     if not np.all(np.isfinite(array)):
         raise ValueError(f'field {name} has non-finite entries')
+    magnitude = np.abs(array)
+    if np.any(magnitude > MAX_MAGNITUDE):
+        raise ValueError(f'field {name} has entries beyond +-{MAX_MAGNITUDE:g}')
+    if np.any((magnitude > 0) & (magnitude < np.finfo(np.float64).tiny)):
+        raise ValueError(f'field {name} has subnormal entries (corrupt?)')
     return array
 
 
 def _positive(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f'field {name} must be a number, got {value!r}')
     number = float(value)
-    if not (math.isfinite(number) and number > 0):
-        raise ValueError(f'field {name} must be a positive number, got {value!r}')
+    if not (math.isfinite(number) and MIN_SCALE <= number <= MAX_SCALE):
+        raise ValueError(f'field {name} must be a positive number in [{MIN_SCALE:g}, '
+                         f'{MAX_SCALE:g}], got {value!r}')
     return number
 
 
@@ -382,15 +408,16 @@ def load_model(path: str | os.PathLike[str]) -> StableVectorField:
     """
     source = pathlib.Path(path)
     try:
+        size = source.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ModelFileError(f'{source}: {size} bytes is too large for a model file '
+                                 f'(limit {MAX_FILE_BYTES})')
         text = source.read_text(encoding='utf-8')
     except FileNotFoundError:
         raise ModelFileError(f'{source}: model file does not exist') from None
     except (OSError, UnicodeDecodeError) as error:
         raise ModelFileError(f'{source}: cannot read model file: {error}') from None
-    try:
-        document = json.loads(text)
-    except json.JSONDecodeError as error:
-        raise ModelFileError(f'{source}: not valid JSON (truncated or corrupt?): {error}') from None
+    document = _parse_json(text, source)
     if not isinstance(document, dict) or document.get('format') != FORMAT_TAG:
         found = document.get('format') if isinstance(document, dict) else type(document).__name__
         raise ModelFileError(f'{source}: not a stable_vf_ros model file (format tag {found!r}, '
@@ -403,13 +430,81 @@ def load_model(path: str | os.PathLike[str]) -> StableVectorField:
         raise ModelFileError(f'{source}: model file has no content object')
     try:
         checksum = _checksum(document['format'], document['version'], content)
-    except ValueError as error:
+    except (ValueError, RecursionError) as error:
         raise ModelFileError(f'{source}: content is not canonical JSON: {error}') from None
     if document.get('sha256') != checksum:
         raise ModelFileError(f'{source}: checksum mismatch (file corrupt or edited): stored '
                              f'{document.get("sha256")!r}, computed {checksum!r}')
     try:
-        return StableVectorField.from_content(content)
-    except (KeyError, TypeError, ValueError) as error:
+        with np.errstate(all='ignore'):  # overflow is caught by the finiteness check below
+            model = StableVectorField.from_content(content)
+    except (KeyError, TypeError, ValueError, ArithmeticError, IndexError,
+            AttributeError) as error:
         detail = f'missing field {error}' if isinstance(error, KeyError) else str(error)
         raise ModelFileError(f'{source}: inconsistent model file: {detail}') from None
+    _check_field_is_finite(model, source)
+    return model
+
+
+class _NumberTooLongError(ValueError):
+    """A JSON number literal longer than :data:`MAX_NUMBER_CHARS`."""
+
+
+def _bounded_int(literal: str) -> int:
+    if len(literal) > MAX_NUMBER_CHARS:
+        raise _NumberTooLongError(f'an integer of {len(literal)} digits')
+    return int(literal)
+
+
+def _bounded_float(literal: str) -> float:
+    if len(literal) > MAX_NUMBER_CHARS:
+        raise _NumberTooLongError(f'a number of {len(literal)} characters')
+    return float(literal)
+
+
+def _no_constant(literal: str) -> Any:
+    raise _NumberTooLongError(f'{literal} is not JSON')
+
+
+def json_depth(text: str) -> int:
+    """Return the deepest nesting of ``[`` / ``{`` in JSON ``text`` (strings ignored)."""
+    bare = np.frombuffer(_JSON_STRING.sub('""', text).encode('utf-8'), dtype=np.uint8)
+    steps = (np.isin(bare, (ord('['), ord('{'))).astype(np.int64)
+             - np.isin(bare, (ord(']'), ord('}'))))
+    return int(np.cumsum(steps).max(initial=0))
+
+
+def _parse_json(text: str, source: pathlib.Path) -> Any:
+    """``json.loads`` with nesting depth and number sizes bounded; ModelFileError otherwise."""
+    depth = json_depth(text)
+    if depth > MAX_JSON_DEPTH:
+        raise ModelFileError(f'{source}: not a model file: JSON nested {depth} deep '
+                             f'(limit {MAX_JSON_DEPTH})')
+    try:
+        return json.loads(text, parse_int=_bounded_int, parse_float=_bounded_float,
+                          parse_constant=_no_constant)
+    except _NumberTooLongError as error:
+        raise ModelFileError(f'{source}: not a model file: {error} (limit '
+                             f'{MAX_NUMBER_CHARS} characters)') from None
+    except (json.JSONDecodeError, RecursionError, ValueError) as error:
+        raise ModelFileError(f'{source}: not valid JSON (truncated or corrupt?): {error}') from None
+
+
+def _check_field_is_finite(model: StableVectorField, source: pathlib.Path) -> None:
+    """Evaluate v, its Jacobian and L_P at the goal, the workspace centre and corners."""
+    low, high = model.workspace_low, model.workspace_high
+    points = [model.goal, 0.5 * (low + high)]
+    if model.n_dims <= MAX_CORNER_DIMS:
+        corners = np.array(np.meshgrid(*zip(low, high, strict=True), indexing='ij'))
+        points.extend(corners.reshape(model.n_dims, -1).T)
+    else:
+        points.extend((low, high))
+    where = np.stack(points)
+    with np.errstate(all='ignore'):
+        values = {'velocity': model.velocity(where), 'jacobian': model.jacobian(where),
+                  'lyapunov': model.lyapunov_value(where)}
+    for name, value in values.items():
+        if not np.all(np.isfinite(value)):
+            raise ModelFileError(f'{source}: inconsistent model file: the field ({name}) is not '
+                                 'finite at the goal / workspace centre / corners (fields '
+                                 'normalisation, elm, lyapunov)')

@@ -195,3 +195,77 @@ def test_loading_side_imports_neither_rclpy_nor_the_solvers() -> None:
                             env=env, timeout=60, check=True)
     assert result.stdout.strip() == '[]'
     assert stable_vf_ros.fit.__module__ == 'stable_vf_ros.core.training'
+
+
+# --- Hostile files: only ModelFileError, naming the file and the field ------------------------
+
+@pytest.mark.parametrize(('text', 'message'), [
+    ('[' * 100_000, 'nested 100000 deep'),
+    ('{"a": ' * 50_000 + '1' + '}' * 50_000, 'nested 50000 deep'),
+    ('{"format": "stable_vf_ros/model", "version": ' + '9' * 5000 + '}',
+     'an integer of 5000 digits'),
+    ('[' + '1' * 4000 + '.5]', 'a number of 4002 characters'),
+    ('{"format": NaN}', 'NaN is not JSON'),
+    ('[1, "a\\"[[[[[["]', 'not a stable_vf_ros model file'),
+])
+def test_hostile_json_raises_model_file_error(tmp_path: pathlib.Path, text: str,
+                                              message: str) -> None:
+    path = tmp_path / 'hostile.json'
+    path.write_text(text)
+    with pytest.raises(ModelFileError, match=message) as raised:
+        load_model(path)
+    assert str(path) in str(raised.value)
+
+
+def set_input_scale_subnormal(d: dict) -> None:
+    d['content']['normalisation']['input_scale'] = 5e-324
+
+
+def set_output_scale_huge(d: dict) -> None:
+    d['content']['normalisation']['output_scale'] = 1e300
+
+
+def set_weight_subnormal(d: dict) -> None:
+    d['content']['elm']['input_weights'][0][0] = 1e-310
+
+
+def set_goal_huge(d: dict) -> None:
+    d['content']['goal'][0] = 1e200
+
+
+def set_scale_string(d: dict) -> None:
+    d['content']['normalisation']['input_scale'] = '1.0'
+
+
+@pytest.mark.parametrize(('edit', 'message'), [
+    (set_input_scale_subnormal, r'normalisation\.input_scale must be a positive number in'),
+    (set_output_scale_huge, r'normalisation\.output_scale must be a positive number in'),
+    (set_weight_subnormal, r'elm\.input_weights has subnormal entries'),
+    (set_goal_huge, r'goal has entries beyond'),
+    (set_scale_string, r'normalisation\.input_scale must be a number'),
+])
+def test_numeric_fields_are_range_checked(tmp_path: pathlib.Path, edit: object,
+                                          message: str) -> None:
+    path = make_model().save(tmp_path / 'model.json')
+    rewrite(path, edit, fix_checksum=True)
+    with pytest.raises(ModelFileError, match=message) as raised:
+        load_model(path)
+    assert str(path) in str(raised.value)
+
+
+def test_a_field_that_is_not_finite_is_refused_at_load(
+        tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from stable_vf_ros.core import model as model_module
+
+    # Within today's limits the field cannot overflow; lift them to reach the last check.
+    monkeypatch.setattr(model_module, 'MAX_MAGNITUDE', float('inf'))
+    monkeypatch.setattr(model_module, 'MAX_SCALE', float('inf'))
+
+    def huge_field(d: dict) -> None:
+        d['content']['elm']['output_weights'][0][0] = 1e300
+        d['content']['normalisation']['output_scale'] = 1e300
+
+    path = make_model().save(tmp_path / 'model.json')
+    rewrite(path, huge_field, fix_checksum=True)
+    with pytest.raises(ModelFileError, match=r'the field \(velocity\) is not finite'):
+        load_model(path)
