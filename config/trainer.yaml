@@ -21,6 +21,10 @@ stable_vf_trainer:
     axes: ['x', 'y', 'z']
     # Frame the recordings must be in (empty: take it from the recordings, which must agree).
     frame_id: ''
+    # Rate (Hz) the poses were taken at, for recordings without usable time stamps (e.g. zero
+    # stamps written by a script): pose #i gets the time i / sample_rate (0: use the recorded
+    # stamps).
+    sample_rate: 0.0
     # --- Segmentation into demonstrations (see stable_vf_ros/demonstrations.py)
     # A time gap between poses longer than this (s) separates demonstrations.
     split_gap: 0.5

@@ -24,6 +24,7 @@ raises :class:`RecordingError` naming the file.
 
 from __future__ import annotations
 
+import math
 import zlib
 from array import array
 from collections.abc import Callable, Iterable, Iterator
@@ -431,11 +432,12 @@ def _read_fast(files: list[Path], topic: str, where: str) -> RawPoses | None:
 
 
 def _track(path: Path, topic: str, msgtype: str, raw: RawPoses, where: str,
-           read_notes: tuple[str, ...] = ()) -> PoseTrack:
+           read_notes: tuple[str, ...] = (), sample_rate: float = 0.0) -> PoseTrack:
     if not len(raw):
         raise RecordingError(f'{where}: the topic has no messages')
-    time_source, notes = choose_time_source([raw], where)
-    poses: CleanPoses = clean(raw, time_source, where, FIELDS[msgtype])
+    time_source, notes = choose_time_source([raw], where, sample_rate=sample_rate)
+    poses: CleanPoses = clean(raw, time_source, where, FIELDS[msgtype],
+                              sample_rate=sample_rate)
     return PoseTrack(str(path), topic, raw.frame_id, poses.stamps, poses.positions,
                      poses.orientations, time_source, read_notes + notes + poses.notes, msgtype,
                      raw.child_frame_id)
@@ -540,7 +542,8 @@ def _read_tf(path: Path, reader: AnyReader, storage: _McapStorage | None,
 
 
 def read_pose_track(path: str | Path, *, topic: str | None = None, tf_parent: str | None = None,
-                    tf_child: str | None = None, fast: bool = True) -> PoseTrack:
+                    tf_child: str | None = None, fast: bool = True,
+                    sample_rate: float = 0.0) -> PoseTrack:
     """Read one pose track from a recording.
 
     Parameters
@@ -555,6 +558,10 @@ def read_pose_track(path: str | Path, *, topic: str | None = None, tf_parent: st
     fast : bool
         Use the fast MCAP PoseStamped decoder where it applies (False: always rosbags; the
         results are identical, this exists for verification and benchmarks).
+    sample_rate : float
+        Rate (Hz) the poses were taken at, for recordings without usable stamps: message #i
+        (in receive order) gets the time ``i / sample_rate``. 0 (default): use the stamps.
+        Pose topics only (not TF chains).
 
     Returns
     -------
@@ -566,10 +573,16 @@ def read_pose_track(path: str | Path, *, topic: str | None = None, tf_parent: st
     RecordingError
         With a message naming the file and the topic or field: missing path, not a bag,
         corrupt or truncated file, empty recording, topic absent (lists the pose-like topics),
-        wrong message type, fewer than two poses, NaN / inf values, no usable timestamps, the
-        frame changing within the topic, TF frames not connected.
+        wrong message type, fewer than two poses, NaN / inf values, no usable timestamps
+        (degenerate stamps name ``sample_rate``), a clock jump without usable receive times,
+        position jumps, the frame changing within the topic, TF frames not connected.
     """
     path = Path(path)
+    if not (math.isfinite(sample_rate) and sample_rate >= 0.0):
+        raise RecordingError(f'{path}: sample_rate must be a finite rate >= 0 Hz (0: use the '
+                             f'stamps), got {sample_rate}')
+    if sample_rate and tf_parent is not None:
+        raise RecordingError(f'{path}: sample_rate applies to pose topics, not to TF chains')
     if (tf_parent is None) != (tf_child is None):
         raise RecordingError(f'{path}: give both tf_parent and tf_child (got '
                              f'tf_parent={tf_parent!r}, tf_child={tf_child!r})')
@@ -593,8 +606,8 @@ def read_pose_track(path: str | Path, *, topic: str | None = None, tf_parent: st
         if fast and msgtype == POSE_STAMPED and (files := _mcap_files(path)) is not None:
             raw = _read_fast(files, topic, where)
         if raw is not None:
-            return _track(path, topic, msgtype, raw, where)
+            return _track(path, topic, msgtype, raw, where, sample_rate=sample_rate)
         generic, notes = _read_verified(
             path, reader, storage, {topic: msgtype},
             lambda messages: _read_generic(messages, _deserializer(reader), where), where)
-        return _track(path, topic, msgtype, generic, where, notes)
+        return _track(path, topic, msgtype, generic, where, notes, sample_rate)

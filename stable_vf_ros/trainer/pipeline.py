@@ -83,6 +83,10 @@ class TrainerConfig:
     frame_id: str = _param(
         '', 'Frame the recordings must be in (empty: take it from the recordings, which must '
             'agree).')
+    sample_rate: float = _param(
+        0.0, 'Rate (Hz) the poses were taken at, for recordings without usable time stamps '
+             '(e.g. zero stamps written by a script): pose #i gets the time i / sample_rate '
+             '(0: use the recorded stamps).')
     split_gap: float = _param(
         0.5, 'A time gap between poses longer than this (s) separates demonstrations.')
     pause_speed: float = _param(0.01, 'Speed (m/s) below which the end effector is at rest.')
@@ -309,6 +313,12 @@ def load_training_data(config: TrainerConfig, log: LogFunction | None = None) ->
     differentiation = DifferentiationOptions(
         savgol_window=config.savgol_window, savgol_order=config.savgol_order,
         resample_rate=config.resample_rate)
+    if not (np.isfinite(config.sample_rate) and config.sample_rate >= 0.0):
+        raise ConfigError(f'sample_rate must be a finite rate >= 0 Hz (0: use the recorded '
+                          f'stamps), got {config.sample_rate}')
+    if config.sample_rate and config.tf_parent:
+        raise ConfigError('sample_rate applies to pose topics, not to TF chains '
+                          '(tf_parent/tf_child)')
     if not config.goal_tolerance >= 0.0:
         raise ConfigError(f'goal_tolerance must be >= 0 m, got {config.goal_tolerance}')
 
@@ -317,7 +327,8 @@ def load_training_data(config: TrainerConfig, log: LogFunction | None = None) ->
     for bag in config.bags:
         track = read_pose_track(bag, topic=config.topic or None,
                                 tf_parent=config.tf_parent or None,
-                                tf_child=config.tf_child or None)
+                                tf_child=config.tf_child or None,
+                                sample_rate=config.sample_rate)
         frame = _track_frame(track, config.frame_id)
         frames.setdefault(frame, []).append(str(bag))
         found = segment_track(track, axis_columns, segmentation, differentiation)

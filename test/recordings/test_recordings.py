@@ -603,3 +603,82 @@ def test_mcap_with_channels_only_in_the_data_section(tmp_path: Path, compression
     for fast in (True, False):
         track = read_pose_track(path, fast=fast)
         assert_array_equal(track.positions, positions)
+
+
+# --- Plausibility: clock jumps, position jumps, stamps that are no sample times ------------
+
+def _line(n: int = 200, speed: float = 0.3, rate: float = 100.0) -> np.ndarray:
+    """A smooth motion along x at ``speed`` m/s sampled at ``rate`` Hz, shape (n, 3)."""
+    return np.column_stack([speed / rate * np.arange(n), np.zeros(n), np.full(n, 0.2)])
+
+
+@pytest.mark.parametrize('fast', [True, False])
+def test_clock_jump_backwards_uses_receive_times(tmp_path: Path, fast: bool) -> None:
+    positions = _line()
+    stamps = stamps_at_rate(200, 100.0)
+    receive = stamps + 5e-4
+    stamps[100:] -= 3.0  # the header clock jumps back 3 s; the robot keeps moving
+    path = write_pose_bag(tmp_path / 'bag.mcap', positions, stamps=stamps,
+                          receive_times=receive, storage='mcap')
+    track = read_pose_track(path, fast=fast)
+    assert track.time_source == 'receive'
+    assert any('clock jump' in note and 'message #100' in note for note in track.notes)
+    assert_array_equal(track.positions, positions)  # in motion order, nothing interleaved
+    assert np.max(np.diff(track.stamps)) < 0.011
+
+
+def test_clock_jump_without_receive_times_is_refused(tmp_path: Path) -> None:
+    stamps = stamps_at_rate(200, 100.0)
+    stamps[100:] -= 3.0
+    path = write_pose_bag(tmp_path / 'bag.mcap', _line(), stamps=stamps,
+                          receive_times=np.zeros(200), storage='mcap')
+    with pytest.raises(RecordingError, match=r'bag\.mcap.*jump back 2\.99 s at message #100 '
+                                             r'\(stamp 1699999998\.000000 s'):
+        read_pose_track(path)
+
+
+def test_single_pose_glitch_is_dropped_and_noted(tmp_path: Path) -> None:
+    positions = _line()
+    positions[120, 1] += 0.4  # one pose 0.4 m off, then back
+    path = write_pose_bag(tmp_path / 'bag.mcap', positions, storage='mcap')
+    track = read_pose_track(path)
+    assert len(track) == 199
+    assert_array_equal(track.positions, np.delete(positions, 120, axis=0))
+    assert any('dropped 1 pose(s) that jump away and straight back' in note
+               and '#120 (t = 1700000001.200000 s)' in note for note in track.notes)
+
+
+@pytest.mark.parametrize('fast', [True, False])
+def test_position_jump_is_refused_naming_pose_and_stamp(tmp_path: Path, fast: bool) -> None:
+    positions = _line()
+    positions[100:, 1] += 0.37  # a 0.37 m jump within one 10 ms sample, and it stays
+    path = write_pose_bag(tmp_path / 'bag.mcap', positions, storage='mcap')
+    with pytest.raises(RecordingError, match=r'bag\.mcap.*jumps 0\.37\d* m in 0\.01 s at pose '
+                                             r'#100 \(t = 1700000001\.000000 s'):
+        read_pose_track(path, fast=fast)
+
+
+def test_ordinary_recordings_have_no_jumps(tmp_path: Path) -> None:
+    # Random poses at every sample (as in the other tests here): steps are all alike.
+    positions, _ = _poses(300, seed=9)
+    track = read_pose_track(write_pose_bag(tmp_path / 'bag.mcap', positions, storage='mcap'))
+    assert len(track) == 300 and track.notes == ()
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'rosbag2_sqlite3', 'ros1'])
+def test_stamps_written_by_a_script_need_sample_rate(tmp_path: Path, storage: str) -> None:
+    positions = _line(80)
+    # Zero header stamps; a script wrote all 80 poses within 4 ms of receive time.
+    receive = stamps_at_rate(80, 20_000.0)
+    path = write_pose_bag(_bag(tmp_path, storage), positions, zero_stamps=True,
+                          receive_times=receive, storage=storage)
+    with pytest.raises(RecordingError, match=r'span only 3\.9\d* ms.*set the parameter '
+                                             'sample_rate'):
+        read_pose_track(path)
+    track = read_pose_track(path, sample_rate=50.0)
+    assert track.time_source == 'sample_rate'
+    assert_allclose(track.stamps, np.arange(80) / 50.0, atol=1e-12)
+    assert_array_equal(track.positions, positions)
+    assert any('sample_rate 50 Hz' in note for note in track.notes)
+    with pytest.raises(RecordingError, match='sample_rate must be a finite rate'):
+        read_pose_track(path, sample_rate=-1.0)

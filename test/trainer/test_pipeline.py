@@ -168,6 +168,31 @@ def test_demonstrations_from_several_bags_and_time_windows(tmp_path: pathlib.Pat
     assert_allclose(windowed.demonstrations[0].positions[0], STARTS[1], atol=0.01)
 
 
+def test_a_digitised_demo_without_stamps_learns_with_sample_rate(tmp_path: pathlib.Path) -> None:
+    from bag_factory import write_pose_bag
+
+    from stable_vf_ros.recordings.reader import RecordingError
+
+    _, positions, orientations = synthetic_demonstrations(n_demos=1)
+    # A script wrote the poses with zero header stamps, all within a few ms of receive time.
+    receive = 1.7e9 + 2e-6 * np.arange(len(positions))
+    bag = write_pose_bag(tmp_path / 'digitised.mcap', positions, orientations=orientations,
+                         topic='/ee_pose', frame_id='base_link', storage='mcap',
+                         zero_stamps=True, receive_times=receive)
+    with pytest.raises(RecordingError, match='set the parameter sample_rate'):
+        pipeline.load_training_data(TrainerConfig(bags=(str(bag),)))
+    outcome = train(bag, tmp_path / 'model.json', sample_rate=100.0)
+    assert len(outcome.data.demonstrations) == 1
+    assert outcome.data.recordings[0].time_source == 'sample_rate'
+    assert_allclose(outcome.model.goal, GOAL, atol=1e-4)
+    for demo in outcome.data.demonstrations:
+        path = stable_vf_ros.rollout(outcome.model, demo.positions[0], demo.dt,
+                                     3 * demo.n_samples)
+        assert np.linalg.norm(path[-1] - GOAL) < 0.005
+    with pytest.raises(ConfigError, match='sample_rate must be a finite rate'):
+        pipeline.load_training_data(TrainerConfig(bags=(str(bag),), sample_rate=-5.0))
+
+
 def test_planar_model_from_two_axes(demo_bag: pathlib.Path, tmp_path: pathlib.Path) -> None:
     outcome = train(demo_bag, tmp_path / 'm.json', axes=('x', 'y'))
     assert outcome.model.n_dims == 2 and tuple(outcome.model.axes) == ('x', 'y')
