@@ -98,6 +98,14 @@ def _every_byte(u8: np.ndarray, dtype: str) -> np.ndarray:
                       strides=(1,))
 
 
+def _define(table: dict[int, tuple], key: int, value: tuple, what: str) -> None:
+    """Record a schema / channel definition; a conflicting redefinition is damage."""
+    previous = table.setdefault(key, value)
+    if previous != value:
+        raise McapFormatError(f'{what} {key} is defined twice differently ({previous[0]!r} and '
+                              f'{value[0]!r}): corrupt')
+
+
 class _Decoder:
     """Accumulates the poses of one topic over the records of an MCAP file."""
 
@@ -105,6 +113,7 @@ class _Decoder:
         self.topic = topic
         self.where = where
         self.schemas: dict[int, tuple[str, str]] = {}
+        self.channels: dict[int, tuple[str, int, str]] = {}
         self.wanted: set[int] = set()
         self.frame: bytes | None = None
         self.parts: list[RawPoses] = []
@@ -115,14 +124,16 @@ class _Decoder:
         (schema_id,) = _U16.unpack_from(body, 0)
         name, at = _string(body, 2)
         encoding, _ = _string(body, at)
-        self.schemas[schema_id] = (name, encoding)
+        _define(self.schemas, schema_id, (name, encoding), 'schema')
 
     def channel(self, body: bytes | memoryview) -> None:
         channel_id, schema_id = struct.unpack_from('<HH', body, 0)
         topic, at = _string(body, 4)
+        encoding, _ = _string(body, at)
+        # The summary repeats the data section's channels: any difference is damage.
+        _define(self.channels, channel_id, (topic, schema_id, encoding), 'channel')
         if topic != self.topic:
             return
-        encoding, _ = _string(body, at)
         if self.schemas.get(schema_id, ('', ''))[0] != POSE_STAMPED or encoding != 'cdr':
             raise _UnsupportedError
         self.wanted.add(channel_id)
@@ -273,11 +284,15 @@ class Summary:
         Start offset of every chunk and the channels its message indexes list.
     channel_counts : dict, optional
         Messages per channel id from the Statistics record (None without one).
+    channels : dict
+        ``{channel id: (topic, schema id, message encoding)}`` of the summary's channel records
+        (filled only when no decoder takes them).
     """
 
     verified: bool = False
     chunk_channels: list[tuple[int, set[int]]] = field(default_factory=list)
     channel_counts: dict[int, int] | None = None
+    channels: dict[int, tuple[str, int, str]] = field(default_factory=dict)
 
 
 def _read_summary(stream: BinaryIO, summary_start: int, footer: bytes, footer_at: int,
@@ -301,6 +316,11 @@ def _read_summary(stream: BinaryIO, summary_start: int, footer: bytes, footer_at
             (map_size,) = _U32.unpack_from(body, 32)
             ids = {entry[0] for entry in struct.iter_unpack('<HQ', body[36:36 + map_size])}
             result.chunk_channels.append((chunk_start, ids))
+        elif op == OP_CHANNEL and decoder is None:
+            channel_id, schema_id = struct.unpack_from('<HH', body, 0)
+            topic, at = _string(body, 4)
+            encoding, _ = _string(body, at)
+            result.channels[channel_id] = (topic, schema_id, encoding)
         elif op == OP_STATISTICS:
             (map_size,) = _U32.unpack_from(body, 42)
             result.channel_counts = dict(struct.iter_unpack('<HQ', body[46:46 + map_size]))
@@ -454,6 +474,7 @@ class _Scanner:
         self.keep = keep
         self.schemas: dict[int, tuple[str, str]] = {}
         self.channels: dict[int, tuple[str, str, str]] = {}
+        self.definitions: dict[int, tuple[str, int, str]] = {}
         self.counts: dict[int, int] = {}
         self.result = ScanResult()
 
@@ -461,17 +482,14 @@ class _Scanner:
         (schema_id,) = _U16.unpack_from(body, 0)
         name, at = _string(body, 2)
         encoding, _ = _string(body, at)
-        self.schemas[schema_id] = (name, encoding)
+        _define(self.schemas, schema_id, (name, encoding), 'schema')
 
     def channel(self, body: bytes | memoryview) -> None:
         channel_id, schema_id = struct.unpack_from('<HH', body, 0)
         topic, at = _string(body, 4)
         encoding, _ = _string(body, at)
-        previous = self.channels.get(channel_id)
-        entry = (topic, self.schemas.get(schema_id, ('', ''))[0], encoding)
-        if previous is not None and previous != entry:
-            raise McapFormatError(f'channel {channel_id} is defined twice differently')
-        self.channels[channel_id] = entry
+        _define(self.definitions, channel_id, (topic, schema_id, encoding), 'channel')
+        self.channels[channel_id] = (topic, self.schemas.get(schema_id, ('', ''))[0], encoding)
 
     def message(self, buf: bytes | memoryview, at: int, length: int, where: str) -> None:
         if length < PAYLOAD_AT - 9:
@@ -572,8 +590,12 @@ def scan_messages(path: Path, topics: set[str] | None = None, *,
                 elif op == OP_CHANNEL:
                     scanner.channel(body)
                 pos = stop
-            statistics = (_read_summary(stream, summary_start, footer, footer_at, None)
-                          .channel_counts if summary_start else None)
+            summary = (_read_summary(stream, summary_start, footer, footer_at, None)
+                       if summary_start else Summary())
+            statistics = summary.channel_counts
+            for channel_id, definition in summary.channels.items():
+                # The summary repeats the data section's channels: any difference is damage.
+                _define(scanner.definitions, channel_id, definition, 'channel')
     except struct.error as err:
         raise McapFormatError(f'corrupt record: {err}') from err
     except UnicodeDecodeError as err:

@@ -682,3 +682,20 @@ def test_stamps_written_by_a_script_need_sample_rate(tmp_path: Path, storage: st
     assert any('sample_rate 50 Hz' in note for note in track.notes)
     with pytest.raises(RecordingError, match='sample_rate must be a finite rate'):
         read_pose_track(path, sample_rate=-1.0)
+
+
+@pytest.mark.parametrize('fast', [True, False])
+def test_channel_renamed_in_the_data_section_is_an_error(tmp_path: Path, fast: bool) -> None:
+    # Found by fuzzing: the summary said /pose, the data section (what the mcap library reads)
+    # said /posd, and the fast path returned all the poses of a topic the file does not hold.
+    positions, _ = _poses(40)
+    path = write_pose_bag(tmp_path / 'bag.mcap', positions, storage='mcap',
+                          mcap_options={'use_chunking': False})
+    data = bytearray(path.read_bytes())
+    channel = next(start for op, start, _ in _top_level_records(bytes(data)) if op == 0x04)
+    at = data.index(b'/pose', channel)
+    data[at:at + 5] = b'/posd'
+    path.write_bytes(bytes(data))
+    with pytest.raises(RecordingError, match=r'bag\.mcap: .*channel 1 is defined twice '
+                                             r"differently \('/pos[de]' and '/pos[de]'\)"):
+        read_pose_track(path, topic='/pose', fast=fast)
