@@ -15,6 +15,8 @@ stable_vf_trainer:
     axes: ['x', 'y', 'z']
     # Frame the recordings must be in (empty: take it from the recordings, which must agree).
     frame_id: ''
+    # Rate (Hz) the poses were taken at, for recordings without usable time stamps (e.g. zero stamps written by a script): pose #i gets the time i / sample_rate (0: use the recorded stamps). Allowed: >= 0.
+    sample_rate: 0.0
     # A time gap between poses longer than this (s) separates demonstrations. Allowed: > 0.
     split_gap: 0.5
     # Speed (m/s) below which the end effector is at rest. Allowed: >= 0.

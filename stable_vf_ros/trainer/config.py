@@ -63,6 +63,14 @@ class TrainerConfig:
         'Frame the recordings must be in (empty: take it from the recordings, which must agree).',
         read_only=True,
     )
+    sample_rate: float = setting(
+        0.0,
+        'Rate (Hz) the poses were taken at, for recordings without usable time stamps '
+        '(e.g. zero stamps written by a script): pose #i gets the time i / sample_rate '
+        '(0: use the recorded stamps).',
+        low=0.0,
+        read_only=True,
+    )
     split_gap: float = setting(
         0.5,
         'A time gap between poses longer than this (s) separates demonstrations.',

@@ -134,15 +134,17 @@ def load_training_data(config: TrainerConfig, log: LogFunction | None = None) ->
     differentiation = DifferentiationOptions(
         savgol_window=config.savgol_window, savgol_order=config.savgol_order,
         resample_rate=config.resample_rate)
-    if not config.goal_tolerance >= 0.0:
-        raise ConfigError(f'goal_tolerance must be >= 0 m, got {config.goal_tolerance}')
+    if config.sample_rate and config.tf_parent:
+        raise ConfigError('sample_rate applies to pose topics, not to TF chains '
+                          '(tf_parent/tf_child)')
 
     recordings, demonstrations, notes = [], [], []
     frames: dict[str, list[str]] = {}
     for bag in config.bags:
         track = read_pose_track(bag, topic=config.topic or None,
                                 tf_parent=config.tf_parent or None,
-                                tf_child=config.tf_child or None)
+                                tf_child=config.tf_child or None,
+                                sample_rate=config.sample_rate)
         frame = _track_frame(track, config.frame_id)
         frames.setdefault(frame, []).append(str(bag))
         found = segment_track(track, axis_columns, segmentation, differentiation)

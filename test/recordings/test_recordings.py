@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -523,3 +524,178 @@ def test_reading_streams_memory_follows_poses_kept_not_file_size(tmp_path: Path)
     assert slow_peak < 0.5 * file_bytes, (slow_peak, file_bytes)
     kept = len(full) * (1 + 3 + 4) * 8
     assert full_peak < 4 * kept + 3 * 2**20, (full_peak, kept)
+
+
+# --- Damaged MCAP indexes: every message is returned, or the reading fails loudly ----------
+
+def _top_level_records(data: bytes) -> list[tuple[int, int, int]]:
+    """Return ``(opcode, start, body length)`` of every record after the MCAP magic."""
+    records, pos = [], 8
+    while pos + 9 <= len(data) - 8:
+        op, length = struct.unpack_from('<BQ', data, pos)
+        records.append((op, pos, length))
+        pos += 9 + length
+    return records
+
+
+def _eighty_poses_in_chunks(tmp_path: Path, msgtype: str = POSE_STAMPED) -> tuple[Path, np.ndarray]:
+    positions, orientations = _poses(80, seed=5)
+    path = write_pose_bag(tmp_path / 'bag.mcap', positions, orientations=orientations,
+                          msgtype=msgtype, storage='mcap', compression='zstd', chunk_size=1024)
+    return path, positions
+
+
+def test_damaged_message_index_loses_no_pose(tmp_path: Path) -> None:
+    path, positions = _eighty_poses_in_chunks(tmp_path)
+    data = bytearray(path.read_bytes())
+    indexes = [start for op, start, _ in _top_level_records(bytes(data)) if op == 0x07]
+    assert len(indexes) > 3
+    struct.pack_into('<H', data, indexes[1] + 9, 999)  # the index now names another channel
+    path.write_bytes(bytes(data))
+    for fast in (True, False):
+        track = read_pose_track(path, fast=fast)
+        assert len(track) == 80, fast
+        assert_array_equal(track.positions, positions)
+
+
+@pytest.mark.parametrize('msgtype', [POSE_STAMPED, ODOMETRY])
+def test_damaged_chunk_index_time_range_loses_no_message(tmp_path: Path, msgtype: str) -> None:
+    path, positions = _eighty_poses_in_chunks(tmp_path, msgtype)
+    data = bytearray(path.read_bytes())
+    chunk_indexes = [start for op, start, _ in _top_level_records(bytes(data)) if op == 0x08]
+    assert len(chunk_indexes) > 3
+    start_time = struct.unpack_from('<Q', data, chunk_indexes[2] + 9)[0]
+    struct.pack_into('<Q', data, chunk_indexes[2] + 9 + 8, start_time)  # message_end_time
+    path.write_bytes(bytes(data))
+    for fast in (True, False):
+        track = read_pose_track(path, fast=fast)
+        assert len(track) == 80, fast
+        assert_array_equal(track.positions, positions)
+    slow = read_pose_track(path, fast=False)
+    assert any('walking the data section' in note for note in slow.notes)
+
+
+def test_damaged_chunk_opcode_is_an_error_not_a_silent_loss(tmp_path: Path) -> None:
+    path, _ = _eighty_poses_in_chunks(tmp_path)
+    data = bytearray(path.read_bytes())
+    chunks = [start for op, start, _ in _top_level_records(bytes(data)) if op == 0x06]
+    data[chunks[1]] = 0x7F  # an unknown record: readers skip it, the statistics disagree
+    path.write_bytes(bytes(data))
+    for fast in (True, False):
+        with pytest.raises(RecordingError, match=r'bag\.mcap: .*statistics count'):
+            read_pose_track(path, fast=fast)
+
+
+@pytest.mark.parametrize('compression', ['none', 'zstd'])
+def test_mcap_with_channels_only_in_the_data_section(tmp_path: Path, compression: str) -> None:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    positions, _ = _poses(80, seed=6)
+    path = write_pose_bag(tmp_path / 'bag.mcap', positions, storage='mcap',
+                          compression=compression, chunk_size=2048,
+                          mcap_options={'index_types': IndexType.NONE,
+                                        'repeat_channels': False})
+    with path.open('rb') as stream:  # the mcap library reads the channels from the chunks
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        assert sum(1 for _ in reader.iter_decoded_messages()) == 80
+    assert list_pose_topics(path) == [('/pose', POSE_STAMPED)]
+    for fast in (True, False):
+        track = read_pose_track(path, fast=fast)
+        assert_array_equal(track.positions, positions)
+
+
+# --- Plausibility: clock jumps, position jumps, stamps that are no sample times ------------
+
+def _line(n: int = 200, speed: float = 0.3, rate: float = 100.0) -> np.ndarray:
+    """A smooth motion along x at ``speed`` m/s sampled at ``rate`` Hz, shape (n, 3)."""
+    return np.column_stack([speed / rate * np.arange(n), np.zeros(n), np.full(n, 0.2)])
+
+
+@pytest.mark.parametrize('fast', [True, False])
+def test_clock_jump_backwards_uses_receive_times(tmp_path: Path, fast: bool) -> None:
+    positions = _line()
+    stamps = stamps_at_rate(200, 100.0)
+    receive = stamps + 5e-4
+    stamps[100:] -= 3.0  # the header clock jumps back 3 s; the robot keeps moving
+    path = write_pose_bag(tmp_path / 'bag.mcap', positions, stamps=stamps,
+                          receive_times=receive, storage='mcap')
+    track = read_pose_track(path, fast=fast)
+    assert track.time_source == 'receive'
+    assert any('clock jump' in note and 'message #100' in note for note in track.notes)
+    assert_array_equal(track.positions, positions)  # in motion order, nothing interleaved
+    assert np.max(np.diff(track.stamps)) < 0.011
+
+
+def test_clock_jump_without_receive_times_is_refused(tmp_path: Path) -> None:
+    stamps = stamps_at_rate(200, 100.0)
+    stamps[100:] -= 3.0
+    path = write_pose_bag(tmp_path / 'bag.mcap', _line(), stamps=stamps,
+                          receive_times=np.zeros(200), storage='mcap')
+    with pytest.raises(RecordingError, match=r'bag\.mcap.*jump back 2\.99 s at message #100 '
+                                             r'\(stamp 1699999998\.000000 s'):
+        read_pose_track(path)
+
+
+def test_single_pose_glitch_is_dropped_and_noted(tmp_path: Path) -> None:
+    positions = _line()
+    positions[120, 1] += 0.4  # one pose 0.4 m off, then back
+    path = write_pose_bag(tmp_path / 'bag.mcap', positions, storage='mcap')
+    track = read_pose_track(path)
+    assert len(track) == 199
+    assert_array_equal(track.positions, np.delete(positions, 120, axis=0))
+    assert any('dropped 1 pose(s) that jump away and straight back' in note
+               and '#120 (t = 1700000001.200000 s)' in note for note in track.notes)
+
+
+@pytest.mark.parametrize('fast', [True, False])
+def test_position_jump_is_refused_naming_pose_and_stamp(tmp_path: Path, fast: bool) -> None:
+    positions = _line()
+    positions[100:, 1] += 0.37  # a 0.37 m jump within one 10 ms sample, and it stays
+    path = write_pose_bag(tmp_path / 'bag.mcap', positions, storage='mcap')
+    with pytest.raises(RecordingError, match=r'bag\.mcap.*jumps 0\.37\d* m in 0\.01 s at pose '
+                                             r'#100 \(t = 1700000001\.000000 s'):
+        read_pose_track(path, fast=fast)
+
+
+def test_ordinary_recordings_have_no_jumps(tmp_path: Path) -> None:
+    # Random poses at every sample (as in the other tests here): steps are all alike.
+    positions, _ = _poses(300, seed=9)
+    track = read_pose_track(write_pose_bag(tmp_path / 'bag.mcap', positions, storage='mcap'))
+    assert len(track) == 300 and track.notes == ()
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'rosbag2_sqlite3', 'ros1'])
+def test_stamps_written_by_a_script_need_sample_rate(tmp_path: Path, storage: str) -> None:
+    positions = _line(80)
+    # Zero header stamps; a script wrote all 80 poses within 4 ms of receive time.
+    receive = stamps_at_rate(80, 20_000.0)
+    path = write_pose_bag(_bag(tmp_path, storage), positions, zero_stamps=True,
+                          receive_times=receive, storage=storage)
+    with pytest.raises(RecordingError, match=r'span only 3\.9\d* ms.*set the parameter '
+                                             'sample_rate'):
+        read_pose_track(path)
+    track = read_pose_track(path, sample_rate=50.0)
+    assert track.time_source == 'sample_rate'
+    assert_allclose(track.stamps, np.arange(80) / 50.0, atol=1e-12)
+    assert_array_equal(track.positions, positions)
+    assert any('sample_rate 50 Hz' in note for note in track.notes)
+    with pytest.raises(RecordingError, match='sample_rate must be a finite rate'):
+        read_pose_track(path, sample_rate=-1.0)
+
+
+@pytest.mark.parametrize('fast', [True, False])
+def test_channel_renamed_in_the_data_section_is_an_error(tmp_path: Path, fast: bool) -> None:
+    # Found by fuzzing: the summary said /pose, the data section (what the mcap library reads)
+    # said /posd, and the fast path returned all the poses of a topic the file does not hold.
+    positions, _ = _poses(40)
+    path = write_pose_bag(tmp_path / 'bag.mcap', positions, storage='mcap',
+                          mcap_options={'use_chunking': False})
+    data = bytearray(path.read_bytes())
+    channel = next(start for op, start, _ in _top_level_records(bytes(data)) if op == 0x04)
+    at = data.index(b'/pose', channel)
+    data[at:at + 5] = b'/posd'
+    path.write_bytes(bytes(data))
+    with pytest.raises(RecordingError, match=r'bag\.mcap: .*channel 1 is defined twice '
+                                             r"differently \('/pos[de]' and '/pos[de]'\)"):
+        read_pose_track(path, topic='/pose', fast=fast)
