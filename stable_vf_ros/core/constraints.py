@@ -12,7 +12,10 @@ scale-invariant:
 
 * L-dot: ``(grad L(u) / l)^T W h(u) <= -decay_margin * 2 L(u) / l^2``, i.e. L-dot <= -2 kappa
   (s / l) L: the flow must shrink L at a rate proportional to the speed scale over the
-  workspace size, which forbids the near-stagnant regions a bare ``< 0`` leaves.
+  workspace size, which forbids the near-stagnant regions a bare ``< 0`` leaves. For a
+  non-quadratic L the scale ``2 L`` is capped by ``|grad L(u)| |u - x*|`` (which is what
+  ``2 L_P = e^T P e`` equals for the quadratic one along P e): a neural L may be large where
+  its gradient is small, and an uncapped margin would then ask for impossible speeds.
 * border: ``n(u)^T W h(u) <= -border_margin`` (a fraction of the speed scale points inwards).
 * Jacobian: ``e^T P (dW h / dz)(x*) e <= -decay_margin * e^T P e``, the same decay rate as the
   L-dot margin, so the linearisation at x* closes the excluded ball.
@@ -113,8 +116,13 @@ class ConstraintBuilder:
     def lyapunov_decrease(self, points: NDArray[np.float64]) -> ConstraintSet:
         """L-dot rows at points u, shape (m, n_dims)."""
         scale = self.elm.input_scale
-        directions = self.lyapunov.gradient(points) / scale
-        bounds = -self.decay_margin * 2.0 * self.lyapunov.value(points) / scale**2
+        gradient = self.lyapunov.gradient(points)
+        directions = gradient / scale
+        size = 2.0 * self.lyapunov.value(points)
+        if getattr(self.lyapunov, 'kind', 'quadratic') != 'quadratic':
+            offset = np.linalg.norm(points - self.lyapunov.goal, axis=1)
+            size = np.minimum(size, np.linalg.norm(gradient, axis=1) * offset)
+        bounds = -self.decay_margin * size / scale**2
         return ConstraintSet(directions, self.elm.hidden(points), bounds)
 
     def border(self, points: NDArray[np.float64],

@@ -1,10 +1,13 @@
 """The learned model: a stable vector field with its metadata, and its JSON model file.
 
-File format (``"format": "stable_vf_ros/model"``, ``"version": 1``): one JSON object
+File format (``"format": "stable_vf_ros/model"``, ``"version": 2``): one JSON object
 ``{"format", "version", "sha256", "content"}``. ``content`` holds every array as nested lists
 of Python floats (``repr`` round-trips bit-exactly), the metadata (frame id, units, axes, goal,
-goal orientation, workspace), the normalisation, the ELM weights, the Lyapunov matrix P, the
-training report and the certificate. ``sha256`` is the hex digest of the canonical JSON
+goal orientation, workspace), the normalisation, the ELM weights, the Lyapunov candidate
+(``{"type": "quadratic", "P"}`` or ``{"type": "neural", "eps", "input_weights", "biases",
+"output_weights"}``), the training report and the certificate. Version 1 (before candidates
+had types other than quadratic) has the same layout with a quadratic candidate and is read as
+such. ``sha256`` is the hex digest of the canonical JSON
 (sorted keys, no whitespace) of ``{"format", "version", "content"}``, so any corruption or
 truncation is detected on load. No pickle anywhere.
 """
@@ -25,11 +28,18 @@ from numpy.typing import ArrayLike, NDArray
 from stable_vf_ros.core.certificate.result import Certificate
 from stable_vf_ros.core.elm import ExtremeLearningMachine
 from stable_vf_ros.core.files import to_plain, write_text_atomically
+from stable_vf_ros.core.lyapunov.candidates import (
+    CertifiableCandidate,
+    QuadraticLyapunov,
+    candidate_from_content,
+)
 from stable_vf_ros.core.quaternion import normalized
 from stable_vf_ros.core.workspace import Workspace
 
 FORMAT_TAG = 'stable_vf_ros/model'
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
+"""Versions :func:`load_model` reads (1: quadratic candidate only)."""
 DEFAULT_AXES = ('x', 'y', 'z')
 
 
@@ -49,8 +59,11 @@ class StableVectorField:
     ----------
     elm : ExtremeLearningMachine
         Trained network.
-    lyapunov_matrix : array_like, shape (n_dims, n_dims)
-        P of the quadratic Lyapunov candidate used in training.
+    lyapunov_matrix : array_like, shape (n_dims, n_dims), or CertifiableCandidate
+        The Lyapunov candidate used in training: its matrix P (the quadratic candidate
+        ``1/2 (x - x*)^T P (x - x*)``) or the candidate object itself
+        (:class:`~stable_vf_ros.core.lyapunov.QuadraticLyapunov` or
+        :class:`~stable_vf_ros.core.lyapunov.NeuralLyapunov`, with the same goal).
     goal : array_like, shape (n_dims,)
         Attractor x*.
     workspace : Workspace
@@ -67,8 +80,8 @@ class StableVectorField:
         The stability proof; ``certified`` is True only if it proves this field.
     """
 
-    def __init__(self, elm: ExtremeLearningMachine, lyapunov_matrix: ArrayLike,
-                 goal: ArrayLike, workspace: Workspace, *, frame_id: str = '',
+    def __init__(self, elm: ExtremeLearningMachine,
+                 lyapunov_matrix: ArrayLike | CertifiableCandidate, goal: ArrayLike, workspace: Workspace, *, frame_id: str = '',
                  units: str = 'm', axes: Sequence[str] | None = None,
                  goal_orientation: ArrayLike | None = None,
                  report: dict[str, Any] | None = None,
@@ -76,13 +89,21 @@ class StableVectorField:
         self.elm = elm
         n_dims = elm.n_dims
         self.goal = np.array(goal, dtype=float).reshape(-1)
-        self.lyapunov_matrix = np.array(lyapunov_matrix, dtype=float)
         if self.goal.shape != (n_dims,) or workspace.n_dims != n_dims:
             raise ValueError(f'goal {self.goal.shape} and workspace ({workspace.n_dims}-D) '
                              f'must match the {n_dims}-D network')
-        if self.lyapunov_matrix.shape != (n_dims, n_dims):
-            raise ValueError(f'P must have shape ({n_dims}, {n_dims}), '
-                             f'got {self.lyapunov_matrix.shape}')
+        if hasattr(lyapunov_matrix, 'kind'):
+            candidate: CertifiableCandidate = lyapunov_matrix  # type: ignore[assignment]
+            if not np.array_equal(candidate.goal, self.goal):
+                raise ValueError(f'the Lyapunov candidate is centred at {candidate.goal}, '
+                                 f'the goal is {self.goal}')
+        else:
+            matrix = np.array(lyapunov_matrix, dtype=float)
+            if matrix.shape != (n_dims, n_dims):
+                raise ValueError(f'P must have shape ({n_dims}, {n_dims}), got {matrix.shape}')
+            candidate = QuadraticLyapunov(matrix, self.goal)
+        self.lyapunov = candidate
+        self.lyapunov_matrix = np.array(candidate.P, dtype=float)
         self.workspace = workspace
         self.frame_id = str(frame_id)
         self.units = str(units)
@@ -209,10 +230,15 @@ class StableVectorField:
         return result[0] if single else result
 
     def lyapunov_value(self, x: ArrayLike) -> NDArray[np.float64]:
-        """L_P(x) = 1/2 (x - x*)^T P (x - x*), shape (n,) or scalar array."""
+        """L(x) of the model's candidate (``L_P`` for the quadratic), shape (n,) or scalar."""
         points, single = self._points(x)
-        e = points - self.goal
-        values = 0.5 * np.einsum('ni,ij,nj->n', e, self.lyapunov_matrix, e)
+        values = self.lyapunov.value(points)
+        return values[0] if single else values
+
+    def lyapunov_gradient(self, x: ArrayLike) -> NDArray[np.float64]:
+        """grad L(x), shape (n, n_dims) or (n_dims,)."""
+        points, single = self._points(x)
+        values = self.lyapunov.gradient(points)
         return values[0] if single else values
 
     # --- file -----------------------------------------------------------------------------
@@ -228,7 +254,7 @@ class StableVectorField:
                               'output_scale': elm.output_scale},
             'elm': {'activation': 'logistic', 'input_weights': elm.input_weights,
                     'biases': elm.biases, 'output_weights': elm.output_weights},
-            'lyapunov': {'type': 'quadratic', 'P': self.lyapunov_matrix},
+            'lyapunov': self.lyapunov.to_content(),
         })
 
     def to_content(self) -> dict[str, Any]:
@@ -258,8 +284,12 @@ class StableVectorField:
         return write_text_atomically(path, text, overwrite=overwrite)
 
     @classmethod
-    def from_content(cls, content: dict[str, Any]) -> StableVectorField:
-        """Rebuild a model from a file's ``content`` (raises ValueError/KeyError if malformed)."""
+    def from_content(cls, content: dict[str, Any],
+                     version: int = FORMAT_VERSION) -> StableVectorField:
+        """Rebuild a model from a file's ``content`` (raises ValueError/KeyError if malformed).
+
+        ``version`` 1 files carry a quadratic candidate only.
+        """
         n_dims, n_hidden = int(content['n_dims']), int(content['n_hidden'])
         norm, weights = content['normalisation'], content['elm']
         expected = {
@@ -270,7 +300,6 @@ class StableVectorField:
             'elm.input_weights': (weights['input_weights'], (n_hidden, n_dims)),
             'elm.biases': (weights['biases'], (n_hidden,)),
             'elm.output_weights': (weights['output_weights'], (n_dims, n_hidden)),
-            'lyapunov.P': (content['lyapunov']['P'], (n_dims, n_dims)),
         }
         arrays = {name: _array(value, shape, name) for name, (value, shape) in expected.items()}
         elm = ExtremeLearningMachine(
@@ -279,10 +308,15 @@ class StableVectorField:
             input_weights=arrays['elm.input_weights'], biases=arrays['elm.biases'],
             output_weights=arrays['elm.output_weights'],
             output_scale=_positive(norm['output_scale'], 'normalisation.output_scale'))
+        stored_candidate = content['lyapunov']
+        if version == 1 and (not isinstance(stored_candidate, dict)
+                             or stored_candidate.get('type') != 'quadratic'):
+            raise ValueError('version 1 files have a quadratic Lyapunov candidate only')
+        candidate = candidate_from_content(stored_candidate, arrays['goal'])
         orientation = content.get('goal_orientation')
         stored = content.get('certificate')
         certificate = None if stored is None else Certificate.from_dict(stored)
-        return cls(elm, arrays['lyapunov.P'], arrays['goal'],
+        return cls(elm, candidate, arrays['goal'],
                    Workspace(arrays['workspace.low'], arrays['workspace.high']),
                    frame_id=content['frame_id'], units=content['units'], axes=content['axes'],
                    goal_orientation=None if orientation is None else _array(
@@ -378,9 +412,10 @@ def load_model(path: str | os.PathLike[str]) -> StableVectorField:
         found = document.get('format') if isinstance(document, dict) else type(document).__name__
         raise ModelFileError(f'{source}: not a stable_vf_ros model file (format tag {found!r}, '
                              f'expected {FORMAT_TAG!r}): a file from elsewhere?')
-    if document.get('version') != FORMAT_VERSION:
-        raise ModelFileError(f'{source}: model file version {document.get("version")!r}, this '
-                             f'software reads version {FORMAT_VERSION}')
+    version = document.get('version')
+    if version not in READABLE_VERSIONS or isinstance(version, bool):
+        raise ModelFileError(f'{source}: model file version {version!r}, this software reads '
+                             f'versions {", ".join(map(str, READABLE_VERSIONS))}')
     content = document.get('content')
     if not isinstance(content, dict):
         raise ModelFileError(f'{source}: model file has no content object')
@@ -392,7 +427,7 @@ def load_model(path: str | os.PathLike[str]) -> StableVectorField:
         raise ModelFileError(f'{source}: checksum mismatch (file corrupt or edited): stored '
                              f'{document.get("sha256")!r}, computed {checksum!r}')
     try:
-        return StableVectorField.from_content(content)
-    except (KeyError, TypeError, ValueError) as error:
+        return StableVectorField.from_content(content, int(version))
+    except (KeyError, TypeError, ValueError, np.linalg.LinAlgError) as error:
         detail = f'missing field {error}' if isinstance(error, KeyError) else str(error)
         raise ModelFileError(f'{source}: inconsistent model file: {detail}') from None

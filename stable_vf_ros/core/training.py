@@ -34,13 +34,30 @@ from stable_vf_ros.core.constraints import (
 )
 from stable_vf_ros.core.elm import ExtremeLearningMachine, ridge_readout
 from stable_vf_ros.core.evaluation import convergence_from_random_starts, training_error
-from stable_vf_ros.core.lyapunov import QuadraticLyapunov, fit_quadratic_lyapunov
+from stable_vf_ros.core.lyapunov import (
+    CertifiableCandidate,
+    fit_neural_lyapunov,
+    fit_quadratic_lyapunov,
+)
 from stable_vf_ros.core.model import StableVectorField, validated_metadata
 from stable_vf_ros.core.readout import SOLVERS, ConstrainedReadout, ReadoutError
 from stable_vf_ros.core.workspace import Workspace
 
 MIN_SAMPLES = 10
 """Fewest training samples accepted."""
+LYAPUNOV_CHOICES = ('quadratic', 'neural', 'auto')
+"""Values of the ``lyapunov`` option."""
+AUTO_STAGES: tuple[tuple[str, dict[str, Any]], ...] = (
+    ('neural', {'lyapunov': 'neural', 'lyapunov_neurons': 80, 'lyapunov_gain': 6.0,
+                'lyapunov_positivity': 0.2, 'lyapunov_tube': 0.1}),
+    ('neural_high_capacity', {'lyapunov': 'neural', 'lyapunov_neurons': 150,
+                              'lyapunov_gain': 10.0, 'lyapunov_positivity': 0.1,
+                              'lyapunov_tube': 0.06}),
+)
+"""Stages of ``lyapunov='auto'`` (name, option overrides), tried in order; the first
+certified one wins, else the quadratic candidate with the caller's options."""
+AUTO_STAGE_LIMITS = {'max_iterations': 25, 'certificate_rounds': 2, 'stall_iterations': 8}
+"""Effort caps of the neural stages of ``auto`` (the quadratic fallback runs uncapped)."""
 
 
 class TrainingError(ValueError):
@@ -57,10 +74,25 @@ class FitOptions:
     """epsilon of Eq. 4/7 (on dimensionless velocities)."""
     input_gain: float = 6.0
     """Scale of the U[-1, 1] input weights and biases on the normalised inputs."""
+    lyapunov: str = 'quadratic'
+    """Lyapunov candidate: 'quadratic' (L_P, Eq. 11/12: the paper's), 'neural' (Neumann et al.
+    2013: follows demonstrations that first move away from the goal) or 'auto' (neural
+    stages first, the first certified model wins, else quadratic; see ``AUTO_STAGES``)."""
     lyapunov_alpha: float = 0.1
     """Lower bound of P's eigenvalues (the largest is 1)."""
     lyapunov_restarts: int = 2
     """Random restarts of the P fit besides P = I."""
+    lyapunov_neurons: int = 80
+    """Hidden neurons of the neural candidate."""
+    lyapunov_gain: float = 6.0
+    """Scale of the neural candidate's random layer on u = (x - x*) / l."""
+    lyapunov_positivity: float = 0.2
+    """gamma of the neural candidate: grad L(u).u >= gamma |u|^2 on a grid of Omega."""
+    lyapunov_tube: float = 0.1
+    """Radius (fraction of l) around outward-moving data where the neural candidate trades
+    radial positivity for descent along the demonstration."""
+    lyapunov_weight_decay: float = 1e-4
+    """L1 weight on the neural candidate's read-out."""
     n_candidates: int = 1000
     """N_C, fresh samples per iteration in Omega and on its border (each)."""
     success_fraction: float = 1.0
@@ -96,6 +128,9 @@ class FitOptions:
     certificate_rounds: int = 5
     """When the certificate fails, rounds of adding its counterexamples (failing cell centres)
     as constraints and resuming Alg. 1 before giving up (0: report the first verdict)."""
+    stall_iterations: int = 0
+    """Give up Alg. 1 early when the violations in the draw have not reached a new low for
+    this many iterations (0: never; ``auto`` uses it so a hopeless stage costs little)."""
 
     def __post_init__(self) -> None:
         positive = ('hidden_neurons', 'regularization', 'input_gain', 'n_candidates',
@@ -113,6 +148,17 @@ class FitOptions:
         if not 0 < self.success_fraction <= 1:
             raise TrainingError(f'option success_fraction must be in (0, 1], '
                                 f'got {self.success_fraction!r}')
+        if self.lyapunov not in LYAPUNOV_CHOICES:
+            raise TrainingError(f'option lyapunov must be one of {LYAPUNOV_CHOICES}, got '
+                                f'{self.lyapunov!r}')
+        for name in ('lyapunov_neurons', 'lyapunov_gain', 'lyapunov_positivity',
+                     'lyapunov_tube'):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise TrainingError(f'option {name} must be a positive number, got {value!r}')
+        if not self.lyapunov_weight_decay >= 0 or self.stall_iterations < 0:
+            raise TrainingError('options lyapunov_weight_decay and stall_iterations must be '
+                                '>= 0')
         if self.solver not in SOLVERS:
             raise TrainingError(f'option solver must be one of {SOLVERS}, got {self.solver!r}')
         if (self.border_margin < 0 or self.violator_separation < 0
@@ -260,6 +306,7 @@ def _sample_constraints(builder: ConstraintBuilder, readout: ConstrainedReadout,
     solves, solver_seconds, worst_eps = 1, info.seconds, info.eps
     corners, corner_normals = _corner_samples(workspace)
     clean, iteration, final_checks = 0, 0, 0
+    best_violations, stalled = None, 0
     last: dict[str, Any] = {}
     while True:
         # After clean_draws clean draws, one larger final draw must be clean as well.
@@ -291,6 +338,15 @@ def _sample_constraints(builder: ConstraintBuilder, readout: ConstrainedReadout,
             continue
         clean = 0
         iteration += 1
+        violations = bad_decrease + bad_border + int(fail_jacobian)
+        if not final:
+            if best_violations is None or violations < best_violations:
+                best_violations, stalled = violations, 0
+            else:
+                stalled += 1
+        if options.stall_iterations and stalled >= options.stall_iterations:
+            raise TrainingError(f'Alg. 1 stalled: no fewer violations for {stalled} '
+                                f'iterations (best {best_violations} in a draw)')
         if progress is not None:
             progress(f'Alg. 1 iteration {iteration}: {bad_decrease} L-dot and {bad_border} '
                      f'border violations in the draw'
@@ -368,9 +424,67 @@ def fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | N
     # BLAS threads only fight each other on these small matrices (measured: ~8x slower fits
     # with two OpenBLAS threads on two busy cores), so the whole fit runs on one.
     with threadpool_limits(limits=1, user_api='blas'):
+        if options.get('lyapunov') == 'auto':
+            return _fit_auto(x, v, goal, workspace=workspace, seed=seed, certify=certify,
+                             frame_id=frame_id, units=units, axes=axes,
+                             goal_orientation=goal_orientation, progress=progress, **options)
         return _fit(x, v, goal, workspace=workspace, seed=seed, certify=certify,
                     frame_id=frame_id, units=units, axes=axes,
                     goal_orientation=goal_orientation, progress=progress, **options)
+
+
+def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
+              progress: Callable[[str], None] | None, **arguments: Any) -> StableVectorField:
+    """``lyapunov='auto'``: the neural stages with capped effort, then the quadratic one.
+
+    A stage wins when its model is certified (with ``certify=False``: when it trains). The
+    report's ``auto`` entry lists every stage tried, its outcome and its time.
+    """
+    started = time.perf_counter()
+    arguments_options = {key: value for key, value in arguments.items()
+                         if key in _OPTION_NAMES or key not in _FIT_KEYWORDS}
+    FitOptions.from_options(arguments_options)  # unknown or bad options fail before any stage
+    base = {key: value for key, value in arguments.items() if key in _FIT_KEYWORDS}
+    stages: list[dict[str, Any]] = []
+
+    def finish(model: StableVectorField, chosen: str, reason: str) -> StableVectorField:
+        model.report['auto'] = {'chosen': chosen, 'reason': reason, 'stages': stages,
+                                'seconds': time.perf_counter() - started}
+        model.report['timings']['auto_total'] = time.perf_counter() - started
+        return model
+
+    for name, overrides in AUTO_STAGES:
+        tick = time.perf_counter()
+        trial = {**arguments_options, **AUTO_STAGE_LIMITS, **overrides}
+        try:
+            model = _fit(x, v, goal, certify=certify, progress=progress, **base, **trial)
+        except TrainingError as error:
+            stages.append({'name': name, 'outcome': f'training failed: {error}',
+                           'certified': False, 'seconds': time.perf_counter() - tick})
+            if progress is not None:
+                progress(f'auto: stage {name} failed to train ({error}); next stage')
+            continue
+        stages.append({'name': name, 'outcome': 'certified' if model.certified else
+                       ('trained (certify=False)' if not certify else 'not certified'),
+                       'certified': model.certified, 'seconds': time.perf_counter() - tick})
+        if model.certified or not certify:
+            return finish(model, name, f'stage {name} is the first that '
+                          + ('was certified' if certify else 'trained (certify=False)'))
+        if progress is not None:
+            progress(f'auto: stage {name} not certified; next stage')
+    tick = time.perf_counter()
+    model = _fit(x, v, goal, certify=certify, progress=progress, **base,
+                 **{**arguments_options, 'lyapunov': 'quadratic'})
+    stages.append({'name': 'quadratic', 'outcome': 'certified' if model.certified else
+                   'not certified', 'certified': model.certified,
+                   'seconds': time.perf_counter() - tick})
+    return finish(model, 'quadratic', 'no neural stage was certified: the quadratic '
+                  'candidate (the paper\'s) is the fallback')
+
+
+_OPTION_NAMES = frozenset(f.name for f in dataclasses.fields(FitOptions))
+_FIT_KEYWORDS = frozenset(('workspace', 'seed', 'frame_id', 'units', 'axes',
+                           'goal_orientation'))
 
 
 def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | None = None,
@@ -391,9 +505,17 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
     timings: dict[str, float] = {}
 
     tick = time.perf_counter()
-    lyapunov, lyapunov_info = fit_quadratic_lyapunov(
-        positions, velocities, target, settings.lyapunov_alpha,
-        n_restarts=settings.lyapunov_restarts, seed=seed)
+    lyapunov: CertifiableCandidate
+    if settings.lyapunov == 'neural':
+        lyapunov, lyapunov_info = fit_neural_lyapunov(
+            positions, velocities, target, space.low, space.high,
+            n_neurons=settings.lyapunov_neurons, gain=settings.lyapunov_gain, seed=seed,
+            positivity=settings.lyapunov_positivity, tube=settings.lyapunov_tube,
+            weight_decay=settings.lyapunov_weight_decay)
+    else:
+        lyapunov, lyapunov_info = fit_quadratic_lyapunov(
+            positions, velocities, target, settings.lyapunov_alpha,
+            n_restarts=settings.lyapunov_restarts, seed=seed)
     timings['lyapunov'] = time.perf_counter() - tick
     if progress is not None:
         progress('Lyapunov candidate fitted: violation M = '
@@ -434,7 +556,7 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
         if not certify:
             break
         tick = time.perf_counter()
-        candidate = StableVectorField(elm, lyapunov.P, target, space, report={},
+        candidate = StableVectorField(elm, lyapunov, target, space, report={},
                                       **model_metadata)
         certificate = _certify(candidate, lyapunov, settings)
         timings['certificate'] += time.perf_counter() - tick
@@ -452,7 +574,10 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
 
     ridge_elm = dataclasses.replace(elm, output_weights=ridge_weights)
     report: dict[str, Any] = {
-        'method': 'ELM + quadratic Lyapunov candidate + constrained QP (Lemme et al. 2014)',
+        'method': (f'ELM + {lyapunov.kind} Lyapunov candidate + constrained QP '
+                   '(Lemme et al. 2014)' + (', neural L: Neumann et al. 2013'
+                                            if lyapunov.kind == 'neural' else '')),
+        'lyapunov_candidate': lyapunov.kind,
         'seed': int(seed), 'options': dataclasses.asdict(settings),
         'n_samples': int(positions.shape[0]), 'n_dims': int(n_dims),
         'speed_scale': speed_scale, 'length_scale': elm.input_scale,
@@ -464,7 +589,7 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
         'certified': False,
     }
     report['E_tr'] = report['training_error']['relative']
-    model = StableVectorField(elm, lyapunov.P, target, space, report=report, **model_metadata)
+    model = StableVectorField(elm, lyapunov, target, space, report=report, **model_metadata)
     if settings.evaluation_starts > 0:
         tick = time.perf_counter()
         convergence = convergence_from_random_starts(
@@ -482,7 +607,8 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
         report['dense_check'] = dict(dense_check(
             model.velocity, lyapunov.P, lyapunov.goal, space.low, space.high,
             n_points=settings.dense_check_points, seed=seed,
-            exclusion_radius=sampling['exclusion_radius']))
+            exclusion_radius=sampling['exclusion_radius'],
+            gradient_fn=None if lyapunov.kind == 'quadratic' else lyapunov.gradient))
         timings['dense_check'] = time.perf_counter() - tick
         if certificate.certified and not report['dense_check'].get('passed', False):
             # A sound proof implies a clean dense check; disagreement means a bug: refuse.
@@ -523,13 +649,17 @@ def _add_counterexamples(state: _SamplingState, builder: ConstraintBuilder,
     return bool(interior.shape[0] or border.shape[0])
 
 
-def _certify(model: StableVectorField, lyapunov: QuadraticLyapunov,
+def _certify(model: StableVectorField, lyapunov: CertifiableCandidate,
              settings: FitOptions) -> Certificate:
     """Run the rigorous certificate."""
-    from stable_vf_ros.core.certificate import certify_field
+    from stable_vf_ros.core.certificate import certify_candidate, certify_field
 
     a_matrix, b_vector, c_matrix = model.elm.affine_form()
     space = model.workspace
+    if lyapunov.kind != 'quadratic':
+        return certify_candidate(a_matrix, b_vector, c_matrix, lyapunov, space.low,
+                                 space.high, time_budget=settings.certificate_time_budget,
+                                 axis_names=model.axes)
     return certify_field(a_matrix, b_vector, c_matrix, lyapunov.P, lyapunov.goal,
                          space.low, space.high, time_budget=settings.certificate_time_budget,
                          axis_names=model.axes)

@@ -23,6 +23,12 @@ holds for the network as given, in exact arithmetic; every bound carries a relat
 slack of :data:`ROUNDOFF_RELATIVE_SLACK`. Nothing is claimed unless every piece holds within
 the time budget.
 
+:func:`certify_candidate` does the same for any Lyapunov candidate L (e.g. the neural one of
+Neumann et al. 2013): ``dL/dt = grad L(x) . v(x)`` with grad L enclosed by the candidate,
+the ball closed with L's Hessian P at x* and a bound of its third derivative. Since Omega is
+compact and positively invariant, the conclusion needs neither L > 0 nor radially unbounded
+level sets.
+
 :func:`dense_check` is the cheap statistical companion: L-dot and n . v on 1e5 random points.
 """
 
@@ -35,11 +41,17 @@ from stable_vf_ros.core.certificate.result import Certificate
 
 if TYPE_CHECKING:
     from stable_vf_ros.core.certificate.dense import dense_check
-    from stable_vf_ros.core.certificate.prove import certify_field, counterexample_points
+    from stable_vf_ros.core.certificate.prove import (
+        certify_candidate,
+        certify_field,
+        counterexample_points,
+    )
 
-_LAZY = {'certify_field': 'prove', 'counterexample_points': 'prove', 'dense_check': 'dense'}
+_LAZY = {'certify_field': 'prove', 'certify_candidate': 'prove',
+         'counterexample_points': 'prove', 'dense_check': 'dense'}
 
-__all__ = ['Certificate', 'certify_field', 'counterexample_points', 'dense_check']
+__all__ = ['Certificate', 'certify_candidate', 'certify_field', 'counterexample_points',
+           'dense_check']
 
 
 def __getattr__(name: str) -> Any:

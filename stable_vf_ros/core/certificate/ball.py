@@ -133,3 +133,50 @@ def close_ball(net: Network, p_matrix: NDArray[np.float64], goal: NDArray[np.flo
         reason = (f'the offset of the equilibrium allowed by v(x*) = {v_norm:.3g} '
                   f'({rho_minus:.3g}) does not fit inside the contraction ball ({r_lin:.3g})')
     return BallClosure(decay, v_norm, hessian, r_lin, r_ball, rho_minus, reason)
+
+
+def close_ball_general(net: Network, p_matrix: NDArray[np.float64], goal: NDArray[np.float64],
+                       third_derivative: float, r_max: float) -> BallClosure:
+    """:func:`close_ball` for a candidate with Hessian P at x* and ``sup ||D^3 L|| <= K3``.
+
+    ``grad L(x) = P e + r(x)`` with ``|r| <= K3 |e|^2 / 2`` (grad L(x*) = 0), and
+    ``v = v(x*) + J e + q``, ``|q| <= H |e|^2 / 2``; so on ``|e| <= r``
+    ``dL/dt <= |e| beta' + |e|^2 (-lambda + c2 |e| + c3 |e|^2)`` with
+    ``beta' = beta + K3 |v(x*)| r / 2``, ``c2 = ||P|| H / 2 + K3 ||J|| / 2`` and
+    ``c3 = K3 H / 4``. On the largest r with ``-lambda + c2 r + c3 r^2 <= -lambda / 2``:
+    dL/dt < 0 for ``rho_- = 2 beta' / lambda < |e| <= r``. The contraction radius (P-metric,
+    needs only P and v) is that of :func:`close_ball`. With K3 = 0 this is a (slightly more
+    conservative) version of :func:`close_ball`.
+    """
+    base = close_ball(net, p_matrix, goal, r_max)
+    if base.decay_rate <= 0.0:
+        return base
+    sig = expit(net.A @ goal + net.b)
+    v_goal = net.C @ sig
+    jac = (net.C * sigmoid_slope(sig)) @ net.A
+    p_eigs = np.linalg.eigvalsh(p_matrix)
+    p_max, p_min = float(p_eigs[-1]), float(p_eigs[0])
+    decay = base.decay_rate
+    v_norm = float(np.linalg.norm(v_goal))
+    v_bound = v_norm + ROUNDOFF_RELATIVE_SLACK * float(np.linalg.norm(np.abs(net.C) @ sig))
+    k3 = float(third_derivative) * (1.0 + 1e-9)
+    j_norm = float(np.linalg.norm(jac, 2)) * (1.0 + 1e-9)
+
+    def dominated(r: float) -> bool:
+        h = hessian_bound(net, goal, r)
+        c2 = 0.5 * p_max * h + 0.5 * k3 * j_norm
+        c3 = 0.25 * k3 * h
+        return -decay + c2 * r + c3 * r * r <= -0.5 * decay
+
+    r_ball = 0.99 * largest_radius(dominated, r_max)
+    beta = p_max * v_bound + 0.5 * k3 * v_bound * r_ball
+    rho_minus = 2.0 * beta / decay * (1.0 + 1e-9)
+    r_lin = base.linearisation_radius
+    reason = ''
+    if r_ball <= 0.0:
+        reason = 'ball closure failed (no radius on which the linearisation dominates)'
+    elif rho_minus >= min(r_ball, r_lin * math.sqrt(p_min / p_max)):
+        reason = (f'the offset of the equilibrium allowed by v(x*) = {v_norm:.3g} '
+                  f'({rho_minus:.3g}) does not fit inside the contraction ball ({r_lin:.3g})')
+    return BallClosure(decay, v_norm, hessian_bound(net, goal, r_ball), r_lin, r_ball,
+                       rho_minus, reason)

@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from stable_vf_ros.core.certificate.bounds import AffineCoefficients, Network, chunked_bounds
+CellBound = Callable[[NDArray[np.float64], NDArray[np.float64], float],
+                     tuple[NDArray[np.float64], NDArray[np.float64]] | None]
+"""``bound(centres, half_widths, deadline) -> (upper, centre_value)`` over boxes, each shape
+(n_boxes,), or None once the deadline passed (e.g. :func:`~.bounds.chunked_bounds` bound to a
+network and coefficients)."""
 
 MAX_LISTED_CELLS = 10
 
@@ -111,11 +116,13 @@ class CoverSettings:
     strict: bool  # dL/dt < 0 (interior) or n . v <= 0 (faces)
 
 
-def cover(net: Network, coef: AffineCoefficients, centres: NDArray[np.float64],
+def cover(bound: CellBound, centres: NDArray[np.float64],
            half_widths: NDArray[np.float64], free: NDArray[np.float64],
            settings: CoverSettings, *, skip_centre: NDArray[np.float64] | None = None,
            skip_radius: float = 0.0) -> CoverResult:
     """Decide every box: accept (bound below 0), refute (centre value violates) or bisect.
+
+    ``bound`` gives a sound upper bound of the function over each box and its centre value.
 
     Boxes entirely inside ``B(skip_centre, skip_radius)`` are dropped. Boxes that reach the
     minimum half-width undecided count as failed. After a round that found a counterexample
@@ -134,7 +141,7 @@ def cover(net: Network, coef: AffineCoefficients, centres: NDArray[np.float64],
             result.unresolved += len(centres)
             result.stopped_early = True
             break
-        evaluated = chunked_bounds(net, coef, centres, half_widths, settings.deadline)
+        evaluated = bound(centres, half_widths, settings.deadline)
         if evaluated is None:
             result.unresolved += len(centres)
             result.timed_out = True

@@ -28,7 +28,9 @@ def _evaluate(velocity_fn: Callable[[NDArray[np.float64]], ArrayLike],
 def dense_check(velocity_fn: Callable[[NDArray[np.float64]], ArrayLike], P: ArrayLike,  # noqa: N803
                 goal: ArrayLike, low: ArrayLike, high: ArrayLike, *, n_points: int = 100_000,
                 seed: int = 0, exclusion_radius: float,
-                n_border_points: int | None = None) -> dict[str, Any]:
+                n_border_points: int | None = None,
+                gradient_fn: Callable[[NDArray[np.float64]], ArrayLike] | None = None
+                ) -> dict[str, Any]:
     """Sample dL/dt < 0 in Omega and n . v <= 0 on its faces.
 
     Parameters
@@ -46,6 +48,9 @@ def dense_check(velocity_fn: Callable[[NDArray[np.float64]], ArrayLike], P: Arra
         Samples closer than this to x* are not checked (dL/dt -> 0 there).
     n_border_points : int, optional
         Uniform samples on the boundary (face chosen by area); default ``n_points``.
+    gradient_fn : callable, optional
+        ``grad L(x)``: array (n, d) -> array (n, d) of a non-quadratic candidate; default
+        ``P (x - x*)``.
 
     Returns
     -------
@@ -68,7 +73,9 @@ def dense_check(velocity_fn: Callable[[NDArray[np.float64]], ArrayLike], P: Arra
     rng = np.random.default_rng(seed)
     x = rng.uniform(low_v, high_v, size=(n_points, n_dims))
     errors = x - goal_v
-    rate = np.sum((errors @ p_matrix) * _evaluate(velocity_fn, x), axis=1)
+    gradient = (errors @ p_matrix if gradient_fn is None
+                else np.asarray(gradient_fn(x), dtype=float))
+    rate = np.sum(gradient * _evaluate(velocity_fn, x), axis=1)
     checked = np.linalg.norm(errors, axis=1) > exclusion_radius
     rate_checked = np.where(checked, rate, -np.inf)
     worst = int(np.argmax(rate_checked))

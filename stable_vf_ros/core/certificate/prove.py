@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Sequence
@@ -10,19 +11,23 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from stable_vf_ros.core.certificate.ball import close_ball
+from stable_vf_ros.core.certificate.ball import BallClosure, close_ball, close_ball_general
 from stable_vf_ros.core.certificate.bounds import (
     AffineCoefficients,
     Network,
+    chunked_bounds,
 )
 from stable_vf_ros.core.certificate.cover import (
     MAX_LISTED_CELLS,
+    CellBound,
     CoverResult,
     CoverSettings,
     cover,
     grid,
 )
+from stable_vf_ros.core.certificate.general import chunked_general_bounds
 from stable_vf_ros.core.certificate.result import Certificate, finite_or_none
+from stable_vf_ros.core.lyapunov.candidates import CertifiableCandidate, QuadraticLyapunov
 
 INITIAL_CELLS = 256  # coarse start: refinement goes only where the bound needs it
 
@@ -109,9 +114,46 @@ def certify_field(A: ArrayLike, b: ArrayLike, C: ArrayLike, P: ArrayLike,  # noq
     round-off slack of :data:`ROUNDOFF_RELATIVE_SLACK`. See the module docstring for the
     inequalities and :func:`box_bounds` for the cell bounds.
     """
+    net, p_matrix, goal_v, low_v, high_v = _validated(A, b, C, P, goal, low, high)
+    return _prove(net, QuadraticLyapunov(p_matrix, goal_v), low_v, high_v,
+                  time_budget=time_budget, min_cell_fraction=min_cell_fraction,
+                  max_cells=max_cells, max_equilibrium_offset=max_equilibrium_offset,
+                  axis_names=axis_names)
+
+
+def certify_candidate(A: ArrayLike, b: ArrayLike, C: ArrayLike,  # noqa: N803
+                      candidate: CertifiableCandidate, low: ArrayLike, high: ArrayLike, *,
+                      time_budget: float = 10.0, min_cell_fraction: float = 1e-7,
+                      max_cells: int = 5_000_000, max_equilibrium_offset: float | None = None,
+                      axis_names: Sequence[str] | None = None) -> Certificate:
+    """:func:`certify_field` for any Lyapunov candidate (quadratic or not).
+
+    The quadratic candidate is proven exactly as by :func:`certify_field`. For any other, the
+    faces are unchanged (n . v does not involve L), the interior cells are bounded by
+    :func:`~.general.general_box_bounds` and the ball by :func:`~.ball.close_ball_general`.
+
+    The argument needs neither L > 0 away from x* nor radially unbounded level sets: Omega is
+    compact and (faces) positively invariant, dL/dt is continuous and negative on the compact
+    set Omega minus the open ball B(x*, rho_-), hence at most -delta < 0 there, and L is
+    bounded below on Omega; so every trajectory enters B(x*, rho_-), which lies in the region
+    where v contracts in the P-metric (P = Hessian of L at x*) around its unique equilibrium.
+    """
+    net, p_matrix, goal_v, low_v, high_v = _validated(A, b, C, candidate.P, candidate.goal,
+                                                      low, high)
+    return _prove(net, candidate, low_v, high_v, time_budget=time_budget,
+                  min_cell_fraction=min_cell_fraction, max_cells=max_cells,
+                  max_equilibrium_offset=max_equilibrium_offset, axis_names=axis_names)
+
+
+def _prove(net: Network, candidate: CertifiableCandidate, low_v: NDArray[np.float64],
+           high_v: NDArray[np.float64], *, time_budget: float, min_cell_fraction: float,
+           max_cells: int, max_equilibrium_offset: float | None,
+           axis_names: Sequence[str] | None) -> Certificate:
+    """Faces, interior cover and ball closure for validated inputs."""
     start = time.perf_counter()
     deadline = start + float(time_budget)
-    net, p_matrix, goal_v, low_v, high_v = _validated(A, b, C, P, goal, low, high)
+    p_matrix, goal_v = np.asarray(candidate.P, dtype=float), candidate.goal
+    quadratic = candidate.kind == 'quadratic'
     n_dims = net.n_dims
     names = list(axis_names) if axis_names is not None else [f'x{k}' for k in range(n_dims)]
     if len(names) != n_dims:
@@ -119,7 +161,9 @@ def certify_field(A: ArrayLike, b: ArrayLike, C: ArrayLike, P: ArrayLike,  # noq
     extent = high_v - low_v
     min_half_width = float(min_cell_fraction * extent.max())
     r_max = float(np.linalg.norm(np.maximum(goal_v - low_v, high_v - goal_v)))
-    ball = close_ball(net, p_matrix, goal_v, r_max)
+    ball: BallClosure = (close_ball(net, p_matrix, goal_v, r_max) if quadratic else
+                         close_ball_general(net, p_matrix, goal_v,
+                                            candidate.third_derivative_bound(), r_max))
     reasons = [ball.reason] if ball.reason else []
     offset_limit = (1e-4 * float(np.linalg.norm(extent)) if max_equilibrium_offset is None
                     else float(max_equilibrium_offset))
@@ -141,7 +185,8 @@ def certify_field(A: ArrayLike, b: ArrayLike, C: ArrayLike, P: ArrayLike,  # noq
             centres, half_widths = grid(face_low, face_high, free,
                                          max(16, round(INITIAL_CELLS ** ((n_dims - 1) / n_dims))))
             coef = AffineCoefficients(sign * net.C[k], np.zeros((net.n_hidden, n_dims)), goal_v)
-            result = cover(net, coef, centres, half_widths, free, face_settings)
+            result = cover(functools.partial(chunked_bounds, net, coef), centres,
+                           half_widths, free, face_settings)
             name = f'{names[k]}_{side}'
             faces[name] = {'cells_checked': result.checked, 'cells_failed': result.n_failed,
                            'cells_unresolved': result.unresolved,
@@ -164,8 +209,11 @@ def certify_field(A: ArrayLike, b: ArrayLike, C: ArrayLike, P: ArrayLike,  # noq
 
     free = np.ones(n_dims)
     centres, half_widths = grid(low_v, high_v, free, INITIAL_CELLS)
-    coef = AffineCoefficients(np.zeros(net.n_hidden), net.C.T @ p_matrix, goal_v)
-    interior = cover(net, coef, centres, half_widths, free,
+    interior_bound: CellBound = (
+        functools.partial(chunked_bounds, net,
+                          AffineCoefficients(np.zeros(net.n_hidden), net.C.T @ p_matrix, goal_v))
+        if quadratic else functools.partial(chunked_general_bounds, net, candidate))
+    interior = cover(interior_bound, centres, half_widths, free,
                       CoverSettings(min_half_width, deadline, max_cells, strict=True),
                       skip_centre=goal_v, skip_radius=ball.ball_radius)
     if interior.n_failed:
@@ -185,7 +233,9 @@ def certify_field(A: ArrayLike, b: ArrayLike, C: ArrayLike, P: ArrayLike,  # noq
             f'P J + Jᵀ P < 0 dominates (contraction radius {ball.linearisation_radius:.3g}), '
             f'and n·v <= 0 on ∂Ω: every start in Ω converges to the equilibrium within '
             f'{ball.equilibrium_radius:.2g} of x* ({interior.checked} cells, '
-            f'{border.checked} face cells, {elapsed:.2f} s)')
+            f'{border.checked} face cells, {elapsed:.2f} s). Lyapunov candidate: '
+            f'{candidate.describe()}; Ω is compact and positively invariant, so convergence '
+            f'holds whether or not L is radially unbounded')
     else:
         statement = 'not certified: ' + '; '.join(reasons)
     return Certificate(
@@ -204,7 +254,7 @@ def certify_field(A: ArrayLike, b: ArrayLike, C: ArrayLike, P: ArrayLike,  # noq
         failing_border_cells=border_failed_cells[:MAX_LISTED_CELLS],
         worst_border_bound=finite_or_none(worst_border), faces=faces,
         min_cell_size=min_half_width, time_s=elapsed, time_budget_s=float(time_budget),
-        timed_out=timed_out)
+        timed_out=timed_out, lyapunov=candidate.kind)
 
 
 

@@ -49,6 +49,9 @@ class Certificate:
         Smallest half-width a cell may be bisected to (original units).
     time_s, time_budget_s : float
     timed_out : bool
+    lyapunov : str
+        Kind of the Lyapunov candidate the proof uses ('quadratic' or 'neural'; files written
+        before candidates had kinds are quadratic).
     field_digest : str
         :meth:`~stable_vf_ros.core.model.StableVectorField.field_digest` of the field the
         proof is about ('' until the model is assembled): a proof of another field proves
@@ -81,6 +84,7 @@ class Certificate:
     time_s: float
     time_budget_s: float
     timed_out: bool
+    lyapunov: str = 'quadratic'
     field_digest: str = ''
 
     def to_dict(self) -> dict[str, Any]:
@@ -114,7 +118,7 @@ class Certificate:
 
     def summary(self) -> dict[str, Any]:
         """Return the figures a training report shows (plain types)."""
-        keys = ('certified', 'statement', 'ball_radius', 'equilibrium_radius',
+        keys = ('certified', 'statement', 'lyapunov', 'ball_radius', 'equilibrium_radius',
                 'linearisation_radius', 'decay_rate', 'cells_checked', 'cells_failed',
                 'cells_unresolved', 'border_cells_checked', 'border_cells_failed',
                 'worst_interior_bound', 'worst_border_bound', 'failing_cells',

@@ -1,14 +1,9 @@
-"""Lyapunov candidates: the quadratic L_P (Eq. 11) and its fit to the data (Eq. 10/12).
-
-Any candidate that offers ``value(x)`` and ``gradient(x)`` (the :class:`LyapunovCandidate`
-protocol) plugs into the constraint builder: L-dot is linear in W_out for every L (Sec. 2.4).
-"""
+"""The fit of the quadratic candidate L_P to the data (Eq. 10/12), and the violation M."""
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -16,56 +11,10 @@ from scipy.linalg import expm
 from scipy.optimize import minimize
 from scipy.special import expit
 
+from stable_vf_ros.core.lyapunov.candidates import LyapunovCandidate, QuadraticLyapunov
+
 SMOOTHING_SCHEDULE = (0.1, 0.02, 0.004)
 """Temperatures of the softplus surrogate of the ramp, in units of the normalised product."""
-
-
-class LyapunovCandidate(Protocol):
-    """What the constraint machinery needs from a Lyapunov candidate L."""
-
-    goal: NDArray[np.float64]
-
-    def value(self, x: ArrayLike) -> NDArray[np.float64]:
-        """L(x), shape (n,)."""
-        ...
-
-    def gradient(self, x: ArrayLike) -> NDArray[np.float64]:
-        """Gradient of L, shape (n, n_dims)."""
-        ...
-
-
-@dataclass(eq=False)
-class QuadraticLyapunov:
-    """``L_P(x) = 1/2 (x - x*)^T P (x - x*)`` with P symmetric positive definite.
-
-    Parameters
-    ----------
-    P : ndarray, shape (n_dims, n_dims)
-    goal : ndarray, shape (n_dims,)
-    """
-
-    P: NDArray[np.float64]
-    goal: NDArray[np.float64]
-
-    def __post_init__(self) -> None:
-        self.P = np.array(self.P, dtype=float)
-        self.goal = np.array(self.goal, dtype=float).reshape(-1)
-        d = self.goal.size
-        if self.P.shape != (d, d):
-            raise ValueError(f'P must have shape ({d}, {d}), got {self.P.shape}')
-        if not np.allclose(self.P, self.P.T, rtol=0, atol=1e-12 * np.abs(self.P).max()):
-            raise ValueError('P must be symmetric')
-        if np.linalg.eigvalsh(self.P).min() <= 0:
-            raise ValueError('P must be positive definite')
-
-    def value(self, x: ArrayLike) -> NDArray[np.float64]:
-        """L(x) for points of shape (n, n_dims); returns shape (n,)."""
-        e = np.asarray(x, dtype=float) - self.goal
-        return 0.5 * np.einsum('ni,ij,nj->n', e, self.P, e)
-
-    def gradient(self, x: ArrayLike) -> NDArray[np.float64]:
-        """P (x - x*) for points of shape (n, n_dims); returns shape (n, n_dims)."""
-        return (np.asarray(x, dtype=float) - self.goal) @ self.P
 
 
 def violation(lyapunov: LyapunovCandidate, x: ArrayLike, v: ArrayLike) -> float:
