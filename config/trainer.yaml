@@ -47,6 +47,8 @@ stable_vf_trainer:
     workspace_margin: 0.1
     # Scale of the random input weights and biases (inputs normalised to the workspace). Allowed: > 0.
     input_gain: 6.0
+    # Lyapunov candidate: quadratic (the paper's L_P), neural (Neumann et al. 2013, follows demonstrations that first move away from the goal) or auto (neural first, the first certified model wins, else quadratic). Allowed: 'quadratic' or 'neural' or 'auto'.
+    lyapunov: 'quadratic'
     # Seed of the network weights and of constraint sampling. Allowed: >= 0.
     seed: 0
     # Prove stability on the whole workspace; if the proof fails nothing is written. false: skip it and write an uncertified model.

@@ -174,3 +174,101 @@ def training_error(velocity: VelocityFunction, x: ArrayLike, v: ArrayLike) -> di
     rmse = float(np.sqrt(np.mean(np.sum(residual**2, axis=1))))
     speed = float(np.sqrt(np.mean(np.sum(targets**2, axis=1))))
     return {'rmse': rmse, 'relative': rmse / speed if speed > 0 else float('inf')}
+
+
+# --- trajectory fidelity ------------------------------------------------------------------
+
+
+def _pairwise(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.sqrt(np.sum((a[:, None, :] - b[None, :, :]) ** 2, axis=2))
+
+
+def _anti_diagonals(cost: NDArray[np.float64], combine: str) -> float:
+    """Dynamic programme over the cost matrix, one anti-diagonal (i + j = k) at a time.
+
+    ``combine='sum'``: D[i, j] = c[i, j] + min(D[i-1, j], D[i, j-1], D[i-1, j-1]) (DTW);
+    ``combine='max'``: D[i, j] = max(c[i, j], min(...)) (discrete Frechet).
+    """
+    n, m = cost.shape
+    table = np.full((n + 1, m + 1), np.inf)
+    table[0, 0] = 0.0
+    for k in range(2, n + m + 1):  # 1-based i + j = k
+        i = np.arange(max(1, k - m), min(n, k - 1) + 1)
+        j = k - i
+        best = np.minimum(np.minimum(table[i - 1, j], table[i, j - 1]), table[i - 1, j - 1])
+        local = cost[i - 1, j - 1]
+        table[i, j] = local + best if combine == 'sum' else np.maximum(local, best)
+    return float(table[n, m])
+
+
+def dtw_distance(a: ArrayLike, b: ArrayLike) -> float:
+    """Dynamic time warping distance: summed Euclidean step costs, no window, unweighted.
+
+    Parameters
+    ----------
+    a : array_like, shape (n, d)
+    b : array_like, shape (m, d)
+    """
+    first, second = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return _anti_diagonals(_pairwise(first, second), 'sum')
+
+
+def frechet_distance(a: ArrayLike, b: ArrayLike) -> float:
+    """Discrete Frechet distance of two polylines (Eiter & Mannila 1994)."""
+    first, second = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return _anti_diagonals(_pairwise(first, second), 'max')
+
+
+def resample_path(path: ArrayLike, n_points: int = 100) -> NDArray[np.float64]:
+    """``n_points`` points evenly spaced in arc length along a polyline, shape (n_points, d)."""
+    points = np.asarray(path, dtype=float)
+    lengths = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0),
+                                                              axis=1))])
+    if lengths[-1] <= 0.0:
+        return np.repeat(points[:1], n_points, axis=0)
+    targets = np.linspace(0.0, lengths[-1], n_points)
+    return np.stack([np.interp(targets, lengths, points[:, k])
+                     for k in range(points.shape[1])], axis=1)
+
+
+def euler_reproduction(velocity: VelocityFunction, starts: ArrayLike, *, dt: float = 0.01,
+                       max_steps: int = 3000, still_speed: float = 0.1,
+                       still_steps: int = 4) -> NDArray[np.float64]:
+    """Explicit Euler from all starts together (the LPV-DS DTWD protocol).
+
+    Stops once every velocity component of every start has stayed below ``still_speed`` for
+    ``still_steps`` consecutive steps, or after ``max_steps``.
+
+    Returns
+    -------
+    ndarray, shape (n_starts, n_steps + 1, d)
+    """
+    x = np.array(starts, dtype=float)
+    path = [x.copy()]
+    still = 0
+    for _ in range(max_steps):
+        v = np.asarray(velocity(x), dtype=float)
+        still = still + 1 if np.all(np.abs(v) < still_speed) else 0
+        if still >= still_steps:
+            break
+        x = x + dt * v
+        path.append(x.copy())
+    return np.stack(path, axis=1)
+
+
+def fidelity(reproduction: ArrayLike, demonstration: ArrayLike) -> dict[str, float]:
+    """How well a reproduction follows a demonstration (both polylines in user units).
+
+    Returns
+    -------
+    dict
+        ``dtwd`` (DTW, summed), ``max_deviation`` (largest distance of a demonstration sample
+        from the reproduction), ``frechet_100`` and ``dtw_100_per_point`` (discrete Frechet
+        and DTW / 100 on both paths resampled to 100 points evenly spaced in arc length).
+    """
+    path, demo = np.asarray(reproduction, dtype=float), np.asarray(demonstration, dtype=float)
+    nearest = np.min(_pairwise(demo, path), axis=1)
+    path_100, demo_100 = resample_path(path), resample_path(demo)
+    return {'dtwd': dtw_distance(path, demo), 'max_deviation': float(nearest.max()),
+            'frechet_100': frechet_distance(path_100, demo_100),
+            'dtw_100_per_point': dtw_distance(path_100, demo_100) / 100.0}

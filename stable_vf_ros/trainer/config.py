@@ -160,6 +160,14 @@ class TrainerConfig:
         low_inclusive=False,
         read_only=True,
     )
+    lyapunov: str = setting(
+        _LEARNER.lyapunov,
+        'Lyapunov candidate: quadratic (the paper\'s L_P), neural (Neumann et al. 2013, follows '
+        'demonstrations that first move away from the goal) or auto (neural first, the first '
+        'certified model wins, else quadratic).',
+        choices=('quadratic', 'neural', 'auto'),
+        read_only=True,
+    )
     seed: int = setting(
         0, 'Seed of the network weights and of constraint sampling.', low=0, read_only=True
     )

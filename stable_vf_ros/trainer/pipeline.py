@@ -184,7 +184,7 @@ def fit_model(config: TrainerConfig, data: TrainingData, log: LogFunction | None
     x, v = stack_training_data(data.demonstrations)
     log(f'learning from {x.shape[0]} samples, d = {x.shape[1]} ({", ".join(data.axes)}), '
         f'R = {config.hidden_neurons}, epsilon = {config.regularization:g}, '
-        f'N_C = {config.samples_per_iteration}'
+        f'N_C = {config.samples_per_iteration}, Lyapunov candidate {config.lyapunov}'
         f'{", with certificate" if config.certify else ", no certificate"}')
     model = fit(
         x, v, data.goal.goal, workspace=None, seed=config.seed, certify=config.certify,
@@ -192,7 +192,7 @@ def fit_model(config: TrainerConfig, data: TrainingData, log: LogFunction | None
         goal_orientation=data.goal_orientation, hidden_neurons=config.hidden_neurons,
         regularization=config.regularization, n_candidates=config.samples_per_iteration,
         max_iterations=config.max_iterations, workspace_margin=config.workspace_margin,
-        input_gain=config.input_gain, progress=log)
+        input_gain=config.input_gain, lyapunov=config.lyapunov, progress=log)
     report = model.report
     log(f'learned in {report.get("timings", {}).get("total", float("nan")):.2f} s: '
         f'{report.get("iterations")} iteration(s), #U1 = {report.get("n_U1")}, '

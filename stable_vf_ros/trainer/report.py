@@ -1,7 +1,10 @@
 """The training report: reproductions of the demonstrations, a YAML summary and a PNG (no rclpy).
 
-The PNG shows, per panel, the workspace Omega, streamlines of the learned field, the
-demonstrations, the model's reproductions from the demonstration starts and the goal. A 2-D
+The PNG shows, per panel, the workspace Omega, the level sets of the Lyapunov candidate L
+(under the streamlines), streamlines of the learned field, the demonstrations, the model's
+reproductions from the demonstration starts and the goal. The YAML reports, per
+demonstration, how faithfully the reproduction follows it (DTW distance and largest
+deviation, in the model's units). A 2-D
 model gets one panel; a 3-D model gets the three projections xy, xz and yz, with the field drawn
 on the plane through the goal (the third coordinate held at the goal's).
 """
@@ -18,6 +21,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from stable_vf_ros.core.evaluation import dtw_distance
 from stable_vf_ros.core.files import to_plain
 from stable_vf_ros.core.integrate import rollout
 from stable_vf_ros.trainer.config import TrainerConfig
@@ -30,6 +34,10 @@ HORIZON_FACTOR = 3.0
 MAX_ROLLOUT_STEPS = 5000
 STREAMLINE_GRID = 30
 STREAMLINE_DENSITY = 0.7
+LEVEL_SETS = 12
+STILL_FRACTION = 1e-3
+"""Reproduction points within this fraction of Omega's diagonal of the final point count as
+arrived: the tail is dropped before the DTW (it would only add near-zero costs)."""
 
 
 @dataclass(frozen=True)
@@ -44,12 +52,16 @@ class Reproduction:
         Distance of the rollout's last point from the goal.
     mean_deviation, max_deviation : float
         Mean and largest distance from a demonstration sample to the nearest rollout point.
+    dtwd : float
+        Dynamic time warping distance (summed Euclidean costs, no window) between the rollout
+        (up to its arrival, see ``STILL_FRACTION``) and the demonstration.
     """
 
     path: np.ndarray
     final_distance: float
     mean_deviation: float
     max_deviation: float
+    dtwd: float = math.nan
 
 
 def reproduce(model: Any, demonstrations: Sequence[Demonstration]) -> list[Reproduction]:
@@ -77,13 +89,17 @@ def reproduce(model: Any, demonstrations: Sequence[Demonstration]) -> list[Repro
     starts = np.stack([demo.positions[0] for demo in demonstrations])
     paths = rollout(model, starts, dt, n_steps)  # (n_steps + 1, n_demos, n_dims)
     reproductions = []
+    still = STILL_FRACTION * model.workspace.diagonal
     for index, demo in enumerate(demonstrations):
         path = paths[:, index, :]
         nearest = np.min(np.linalg.norm(demo.positions[:, None, :] - path[None, :, :], axis=2),
                          axis=1)
+        moving = np.flatnonzero(np.linalg.norm(path - path[-1], axis=1) > still)
+        arrived = path[:moving[-1] + 2] if moving.size else path[:1]
         reproductions.append(Reproduction(
             path=path, final_distance=float(np.linalg.norm(path[-1] - model.goal)),
-            mean_deviation=float(nearest.mean()), max_deviation=float(nearest.max())))
+            mean_deviation=float(nearest.mean()), max_deviation=float(nearest.max()),
+            dtwd=dtw_distance(arrived, demo.positions)))
     return reproductions
 
 
@@ -138,6 +154,8 @@ def build_report(config: TrainerConfig, data: TrainingData, model: Any,
             'notes': list(data.notes),
         },
         'learning': {
+            'lyapunov': model.lyapunov.kind,
+            'lyapunov_auto': learned.get('auto'),
             'P': model.lyapunov_matrix,
             'M_identity': learned.get('M_identity'), 'M_fitted': learned.get('M_fitted'),
             'n_U1': learned.get('n_U1'), 'n_U2': learned.get('n_U2'),
@@ -157,8 +175,19 @@ def build_report(config: TrainerConfig, data: TrainingData, model: Any,
         },
         'reproduction': [{
             'final_distance': item.final_distance, 'mean_deviation': item.mean_deviation,
-            'max_deviation': item.max_deviation,
-        } for item in reproductions],
+            'max_deviation': item.max_deviation, 'dtwd': item.dtwd,
+            'dtwd_per_sample': item.dtwd / max(demo.n_samples, 1),
+        } for item, demo in zip(reproductions, demos, strict=True)],
+        'fidelity': {
+            'units': model.units,
+            'dtwd_mean': (float(np.mean([item.dtwd for item in reproductions]))
+                          if reproductions else None),
+            'max_deviation': (float(max(item.max_deviation for item in reproductions))
+                              if reproductions else None),
+            'note': 'per demonstration: the model integrated from its start vs the '
+                    'demonstration; DTW distance summed over the warping path, largest '
+                    'distance of a demonstration sample from the reproduction',
+        },
         'parameters': dataclasses.asdict(config),
         'timings': dict(timings),
     }
@@ -206,6 +235,19 @@ def plot_report(path: str | pathlib.Path, model: Any, data: TrainingData,
         points[:, i], points[:, j] = mesh_i.ravel(), mesh_j.ravel()
         velocity = model.velocity(points)
         speed = np.linalg.norm(velocity[:, [i, j]], axis=1).reshape(mesh_i.shape)
+        fine_i = np.linspace(low[i], high[i], 4 * STREAMLINE_GRID)
+        fine_j = np.linspace(low[j], high[j], 4 * STREAMLINE_GRID)
+        level_i, level_j = np.meshgrid(fine_i, fine_j)
+        level_points = np.tile(goal, (level_i.size, 1))
+        level_points[:, i], level_points[:, j] = level_i.ravel(), level_j.ravel()
+        values = model.lyapunov_value(level_points)
+        # Levels at quantiles: the sets are spread over the panel for any candidate.
+        levels = np.unique(np.quantile(values, np.linspace(0.01, 0.95, LEVEL_SETS) ** 2))
+        if levels.size > 1:
+            axes.contour(level_i, level_j, values.reshape(level_i.shape), levels=levels,
+                         colors='tab:purple', alpha=0.35, linewidths=0.6, zorder=0)
+            axes.plot([], [], color='tab:purple', alpha=0.35, linewidth=0.6,
+                      label=f'level sets of L ({model.lyapunov.kind})' if index == 0 else None)
         axes.streamplot(grid_i, grid_j, velocity[:, i].reshape(mesh_i.shape),
                         velocity[:, j].reshape(mesh_i.shape), color=speed, cmap='Blues',
                         # Start the colour scale below zero so slow flow stays visible.

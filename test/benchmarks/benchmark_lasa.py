@@ -14,6 +14,18 @@ lpv
     points of sqrt(mean over dims (f(x) - xdot)^2); e_dot = mean over test points of
     |1 - f(x).xdot / (|f(x)| |xdot|)| (points with xdot = 0 or f(x) = 0, the demonstrations'
     final samples, are skipped: the cosine is undefined there).
+dtwd
+    Trajectory fidelity under the LPV-DS DTWD protocol, per Lyapunov candidate
+    (``--candidates quadratic neural auto``): demos 1-4 train (every 2nd sample, mm), the
+    held-out demos 5-7 are reproduced from their 20th subsampled sample by explicit Euler
+    (dt = 0.01 s, at most 3000 steps, the 3 starts together, stopping once every velocity
+    component of every start stayed below 0.1 mm/s for 4 steps); DTWD = DTW (unweighted
+    Euclidean step cost, no window, summed) between the simulated path and the whole held-out
+    demo, per shape the mean over the 3 demos. Also the discrete Frechet distance and DTW / 100
+    on both paths resampled to 100 points evenly spaced in arc length (PUMA / CONDOR style),
+    test Vrmse and e_dot, and ``fit(certify=True)`` with its default options timed whole
+    (certificate and S/N_s evaluation included). Anchors (Figueroa & Billard 2018, Tab. 2):
+    LPV-DS 5.19 / 0.062 / 1749, SEDS 6.34 / 0.099 / 3954 (Vrmse / e_dot / DTWD).
 
 Every model is trained with ``certify=False`` and timed; the ridge fit of the same ELM (hidden
 layer + Eq. 4) is timed in the same run; the rigorous certificate (``certify_field``) and the
@@ -26,6 +38,7 @@ Usage::
     python test/benchmark_lasa.py                      # full run (both protocols)
     python test/benchmark_lasa.py --quick              # 2 shapes, 2 seeds, eps 1e-4 only
     python test/benchmark_lasa.py --protocols lpv --shapes Sshape Angle --seeds 3
+    python test/benchmark_lasa.py --protocols dtwd --seeds 1 --candidates quadratic auto
 
 The table is printed and written to ``--output`` (default
 ``benchmark_results/lasa_<UTC time>.md``, with the raw records next to it as ``.json``).
@@ -60,7 +73,12 @@ if str(REPO_ROOT) not in sys.path:
 import stable_vf_ros  # noqa: E402
 from stable_vf_ros.core.certificate import certify_field, dense_check  # noqa: E402
 from stable_vf_ros.core.elm import ridge_readout  # noqa: E402
-from stable_vf_ros.core.evaluation import convergence_from_random_starts, training_error  # noqa: E402
+from stable_vf_ros.core.evaluation import (  # noqa: E402
+    convergence_from_random_starts,
+    euler_reproduction,
+    fidelity,
+    training_error,
+)
 
 EPSILONS = (1e-8, 1e-6, 1e-4, 1e-2)
 PAPER_TABLE_1 = {
@@ -74,8 +92,10 @@ PAPER_TABLE_1 = {
                          -4: (.055, 1.0, .31, 23.3, 12.4, 139.2),
                          -2: (.020, 1.0, .38, 8.5, 13.6, 59.4)},
 }
-LPV_DS_BEST = {'rmse': 5.19, 'e_dot': 0.062}
-SEDS = {'rmse': 6.34, 'e_dot': 0.099}
+LPV_DS_BEST = {'rmse': 5.19, 'e_dot': 0.062, 'dtwd': 1749.0}
+SEDS = {'rmse': 6.34, 'e_dot': 0.099, 'dtwd': 3954.0}
+CANDIDATES = ('quadratic', 'neural', 'auto')
+DTWD_START_SAMPLE = 19  # the 20th subsampled sample
 N_STARTS = 100
 
 
@@ -258,11 +278,48 @@ def lpv_record(shape: str, demos: Demos, seed: int) -> dict[str, Any]:
     return record
 
 
+def dtwd_record(shape: str, demos: Demos, seed: int, candidate: str) -> dict[str, Any]:
+    """One DTWD-protocol model (see the module docstring) for one Lyapunov candidate."""
+    x, v = demos.stacked([0, 1, 2, 3])
+    x_test, v_test = demos.stacked([4, 5, 6])
+    tick = time.perf_counter()
+    model = stable_vf_ros.fit(x, v, np.zeros(2), seed=seed, certify=True, lyapunov=candidate)
+    fit_seconds = time.perf_counter() - tick
+    test = lpv_errors(model.velocity, x_test, v_test)
+    held_out = [demos.positions[i] for i in (4, 5, 6)]
+    paths = euler_reproduction(model.velocity,
+                               np.stack([demo[DTWD_START_SAMPLE] for demo in held_out]))
+    scores = [fidelity(paths[k], demo) for k, demo in enumerate(held_out)]
+    outside = np.any((paths < model.workspace_low) | (paths > model.workspace_high), axis=(1, 2))
+    auto = model.report.get('auto', {})
+    return {
+        'protocol': 'dtwd', 'shape': shape, 'seed': seed, 'candidate': candidate,
+        'chosen': auto.get('chosen', model.lyapunov.kind), 'lyapunov': model.lyapunov.kind,
+        'auto_stages': [(stage['name'], stage['outcome']) for stage in auto.get('stages', [])],
+        'fit_seconds': fit_seconds, 'certified': model.certified,
+        'certificate_statement': model.certificate_statement(),
+        'certificate_seconds': model.report['timings'].get('certificate', 0.0),
+        'test_rmse': test['rmse'], 'test_e_dot': test['e_dot'],
+        'dtwd_demos': [score['dtwd'] for score in scores],
+        'dtwd': float(np.mean([score['dtwd'] for score in scores])),
+        'frechet_100': float(np.mean([score['frechet_100'] for score in scores])),
+        'dtw_100_per_point': float(np.mean([score['dtw_100_per_point'] for score in scores])),
+        'simulation_steps': int(paths.shape[1] - 1),
+        'left_workspace': int(np.count_nonzero(outside)),
+        'S_over_Ns': model.report.get('S_over_Ns'),
+    }
+
+
 def _describe(record: dict[str, Any]) -> str:
     head = f'{record["protocol"]} {record["shape"]} seed={record["seed"]}' + (
-        f' eps={record["eps"]:g}' if 'eps' in record else '')
+        f' eps={record["eps"]:g}' if 'eps' in record else '') + (
+        f' L={record["candidate"]}' if 'candidate' in record else '')
     if 'error' in record:
         return f'{head}: TRAINING FAILED: {record["error"]}'
+    if record['protocol'] == 'dtwd':
+        return (f'{head}: chosen {record["chosen"]}, fit {record["fit_seconds"]:.2f} s, DTWD '
+                f'{record["dtwd"]:.0f}, Vrmse {record["test_rmse"]:.2f}, e_dot '
+                f'{record["test_e_dot"]:.3f}, certified {record["certified"]}')
     text = f'{head}: fit {record["fit_seconds"]:.3f} s, S/N_s {record["S_over_Ns"]:.2f}'
     if 'ridge_S_over_Ns' in record:
         text += f' (ridge {record["ridge_S_over_Ns"]:.2f})'
@@ -306,6 +363,20 @@ def lpv_tasks(shapes: Sequence[str], seeds: Sequence[int]
         for seed in seeds:
             key = {'protocol': 'lpv', 'shape': shape, 'seed': seed}
             tasks.append((key, functools.partial(lpv_record, shape, demos, seed)))
+    return tasks
+
+
+def dtwd_tasks(shapes: Sequence[str], seeds: Sequence[int], candidates: Sequence[str]
+               ) -> list[tuple[dict[str, Any], Callable[[], dict[str, Any]]]]:
+    """DTWD protocol: every 2nd sample, raw mm, per (candidate, shape, seed)."""
+    tasks = []
+    for candidate in candidates:
+        for shape in shapes:
+            demos = load_demos(shape, every=2, scale=1.0)
+            for seed in seeds:
+                key = {'protocol': 'dtwd', 'shape': shape, 'seed': seed, 'candidate': candidate}
+                tasks.append((key, functools.partial(dtwd_record, shape, demos, seed,
+                                                     candidate)))
     return tasks
 
 
@@ -471,6 +542,59 @@ def lpv_tables(records: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def dtwd_tables(records: list[dict[str, Any]]) -> list[str]:
+    """Per-candidate summary with the LPV-DS / SEDS anchors, and DTWD per shape."""
+    if not records:
+        return []
+    candidates = [c for c in CANDIDATES if any(r['candidate'] == c for r in records)]
+    shapes = sorted({r['shape'] for r in records})
+    n_seeds = len({r['seed'] for r in records})
+
+    def per_shape(candidate: str, key: str) -> dict[str, float]:
+        rows = [r for r in records if r['candidate'] == candidate]
+        return {shape: float(np.mean([r[key] for r in rows if r['shape'] == shape]))
+                for shape in shapes if any(r['shape'] == shape for r in rows)}
+
+    lines = [f'## DTWD protocol (held-out demos 5-7, Euler dt = 0.01 s), {len(shapes)} shapes × '
+             f'{n_seeds} seed(s)', '',
+             ('| candidate | DTWD mean ± std (shapes) | worst shape | Vrmse [mm/s] | ė | '
+              'Fréchet-100 [mm] | DTW-100 / N [mm] | certified | fit median [s] | '
+              'fit max [s] | chosen |'), '|' + '---|' * 11]
+    for candidate in candidates:
+        rows = [r for r in records if r['candidate'] == candidate]
+        dtwd = per_shape(candidate, 'dtwd')
+        values = np.array(list(dtwd.values()))
+        worst = max(dtwd, key=lambda shape: dtwd[shape])
+        fit = [r['fit_seconds'] for r in rows]
+        chosen: dict[str, int] = {}
+        for r in rows:
+            chosen[r['chosen']] = chosen.get(r['chosen'], 0) + 1
+        lines.append('| ' + ' | '.join([
+            candidate,
+            f'{values.mean():.0f} ± {values.std(ddof=1) if len(values) > 1 else 0.0:.0f}',
+            f'{worst} ({dtwd[worst]:.0f})',
+            f'{np.mean(list(per_shape(candidate, "test_rmse").values())):.2f}',
+            f'{np.mean(list(per_shape(candidate, "test_e_dot").values())):.3f}',
+            f'{np.mean(list(per_shape(candidate, "frechet_100").values())):.1f}',
+            f'{np.mean(list(per_shape(candidate, "dtw_100_per_point").values())):.1f}',
+            f'{sum(r["certified"] for r in rows)}/{len(rows)}',
+            f'{np.median(fit):.2f}', f'{np.max(fit):.2f}',
+            ', '.join(f'{name} {count}' for name, count in sorted(chosen.items()))]) + ' |')
+    for name, anchor in (('LPV-DS (Figueroa & Billard 2018)', LPV_DS_BEST),
+                         ('SEDS (as reported there)', SEDS)):
+        lines.append(f'| {name} | {anchor["dtwd"]:.0f} | | {anchor["rmse"]} | '
+                     f'{anchor["e_dot"]} | | | | | | |')
+    lines += ['', '| shape | ' + ' | '.join(f'DTWD {c}' for c in candidates) + ' |',
+              '|' + '---|' * (len(candidates) + 1)]
+    tables = {candidate: per_shape(candidate, 'dtwd') for candidate in candidates}
+    for shape in shapes:
+        lines.append(f'| {shape} | ' + ' | '.join(
+            f'{tables[c][shape]:.0f}' if shape in tables[c] else 'n/a' for c in candidates)
+            + ' |')
+    lines.append('')
+    return lines
+
+
 def timing_table(records: list[dict[str, Any]], point_seconds: float | None) -> list[str]:
     """Fit time vs ridge, certificate time, certified and dense-check counts, per protocol."""
     lines = ['## Time per 2-D model (R = 100) on this machine', '',
@@ -479,7 +603,7 @@ def timing_table(records: list[dict[str, Any]], point_seconds: float | None) -> 
              'certified at once | certified by fit(certify=True) | dense check ok | '
              'S/N_s = 1 | left Ω |'), '|' + '---|' * 13]
     for protocol in ('paper', 'lpv'):
-        rows = [r for r in records if r['protocol'] == protocol]
+        rows = [r for r in records if r['protocol'] == protocol and 'ridge_seconds' in r]
         if not rows:
             continue
         fit = [r['fit_seconds'] for r in rows]
@@ -500,7 +624,7 @@ def timing_table(records: list[dict[str, Any]], point_seconds: float | None) -> 
     if point_seconds is not None:
         lines.append(f'One `velocity_at` call: {point_seconds * 1e6:.2f} µs, median over the '
                      'models (target < 10 µs).')
-    failed = [r for r in records if not r['certified']]
+    failed = [r for r in records if not r['certified'] and r['protocol'] != 'dtwd']
     if failed:
         lines += ['', 'Not certified at once (then by fit(certify=True)):', '']
         lines += [f'- {r["protocol"]} {r["shape"]} seed {r["seed"]}'
@@ -535,6 +659,7 @@ def render(records: list[dict[str, Any]], arguments: argparse.Namespace,
                   f'corners differ by {invariance["workspace_difference"]:.2e} m.'), '']
     lines += paper_tables([r for r in records if r['protocol'] == 'paper'])
     lines += lpv_tables([r for r in records if r['protocol'] == 'lpv'])
+    lines += dtwd_tables([r for r in records if r['protocol'] == 'dtwd'])
     return '\n'.join(lines) + '\n'
 
 
@@ -552,8 +677,10 @@ def parse_arguments(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument('--shape-seeds', type=int, default=None,
                         help='seeds 0..N-1 of the paper protocol for the shapes other than '
                              'Sshape (default: --seeds)')
-    parser.add_argument('--protocols', nargs='+', choices=('paper', 'lpv'),
-                        default=['paper', 'lpv'])
+    parser.add_argument('--protocols', nargs='+', choices=('paper', 'lpv', 'dtwd'),
+                        default=['paper', 'lpv', 'dtwd'])
+    parser.add_argument('--candidates', nargs='+', choices=CANDIDATES, default=list(CANDIDATES),
+                        help='Lyapunov candidates of the dtwd protocol (default: all)')
     parser.add_argument('--quick', action='store_true',
                         help='small run: Sshape and Angle, 2 seeds, eps 1e-4')
     parser.add_argument('--output', type=pathlib.Path, default=None,
@@ -608,11 +735,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                              list(range(arguments.shape_seeds)), arguments.shape_eps)
     if 'lpv' in arguments.protocols:
         tasks += lpv_tasks(arguments.shapes, seeds)
+    if 'dtwd' in arguments.protocols:
+        tasks += dtwd_tasks(arguments.shapes, seeds, arguments.candidates)
     run(tasks, keep, log)
     records = [r for r in everything if 'error' not in r]
     failures = [r for r in everything if 'error' in r]
-    point_seconds = (float(np.median([r['velocity_at_seconds'] for r in records]))
-                     if records else None)
+    timed = [r['velocity_at_seconds'] for r in records if 'velocity_at_seconds' in r]
+    point_seconds = float(np.median(timed)) if timed else None
     invariance = None
     if 'lpv' in arguments.protocols:
         try:
