@@ -81,7 +81,8 @@ class StableVectorField:
     """
 
     def __init__(self, elm: ExtremeLearningMachine,
-                 lyapunov_matrix: ArrayLike | CertifiableCandidate, goal: ArrayLike, workspace: Workspace, *, frame_id: str = '',
+                 lyapunov_matrix: ArrayLike | CertifiableCandidate, goal: ArrayLike,
+                 workspace: Workspace, *, frame_id: str = '',
                  units: str = 'm', axes: Sequence[str] | None = None,
                  goal_orientation: ArrayLike | None = None,
                  report: dict[str, Any] | None = None,
@@ -236,7 +237,7 @@ class StableVectorField:
         return values[0] if single else values
 
     def lyapunov_gradient(self, x: ArrayLike) -> NDArray[np.float64]:
-        """grad L(x), shape (n, n_dims) or (n_dims,)."""
+        """Grad L(x), shape (n, n_dims) or (n_dims,)."""
         points, single = self._points(x)
         values = self.lyapunov.gradient(points)
         return values[0] if single else values

@@ -597,6 +597,8 @@ def dtwd_tables(records: list[dict[str, Any]]) -> list[str]:
 
 def timing_table(records: list[dict[str, Any]], point_seconds: float | None) -> list[str]:
     """Fit time vs ridge, certificate time, certified and dense-check counts, per protocol."""
+    if not any(r['protocol'] in ('paper', 'lpv') for r in records):
+        return []
     lines = ['## Time per 2-D model (R = 100) on this machine', '',
              ('| protocol | models | fit median [s] | fit max [s] | ridge median [s] | '
              'fit / ridge (median) | certificate median [s] | certificate max [s] | '

@@ -76,3 +76,39 @@ def test_a_model_that_cannot_be_trained_is_recorded_not_fatal():
     assert kept == [{'protocol': 'lpv', 'shape': 'Sshape', 'seed': 3,
                      'error': 'TrainingError: Alg. 1 did not converge'}]
     assert 'TRAINING FAILED' in lines[0]
+
+
+def _dtw_double_loop(a: np.ndarray, b: np.ndarray, combine=lambda cost, best: cost + best):
+    table = np.full((len(a) + 1, len(b) + 1), np.inf)
+    table[0, 0] = 0.0
+    for i in range(1, len(a) + 1):
+        for j in range(1, len(b) + 1):
+            best = min(table[i - 1, j], table[i, j - 1], table[i - 1, j - 1])
+            table[i, j] = combine(np.linalg.norm(a[i - 1] - b[j - 1]), best)
+    return table[-1, -1]
+
+
+@pytest.mark.parametrize(('n', 'm'), [(1, 1), (1, 7), (9, 4), (37, 53)])
+def test_vectorised_dtw_and_frechet_match_the_double_loop(n, m):
+    from stable_vf_ros.core.evaluation import dtw_distance, frechet_distance
+
+    rng = np.random.default_rng(n * 100 + m)
+    a, b = rng.normal(size=(n, 2)), rng.normal(size=(m, 2))
+    assert_allclose(dtw_distance(a, b), _dtw_double_loop(a, b), rtol=1e-12)
+    assert_allclose(frechet_distance(a, b), _dtw_double_loop(a, b, max), rtol=1e-12)
+    assert dtw_distance(a, a) == 0.0
+
+
+def test_dtwd_protocol_runs_per_candidate(tmp_path):
+    output = tmp_path / 'dtwd.md'
+    assert benchmark_lasa.main(['--protocols', 'dtwd', '--shapes', 'Line', '--seeds', '1',
+                                '--candidates', 'quadratic', '--quiet',
+                                '--output', str(output)]) == 0
+    table = output.read_text()
+    assert '## DTWD protocol' in table and '| LPV-DS (Figueroa & Billard 2018) | 1749 |' in table
+    (record,) = json.loads(output.with_suffix('.json').read_text())
+    assert record['protocol'] == 'dtwd' and record['candidate'] == 'quadratic'
+    assert len(record['dtwd_demos']) == 3 and record['dtwd'] > 0
+    assert record['frechet_100'] > 0 and record['dtw_100_per_point'] > 0
+    assert record['dtwd'] < 1000  # mm: Line is easy for every candidate (~240)
+    assert f"| quadratic | {record['dtwd']:.0f} ± 0 |" in table

@@ -138,8 +138,7 @@ def certify_candidate(A: ArrayLike, b: ArrayLike, C: ArrayLike,  # noqa: N803
     bounded below on Omega; so every trajectory enters B(x*, rho_-), which lies in the region
     where v contracts in the P-metric (P = Hessian of L at x*) around its unique equilibrium.
     """
-    net, p_matrix, goal_v, low_v, high_v = _validated(A, b, C, candidate.P, candidate.goal,
-                                                      low, high)
+    net, _, _, low_v, high_v = _validated(A, b, C, candidate.P, candidate.goal, low, high)
     return _prove(net, candidate, low_v, high_v, time_budget=time_budget,
                   min_cell_fraction=min_cell_fraction, max_cells=max_cells,
                   max_equilibrium_offset=max_equilibrium_offset, axis_names=axis_names)

@@ -71,11 +71,11 @@ class CertifiableCandidate(LyapunovCandidate, Protocol):
         ...
 
     def to_content(self) -> dict[str, Any]:
-        """The model file's ``lyapunov`` object."""
+        """Return the model file's ``lyapunov`` object."""
         ...
 
     def describe(self) -> str:
-        """A few words for statements and reports."""
+        """Return a few words for statements and reports."""
         ...
 
 
@@ -130,12 +130,12 @@ class QuadraticLyapunov:
 
     def gradient_enclosure(self, centres: NDArray[np.float64],
                            half_widths: NDArray[np.float64]) -> _Pair:
-        """grad L over ``c +- h`` lies in ``P (c - x*) +- |P| h`` (exact: L is quadratic)."""
+        """Grad L over ``c +- h`` lies in ``P (c - x*) +- |P| h`` (exact: L is quadratic)."""
         return (centres - self.goal) @ self.P, half_widths @ np.abs(self.P)
 
     def hessian_enclosure(self, centres: NDArray[np.float64],
                           half_widths: NDArray[np.float64]) -> _Pair:
-        """The constant Hessian P (zero radius)."""
+        """Return the constant Hessian P (zero radius)."""
         n_boxes = centres.shape[0]
         return (np.broadcast_to(self.P, (n_boxes, *self.P.shape)).copy(),
                 np.zeros((n_boxes, *self.P.shape)))
@@ -224,7 +224,7 @@ class NeuralLyapunov:
         return self.eps * np.sum(e * e, axis=1) + phi @ self.c
 
     def gradient(self, x: ArrayLike) -> NDArray[np.float64]:
-        """grad L for points of shape (n, d); returns shape (n, d)."""
+        """Grad L for points of shape (n, d); returns shape (n, d)."""
         points = np.asarray(x, dtype=float)
         s = _logistic(points @ self.A.T + self.b)
         return (2.0 * self.eps * (points - self.goal)
@@ -267,7 +267,7 @@ class NeuralLyapunov:
         return float(np.sum(np.abs(self.c) * norms**3) / 8.0)
 
     def to_content(self) -> dict[str, Any]:
-        """The model file's ``lyapunov`` object (the goal is the model's)."""
+        """Return the model file's ``lyapunov`` object (the goal is the model's)."""
         return dict(to_plain({'type': 'neural', 'eps': self.eps, 'input_weights': self.A,
                               'biases': self.b, 'output_weights': self.c}))
 

@@ -236,7 +236,7 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
         'type': 'neural', 'n_neurons': int(n_neurons), 'gain': float(gain),
         'positivity': float(positivity), 'tube': float(tube),
         'lp_status': str(result.message)[:80], 'shape_rows_hard': bool(is_hard),
-        'tube_points': int(len(u_tube)), 'refinements': n_refined,
+        'tube_points': len(u_tube), 'refinements': n_refined,
         'weak_points_left': int(weak.size), 'fallback_to_radial': bool(fallback),
         'violation_identity': float(np.mean(np.maximum(radial, 0.0))),
         'violation_fitted': float(np.mean(np.maximum(products, 0.0))),
