@@ -680,7 +680,7 @@ def parse_arguments(argv: Sequence[str] | None) -> argparse.Namespace:
                         help='seeds 0..N-1 of the paper protocol for the shapes other than '
                              'Sshape (default: --seeds)')
     parser.add_argument('--protocols', nargs='+', choices=('paper', 'lpv', 'dtwd'),
-                        default=['paper', 'lpv', 'dtwd'])
+                        default=None, help='default: all three (--quick: paper and lpv)')
     parser.add_argument('--candidates', nargs='+', choices=CANDIDATES, default=list(CANDIDATES),
                         help='Lyapunov candidates of the dtwd protocol (default: all)')
     parser.add_argument('--quick', action='store_true',
@@ -696,6 +696,8 @@ def parse_arguments(argv: Sequence[str] | None) -> argparse.Namespace:
     unknown = [s for s in arguments.shapes if s not in known]
     if unknown:
         parser.error(f'unknown shape(s) {unknown}; known: {sorted(known)}')
+    if arguments.protocols is None:
+        arguments.protocols = ['paper', 'lpv'] + ([] if arguments.quick else ['dtwd'])
     if arguments.seeds is None:
         arguments.seeds = 2 if arguments.quick else 10
     if arguments.eps is None:
