@@ -2,17 +2,19 @@
 
 Run from the repository root::
 
-    python test/benchmark_generator.py                 # 30 s per 1 kHz phase
-    python test/benchmark_generator.py --duration 5    # quicker
-    python test/benchmark_generator.py --smoke         # tiny run (part of the test suite)
+    python test/benchmarks/benchmark_generator.py               # 30 s per phase
+    python test/benchmarks/benchmark_generator.py --duration 5  # quicker
+    python test/benchmarks/benchmark_generator.py --smoke       # tiny run (part of the suite)
 
 Phases, one after the other in this run (each publisher in its own process; this process is the
 observer, so latency is measured by a second process):
 
 1. ``bare``: a bare rclpy timer (SingleThreadedExecutor) publishing TwistStamped at 1 kHz;
-2. ``thread``: the generator at 1 kHz with its dedicated loop thread (the default);
+2. ``thread``: the generator at 1 kHz with its dedicated loop thread (opt-in ``timer_mode``);
 3. ``executor``: the generator at 1 kHz on an rclpy timer in a SingleThreadedExecutor;
-4. ``100hz``: the generator at 100 Hz (CPU at the default rate).
+4. ``100hz``: the generator at its default rate and timer mode (100 Hz, executor);
+5. ``flood``: the same under a pose flood of ``--flood-rate`` (default 10 kHz) poses per second
+   (as fast as the observer can publish them): the rate must hold.
 
 The observer publishes poses (distinct random positions in Omega) at ``--pose-rate``, by
 default half the command rate of the phase, with random spacing (0.5 to 1.5 pose periods):
@@ -344,6 +346,7 @@ def measure_phase(observer: Observer, process: subprocess.Popen[bytes], duration
     wall = time.monotonic() - wall_start
     figures = observer.figures(wall)
     figures['cpu_percent'] = 100.0 * cpu / wall
+    figures['poses_sent_hz'] = len(observer.pose_sent_ns) / wall
     output, _ = process.communicate(input=b'stop\n', timeout=60.0)  # also closes stdin
     lines = [line for line in output.decode().splitlines() if line.startswith('{')]
     if lines:
@@ -366,10 +369,13 @@ def observe(options: argparse.Namespace) -> int:
                   ('executor', 1000.0, ('generator', '--model', str(model_path), '--rate-hz',
                                         '1000', '--timer-mode', 'executor', '--run-s', run_s)),
                   ('100hz', 100.0, ('generator', '--model', str(model_path), '--rate-hz',
-                                    '100', '--timer-mode', 'thread', '--run-s', run_s))]
+                                    '100', '--timer-mode', 'executor', '--run-s', run_s)),
+                  ('flood', 100.0, ('generator', '--model', str(model_path), '--rate-hz',
+                                    '100', '--timer-mode', 'executor', '--run-s', run_s))]
         results: dict[str, dict[str, Any]] = {}
         for name, rate_hz, role in phases:
-            pose_rate = options.pose_rate or rate_hz / 2.0
+            pose_rate = (options.flood_rate if name == 'flood'
+                         else options.pose_rate or rate_hz / 2.0)
             observer.pose_period = 1.0 / pose_rate
             log_path = pathlib.Path(directory) / f'{name}.log'
             process = start_role(*role, log_path=log_path)
@@ -414,7 +420,7 @@ def print_results(results: dict[str, dict[str, Any]], duration: float) -> None:
             return f'{value:>{width}{fmt}}' if isinstance(value, float) else f'{"-":>{width}}'
 
         ratio = (figures.get('pub_rate_hz', 0.0) / bare['pub_rate_hz']
-                 if name != '100hz' and bare.get('pub_rate_hz') else None)
+                 if name not in ('100hz', 'flood') and bare.get('pub_rate_hz') else None)
         ratio_text = f'{ratio:>7.3f}' if ratio is not None else f'{"-":>7}'
         print(f'{name:<10}{cell("pub_rate_hz", 9, ".1f")}{ratio_text}{cell("rate_hz", 9, ".1f")}'
               f'{cell("pub_jitter_ms_p50", 11, ".3f")}{cell("pub_jitter_ms_p99", 11, ".3f")}'
@@ -422,6 +428,15 @@ def print_results(results: dict[str, dict[str, Any]], duration: float) -> None:
               f'{cell("latency_ms_p50", 11, ".3f")}{cell("latency_ms_p99", 11, ".3f")}'
               f'{cell("dds_latency_ms_p50", 8, ".3f")}{cell("dds_latency_ms_p99", 8, ".3f")}'
               f'{cell("cpu_percent", 7, ".1f")}')
+    flood, steady = results.get('flood', {}), results.get('100hz', {})
+    if flood and steady:
+        flood_rate = flood.get('pub_rate_hz', 0.0)
+        steady_rate = steady.get('pub_rate_hz', 0.0)
+        ratio = flood_rate / steady_rate if steady_rate else 0.0
+        print(f"flood: {flood.get('pose_rate_hz', 0.0):g} poses/s requested, "
+              f"{flood.get('poses_sent_hz', 0.0):.0f} sent; command rate "
+              f'{flood_rate:.1f} Hz against {steady_rate:.1f} Hz without the flood (ratio '
+              f"{ratio:.3f}); target rate >= 0.99 x steady: {'met' if ratio >= 0.99 else 'MISSED'}")
     for mode in ('thread', 'executor'):
         figures = results[mode]
         checks = {
@@ -442,6 +457,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--duration', type=float, default=30.0, help='window per phase, s')
     parser.add_argument('--pose-rate', type=float, default=0.0,
                         help='poses per second (default: half the phase\'s command rate)')
+    parser.add_argument('--flood-rate', type=float, default=10_000.0,
+                        help='poses per second in the flood phase')
     parser.add_argument('--smoke', action='store_true', help='tiny run for the test suite')
     parser.add_argument('--json', help='also write the figures to this file')
     parser.add_argument('--role', choices=('observer', 'bare', 'generator'), default='observer')
