@@ -13,8 +13,8 @@ observer, so latency is measured by a second process):
 2. ``thread``: the generator at 1 kHz with its dedicated loop thread (opt-in ``timer_mode``);
 3. ``executor``: the generator at 1 kHz on an rclpy timer in a SingleThreadedExecutor;
 4. ``100hz``: the generator at its default rate and timer mode (100 Hz, executor);
-5. ``flood``: the same under a pose flood of ``--flood-rate`` (default 10 kHz) poses per second
-   (as fast as the observer can publish them): the rate must hold.
+5. ``flood``: the same while a second process floods ``current_pose`` with ``--flood-rate``
+   (default 10 kHz) poses per second: the command rate must hold.
 
 The observer publishes poses (distinct random positions in Omega) at ``--pose-rate``, by
 default half the command rate of the phase, with random spacing (0.5 to 1.5 pose periods):
@@ -136,6 +136,34 @@ def publisher_figures(tick_ns: np.ndarray) -> dict[str, Any]:
     return {'pub_rate_hz': float((tick_ns.size - 1) / ((tick_ns[-1] - tick_ns[0]) * 1e-9)),
             'pub_jitter_ms_p50': float(np.percentile(deviation, 50) * 1e3),
             'pub_jitter_ms_p99': float(np.percentile(deviation, 99) * 1e3)}
+
+
+def run_flood(rate_hz: float, run_s: float) -> dict[str, Any]:
+    """Flood ``current_pose`` with one valid pose at ``rate_hz`` (batches of 100), for run_s."""
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+
+    rclpy.init()
+    node = rclpy.create_node('benchmark_pose_flood')
+    publisher = node.create_publisher(PoseStamped, 'current_pose', 10)
+    message = PoseStamped()
+    message.header.frame_id = 'world'
+    message.pose.position.x, message.pose.position.y = 0.3, 0.3
+    message.pose.orientation.w = 1.0
+    sent, start = 0, time.monotonic()
+    end = start + run_s
+    while (now := time.monotonic()) < end:
+        due = int((now - start) * rate_hz)
+        for _ in range(min(due - sent, 100)):
+            message.header.stamp = node.get_clock().now().to_msg()
+            publisher.publish(message)
+            sent += 1
+        if sent >= due:
+            time.sleep(0.001)
+    elapsed = time.monotonic() - start
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return {'flood_sent': sent, 'flood_hz': sent / elapsed}
 
 
 def run_generator(model_path: str, rate_hz: float, timer_mode: str, run_s: float
@@ -374,21 +402,31 @@ def observe(options: argparse.Namespace) -> int:
                                     '100', '--timer-mode', 'executor', '--run-s', run_s))]
         results: dict[str, dict[str, Any]] = {}
         for name, rate_hz, role in phases:
-            pose_rate = (options.flood_rate if name == 'flood'
-                         else options.pose_rate or rate_hz / 2.0)
+            pose_rate = options.pose_rate or rate_hz / 2.0
             observer.pose_period = 1.0 / pose_rate
             log_path = pathlib.Path(directory) / f'{name}.log'
             process = start_role(*role, log_path=log_path)
+            # The flood outlasts the window (start-up margin) and reports when it ends.
+            flooder = (start_role('flood', '--rate-hz', str(options.flood_rate), '--run-s',
+                                  str(warmup + duration + 10.0),
+                                  log_path=pathlib.Path(directory) / 'flood.log')
+                       if name == 'flood' else None)
             try:
                 results[name] = measure_phase(observer, process, duration, warmup,
                                               poses=name != 'bare')
+                if flooder is not None:
+                    output, _ = flooder.communicate(timeout=60.0)
+                    lines = [line for line in output.decode().splitlines()
+                             if line.startswith('{')]
+                    results[name].update(json.loads(lines[-1]) if lines else {})
             except RuntimeError as error:
                 raise RuntimeError(f'phase {name}: {error}; its log:\n'
                                    f'{log_path.read_text()[-3000:]}') from error
             finally:
-                if process.poll() is None:
-                    process.kill()
-                    process.wait()
+                for child in (process, flooder):
+                    if child is not None and child.poll() is None:
+                        child.kill()
+                        child.wait()
             results[name]['pose_rate_hz'] = pose_rate if name != 'bare' else 0.0
         observer.node.destroy_node()
         import rclpy
@@ -433,8 +471,8 @@ def print_results(results: dict[str, dict[str, Any]], duration: float) -> None:
         flood_rate = flood.get('pub_rate_hz', 0.0)
         steady_rate = steady.get('pub_rate_hz', 0.0)
         ratio = flood_rate / steady_rate if steady_rate else 0.0
-        print(f"flood: {flood.get('pose_rate_hz', 0.0):g} poses/s requested, "
-              f"{flood.get('poses_sent_hz', 0.0):.0f} sent; command rate "
+        print(f"flood: {flood.get('flood_hz', 0.0):.0f} poses/s from a flood process (plus "
+              f"the observer's {flood.get('poses_sent_hz', 0.0):.0f}/s); command rate "
               f'{flood_rate:.1f} Hz against {steady_rate:.1f} Hz without the flood (ratio '
               f"{ratio:.3f}); target rate >= 0.99 x steady: {'met' if ratio >= 0.99 else 'MISSED'}")
     for mode in ('thread', 'executor'):
@@ -461,7 +499,8 @@ def main(argv: list[str] | None = None) -> int:
                         help='poses per second in the flood phase')
     parser.add_argument('--smoke', action='store_true', help='tiny run for the test suite')
     parser.add_argument('--json', help='also write the figures to this file')
-    parser.add_argument('--role', choices=('observer', 'bare', 'generator'), default='observer')
+    parser.add_argument('--role', choices=('observer', 'bare', 'generator', 'flood'),
+                        default='observer')
     parser.add_argument('--model')
     parser.add_argument('--rate-hz', type=float, default=1000.0)
     parser.add_argument('--timer-mode', default='thread')
@@ -471,6 +510,9 @@ def main(argv: list[str] | None = None) -> int:
         options.duration = min(options.duration, 0.5)
     if options.role == 'bare':
         print(json.dumps(run_bare(options.rate_hz, options.run_s)), flush=True)
+        return 0
+    if options.role == 'flood':
+        print(json.dumps(run_flood(options.rate_hz, options.run_s)), flush=True)
         return 0
     if options.role == 'generator':
         print(json.dumps(run_generator(options.model, options.rate_hz, options.timer_mode,
