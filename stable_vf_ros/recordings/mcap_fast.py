@@ -68,7 +68,40 @@ class _UnsupportedError(Exception):
 
 def _string(buf: bytes | memoryview, at: int) -> tuple[str, int]:
     (size,) = _U32.unpack_from(buf, at)
-    return bytes(buf[at + 4:at + 4 + size]).decode(), at + 4 + size
+    if at + 4 + size > len(buf):
+        raise McapFormatError('a string field runs past the end of its record: corrupt')
+    try:
+        return bytes(buf[at + 4:at + 4 + size]).decode(), at + 4 + size
+    except UnicodeDecodeError as err:
+        raise McapFormatError(f'a string field is not UTF-8: corrupt ({err})') from err
+
+
+def _end_of_sized(buf: bytes | memoryview, at: int) -> int:
+    """Return where the u32-length-prefixed field at ``at`` ends (checked against ``buf``)."""
+    (size,) = _U32.unpack_from(buf, at)
+    if at + 4 + size > len(buf):
+        raise McapFormatError('a field runs past the end of its record: corrupt')
+    return at + 4 + size
+
+
+def _parse_schema(body: bytes | memoryview) -> tuple[int, str, str]:
+    """Return ``(id, name, encoding)`` of a Schema record body whose fields fill it exactly."""
+    (schema_id,) = _U16.unpack_from(body, 0)
+    name, at = _string(body, 2)
+    encoding, at = _string(body, at)
+    if _end_of_sized(body, at) != len(body):
+        raise McapFormatError(f'schema record {schema_id} does not match its length: corrupt')
+    return schema_id, name, encoding
+
+
+def _parse_channel(body: bytes | memoryview) -> tuple[int, int, str, str]:
+    """Return ``(id, schema id, topic, encoding)`` of a Channel record body, checked."""
+    channel_id, schema_id = struct.unpack_from('<HH', body, 0)
+    topic, at = _string(body, 4)
+    encoding, at = _string(body, at)
+    if _end_of_sized(body, at) != len(body):
+        raise McapFormatError(f'channel record {channel_id} does not match its length: corrupt')
+    return channel_id, schema_id, topic, encoding
 
 
 def _run_length(u8: np.ndarray, start: int, stride: int, end: int) -> int:
@@ -121,15 +154,11 @@ class _Decoder:
         self.count = 0
 
     def schema(self, body: bytes | memoryview) -> None:
-        (schema_id,) = _U16.unpack_from(body, 0)
-        name, at = _string(body, 2)
-        encoding, _ = _string(body, at)
+        schema_id, name, encoding = _parse_schema(body)
         _define(self.schemas, schema_id, (name, encoding), 'schema')
 
     def channel(self, body: bytes | memoryview) -> None:
-        channel_id, schema_id = struct.unpack_from('<HH', body, 0)
-        topic, at = _string(body, 4)
-        encoding, _ = _string(body, at)
+        channel_id, schema_id, topic, encoding = _parse_channel(body)
         # The summary repeats the data section's channels: any difference is damage.
         _define(self.channels, channel_id, (topic, schema_id, encoding), 'channel')
         if topic != self.topic:
@@ -317,9 +346,7 @@ def _read_summary(stream: BinaryIO, summary_start: int, footer: bytes, footer_at
             ids = {entry[0] for entry in struct.iter_unpack('<HQ', body[36:36 + map_size])}
             result.chunk_channels.append((chunk_start, ids))
         elif op == OP_CHANNEL and decoder is None:
-            channel_id, schema_id = struct.unpack_from('<HH', body, 0)
-            topic, at = _string(body, 4)
-            encoding, _ = _string(body, at)
+            channel_id, schema_id, topic, encoding = _parse_channel(body)
             result.channels[channel_id] = (topic, schema_id, encoding)
         elif op == OP_STATISTICS:
             (map_size,) = _U32.unpack_from(body, 42)
@@ -479,15 +506,11 @@ class _Scanner:
         self.result = ScanResult()
 
     def schema(self, body: bytes | memoryview) -> None:
-        (schema_id,) = _U16.unpack_from(body, 0)
-        name, at = _string(body, 2)
-        encoding, _ = _string(body, at)
+        schema_id, name, encoding = _parse_schema(body)
         _define(self.schemas, schema_id, (name, encoding), 'schema')
 
     def channel(self, body: bytes | memoryview) -> None:
-        channel_id, schema_id = struct.unpack_from('<HH', body, 0)
-        topic, at = _string(body, 4)
-        encoding, _ = _string(body, at)
+        channel_id, schema_id, topic, encoding = _parse_channel(body)
         _define(self.definitions, channel_id, (topic, schema_id, encoding), 'channel')
         self.channels[channel_id] = (topic, self.schemas.get(schema_id, ('', ''))[0], encoding)
 

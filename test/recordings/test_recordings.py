@@ -699,3 +699,20 @@ def test_channel_renamed_in_the_data_section_is_an_error(tmp_path: Path, fast: b
     with pytest.raises(RecordingError, match=r'bag\.mcap: .*channel 1 is defined twice '
                                              r"differently \('/pos[de]' and '/pos[de]'\)"):
         read_pose_track(path, topic='/pose', fast=fast)
+
+
+@pytest.mark.parametrize('fast', [True, False])
+def test_schema_record_with_garbled_fields_is_an_error(tmp_path: Path, fast: bool) -> None:
+    # Found by fuzzing: zeroed bytes in the data section's schema record (its fields no longer
+    # fit its length); the mcap library then silently skipped the rest of the chunk, while the
+    # readers took the schema from the summary and read on.
+    positions, _ = _poses(40)
+    path = write_pose_bag(tmp_path / 'bag.mcap', positions, storage='mcap',
+                          mcap_options={'use_chunking': False})
+    data = bytearray(path.read_bytes())
+    schema = next(start for op, start, _ in _top_level_records(bytes(data)) if op == 0x03)
+    data[schema + 9 + 2:schema + 9 + 6] = bytes(4)  # the name's length prefix
+    path.write_bytes(bytes(data))
+    with pytest.raises(RecordingError, match=r'bag\.mcap: .*(runs past the end of its record'
+                                             r'|does not match its length)'):
+        read_pose_track(path, topic='/pose', fast=fast)
