@@ -39,7 +39,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from stable_vf_ros.core.quaternion import normalize_quaternions
-from stable_vf_ros.recordings import mcap_fast, tf_chain
+from stable_vf_ros.recordings import mcap_fast, ros1_scan, tf_chain
 from stable_vf_ros.recordings.samples import (
     CleanPoses,
     FieldNames,
@@ -365,6 +365,23 @@ def _rosbags_messages(reader: AnyReader, topics: dict[str, str],
         yield connection.topic, connection.msgtype, receive, raw
 
 
+def _read_ros1_verified(path: Path, reader: AnyReader, topics: dict[str, str],
+                        consume: Callable[[Iterable[Message]], T], where: str) -> T:
+    """Read a ROS 1 bag with rosbags (through its index) and check it against a record walk."""
+    seen: list[tuple[str, int, int]] = []
+    result = consume(_rosbags_messages(reader, topics, seen))
+    try:
+        digests = ros1_scan.scan_messages(path, set(topics))
+    except ros1_scan.Ros1FormatError as err:
+        raise RecordingError(f'{path}: corrupt or truncated ROS 1 bag: {err}') from err
+    found = [(topic, receive, crc) for topic, entries in digests.items()
+             for receive, crc in entries]
+    if sorted(seen) != sorted(found):
+        raise RecordingError(f'{where}: the bag\'s index leads to {len(seen)} messages, its '
+                             f'records hold {len(found)} (index or records damaged): corrupt')
+    return result
+
+
 def _read_verified(path: Path, reader: AnyReader, storage: _McapStorage | None,
                    topics: dict[str, str], consume: Callable[[Iterable[Message]], T],
                    where: str) -> tuple[T, tuple[str, ...]]:
@@ -381,6 +398,8 @@ def _read_verified(path: Path, reader: AnyReader, storage: _McapStorage | None,
     result, notes
         What ``consume`` returned and notes for the report.
     """
+    if storage is None and path.suffix == '.bag':
+        return _read_ros1_verified(path, reader, topics, consume, where), ()
     if storage is None:
         return consume(_rosbags_messages(reader, topics, None)), ()
     seen: list[tuple[str, int, int]] = []

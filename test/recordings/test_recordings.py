@@ -716,3 +716,18 @@ def test_schema_record_with_garbled_fields_is_an_error(tmp_path: Path, fast: boo
     with pytest.raises(RecordingError, match=r'bag\.mcap: .*(runs past the end of its record'
                                              r'|does not match its length)'):
         read_pose_track(path, topic='/pose', fast=fast)
+
+
+def test_ros1_connection_damaged_inside_a_chunk_is_an_error(tmp_path: Path) -> None:
+    # Found by fuzzing: rosbags reads ROS 1 bags through the connection records after the
+    # chunks; one flipped byte in a chunk's copy gave poses the records do not hold.
+    positions, _ = _poses(40)
+    path = write_pose_bag(tmp_path / 'bag.bag', positions, storage='ros1',
+                          extra=string_records('/chatter', ['a', 'b']))
+    data = bytearray(path.read_bytes())
+    at = data.index(b'topic=/pose')  # the first copy: inside the chunk
+    data[at:at + 11] = b'topic=/posd'
+    path.write_bytes(bytes(data))
+    with pytest.raises(RecordingError, match=r'bag\.bag: .*connection \d is defined twice '
+                                             'differently'):
+        read_pose_track(path, topic='/pose')
