@@ -113,17 +113,34 @@ def _decompress(fields: dict[str, bytes], data: bytes) -> bytes:
 def scan_messages(path: Path, topics: set[str]) -> dict[str, list[tuple[int, int]]]:
     """Return ``{topic: [(receive_ns, crc32 of the payload), ...]}`` by walking every record.
 
+    Streams the file: one top-level record (a chunk at most) in memory at a time.
+
     Raises
     ------
     Ros1FormatError
         Damaged records, or a connection defined twice differently.
     """
-    blob = path.read_bytes()
-    if not blob.startswith(MAGIC):
-        raise Ros1FormatError('not a ROS 1 bag (bad magic)')
     walker = _Walker(topics)
+    size = path.stat().st_size
     try:
-        walker.walk(memoryview(blob)[len(MAGIC):], False)
+        with path.open('rb') as stream:
+            if stream.read(len(MAGIC)) != MAGIC:
+                raise Ros1FormatError('not a ROS 1 bag (bad magic)')
+            pos = len(MAGIC)
+            while pos < size:
+                head = stream.read(4)
+                (header_size,) = struct.unpack('<I', head)
+                header = stream.read(header_size)
+                (data_size,) = struct.unpack('<I', stream.read(4))
+                if len(header) != header_size or pos + 8 + header_size + data_size > size:
+                    raise Ros1FormatError('record runs past the end: truncated or corrupt')
+                op = _header(header).get('op')
+                if op in (OP_CHUNK, OP_CONNECTION, OP_MESSAGE):
+                    record = head + header + struct.pack('<I', data_size) + stream.read(data_size)
+                    walker.walk(record, False)
+                else:
+                    stream.seek(data_size, 1)
+                pos += 8 + header_size + data_size
     except struct.error as err:
         raise Ros1FormatError(f'corrupt record: {err}') from err
     return walker.digests
