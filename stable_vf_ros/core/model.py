@@ -14,16 +14,15 @@ truncation is detected on load. No pickle anywhere.
 Loading refuses, with :class:`ModelFileError` only, anything that is not such a file: files
 over :data:`MAX_FILE_BYTES`, JSON nested deeper than :data:`MAX_JSON_DEPTH`, integers or floats
 longer than :data:`MAX_NUMBER_CHARS` characters, the non-standard constants ``NaN`` /
-``Infinity``, arrays with non-finite, subnormal or larger than :data:`MAX_MAGNITUDE` entries,
-scales outside [:data:`MIN_SCALE`, :data:`MAX_SCALE`], and a field that is not finite at the
-goal, the workspace centre and the workspace corners.
+``Infinity``, arrays with non-finite, subnormal or too large entries and scales out of range
+(:mod:`~stable_vf_ros.core.content`, also for the Lyapunov candidate), and a field that is not
+finite at the goal, the workspace centre and the workspace corners.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import math
 import os
 import pathlib
 import re
@@ -35,6 +34,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from stable_vf_ros.core import signing
 from stable_vf_ros.core.certificate.result import Certificate
+from stable_vf_ros.core.content import (
+    checked_array,
+    checked_scale,
+)
 from stable_vf_ros.core.elm import ExtremeLearningMachine
 from stable_vf_ros.core.files import to_plain, write_text_atomically
 from stable_vf_ros.core.lyapunov.candidates import (
@@ -54,9 +57,6 @@ DEFAULT_AXES = ('x', 'y', 'z')
 MAX_FILE_BYTES = 256 * 2**20
 MAX_JSON_DEPTH = 64
 MAX_NUMBER_CHARS = 40
-MAX_MAGNITUDE = 1e12
-MIN_SCALE = 1e-12
-MAX_SCALE = 1e12
 #: Corners are evaluated at load up to this dimension (2**d points).
 MAX_CORNER_DIMS = 10
 _JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
@@ -334,13 +334,14 @@ class StableVectorField:
             'elm.biases': (weights['biases'], (n_hidden,)),
             'elm.output_weights': (weights['output_weights'], (n_dims, n_hidden)),
         }
-        arrays = {name: _array(value, shape, name) for name, (value, shape) in expected.items()}
+        arrays = {name: checked_array(value, shape, name)
+                  for name, (value, shape) in expected.items()}
         elm = ExtremeLearningMachine(
             input_offset=arrays['normalisation.input_offset'],
-            input_scale=_positive(norm['input_scale'], 'normalisation.input_scale'),
+            input_scale=checked_scale(norm['input_scale'], 'normalisation.input_scale'),
             input_weights=arrays['elm.input_weights'], biases=arrays['elm.biases'],
             output_weights=arrays['elm.output_weights'],
-            output_scale=_positive(norm['output_scale'], 'normalisation.output_scale'))
+            output_scale=checked_scale(norm['output_scale'], 'normalisation.output_scale'))
         stored_candidate = content['lyapunov']
         if version == 1 and (not isinstance(stored_candidate, dict)
                              or stored_candidate.get('type') != 'quadratic'):
@@ -352,7 +353,7 @@ class StableVectorField:
         return cls(elm, candidate, arrays['goal'],
                    Workspace(arrays['workspace.low'], arrays['workspace.high']),
                    frame_id=content['frame_id'], units=content['units'], axes=content['axes'],
-                   goal_orientation=None if orientation is None else _array(
+                   goal_orientation=None if orientation is None else checked_array(
                        orientation, (4,), 'goal_orientation'),
                    report=content.get('report') or {}, certificate=certificate)
 
@@ -367,33 +368,6 @@ def _checksum(tag: Any, version: Any, content: Any) -> str:
     canonical = json.dumps({'format': tag, 'version': version, 'content': content},
                            sort_keys=True, separators=(',', ':'), allow_nan=False)
     return hashlib.sha256(canonical.encode('utf-8')).hexdigest()
-
-
-def _array(value: Any, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
-    try:
-        array = np.array(value, dtype=float)
-    except (TypeError, ValueError) as error:
-        raise ValueError(f'field {name} is not a numeric array: {error}') from None
-    if array.shape != shape:
-        raise ValueError(f'field {name} has shape {array.shape}, expected {shape}')
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f'field {name} has non-finite entries')
-    magnitude = np.abs(array)
-    if np.any(magnitude > MAX_MAGNITUDE):
-        raise ValueError(f'field {name} has entries beyond +-{MAX_MAGNITUDE:g}')
-    if np.any((magnitude > 0) & (magnitude < np.finfo(np.float64).tiny)):
-        raise ValueError(f'field {name} has subnormal entries (corrupt?)')
-    return array
-
-
-def _positive(value: Any, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f'field {name} must be a number, got {value!r}')
-    number = float(value)
-    if not (math.isfinite(number) and MIN_SCALE <= number <= MAX_SCALE):
-        raise ValueError(f'field {name} must be a positive number in [{MIN_SCALE:g}, '
-                         f'{MAX_SCALE:g}], got {value!r}')
-    return number
 
 
 def validated_metadata(n_dims: int, axes: Sequence[str] | None,

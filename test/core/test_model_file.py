@@ -284,11 +284,11 @@ def test_numeric_fields_are_range_checked(tmp_path: pathlib.Path, edit: object,
 
 def test_a_field_that_is_not_finite_is_refused_at_load(
         tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from stable_vf_ros.core import model as model_module
+    from stable_vf_ros.core import content
 
     # Within today's limits the field cannot overflow; lift them to reach the last check.
-    monkeypatch.setattr(model_module, 'MAX_MAGNITUDE', float('inf'))
-    monkeypatch.setattr(model_module, 'MAX_SCALE', float('inf'))
+    monkeypatch.setattr(content, 'MAX_MAGNITUDE', float('inf'))
+    monkeypatch.setattr(content, 'MAX_SCALE', float('inf'))
 
     def huge_field(d: dict) -> None:
         d['content']['elm']['output_weights'][0][0] = 1e300

@@ -28,6 +28,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from stable_vf_ros.core.content import checked_array, checked_scale
 from stable_vf_ros.core.files import to_plain
 
 KINDS = ('quadratic', 'neural')
@@ -291,16 +292,16 @@ def candidate_from_content(content: Any, goal: ArrayLike) -> QuadraticLyapunov |
     d = target.size
     try:
         if kind == 'quadratic':
-            return QuadraticLyapunov(_array(content['P'], (d, d), 'lyapunov.P'), target)
+            return QuadraticLyapunov(checked_array(content['P'], (d, d), 'lyapunov.P'), target)
         if kind == 'neural':
             weights = np.array(content['input_weights'], dtype=float)
             n = weights.shape[0] if weights.ndim == 2 else -1
-            return NeuralLyapunov(_array(content['input_weights'], (n, d),
+            return NeuralLyapunov(checked_array(content['input_weights'], (n, d),
                                          'lyapunov.input_weights'),
-                                  _array(content['biases'], (n,), 'lyapunov.biases'),
-                                  _array(content['output_weights'], (n,),
+                                  checked_array(content['biases'], (n,), 'lyapunov.biases'),
+                                  checked_array(content['output_weights'], (n,),
                                          'lyapunov.output_weights'),
-                                  target, float(content['eps']))
+                                  target, checked_scale(content['eps'], 'lyapunov.eps'))
     except KeyError as error:
         raise ValueError(f'lyapunov: missing field {error}') from None
     except TypeError as error:
@@ -308,11 +309,3 @@ def candidate_from_content(content: Any, goal: ArrayLike) -> QuadraticLyapunov |
     raise ValueError(f'lyapunov.type must be one of {KINDS}, got {kind!r}')
 
 
-def _array(value: Any, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
-    try:
-        array = np.array(value, dtype=float)
-    except (TypeError, ValueError) as error:
-        raise ValueError(f'field {name} is not a numeric array: {error}') from None
-    if array.shape != shape:
-        raise ValueError(f'field {name} has shape {array.shape}, expected {shape}')
-    return array
