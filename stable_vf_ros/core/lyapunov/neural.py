@@ -70,13 +70,42 @@ def _hessian_rows(a_u: NDArray[np.float64], curvature_at_goal: NDArray[np.float6
     return np.array(rows), np.array(bounds)
 
 
+def envelope_radius(x: ArrayLike, v: ArrayLike, goal: ArrayLike,
+                    arc_weight: float = 0.1) -> NDArray[np.float64]:
+    """Envelope radius rho per sample (a target shape for L, non-increasing in time).
+
+    rho is the future maximum of |x - x*| along the sample's demonstration plus
+    ``arc_weight (remaining arc length - |x - x*|)``: non-increasing along every demonstration
+    and equal to |x - x*| where it heads straight for x*.
+
+    Demonstrations are the runs of the stacked samples between jumps (a step longer than five
+    times the median step, or against the velocity).
+    """
+    positions, velocities = np.asarray(x, dtype=float), np.asarray(v, dtype=float)
+    radius = np.linalg.norm(positions - np.asarray(goal, dtype=float), axis=1)
+    steps = np.diff(positions, axis=0)
+    lengths = np.linalg.norm(steps, axis=1)
+    median = float(np.median(lengths)) if lengths.size else 0.0
+    jump = (lengths > 5.0 * max(median, 1e-300)) | (np.sum(steps * velocities[:-1], axis=1) < 0)
+    starts = np.concatenate([[0], np.flatnonzero(jump) + 1, [positions.shape[0]]])
+    result = np.empty_like(radius)
+    for begin, end in itertools.pairwise(starts):
+        r = radius[begin:end]
+        future_max = np.maximum.accumulate(r[::-1])[::-1]
+        arc = np.concatenate([np.cumsum(lengths[begin:end - 1][::-1])[::-1], [0.0]])
+        result[begin:end] = future_max + arc_weight * np.maximum(arc - r, 0.0)
+    return result
+
+
 def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayLike,
                         high: ArrayLike, *, n_neurons: int = 80, gain: float = 6.0,
                         seed: int = 0, data_margin: float = 0.1, positivity: float = 0.2,
                         weight_decay: float = 1e-4, grid: int = 25, max_samples: int = 600,
                         tube: float = 0.1, w_max: float = 50.0, shape_weight: float = 10.0,
                         check_grid: int = 61, refinements: int = 3,
-                        border_points: int = 80) -> tuple[NeuralLyapunov, dict[str, Any]]:
+                        border_points: int = 80, value_bounds: tuple[float, float] | None = None,
+                        border_alignment: float = 0.0, envelope_weight: float = 0.0,
+                        soft_fallback: bool = True) -> tuple[NeuralLyapunov, dict[str, Any]]:
     """Fit the read-out w of the neural candidate (see the module docstring).
 
     Parameters
@@ -96,6 +125,16 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
         L1 weight on w, box on w, weight of the shape slacks if the hard LP is infeasible.
     grid, check_grid, refinements, border_points, max_samples : int
         Grid sizes per axis, linearisation rounds, points per face, data rows.
+    value_bounds : (float, float), optional
+        (c_lo, c_hi): hard rows ``c_lo |u|^2 <= L_u(u) <= c_hi |u|^2`` on the grid and faces.
+    border_alignment : float
+        beta > 0: hard rows ``grad L_u . n >= 2 beta u . n`` on the faces.
+    envelope_weight : float
+        Weight of the soft regression ``L_u(u_i) ~ rho_i^2`` (:func:`envelope_radius` / l).
+    soft_fallback : bool
+        If the LP is infeasible with the shape rows hard (and, with value bounds or border
+        alignment, with the radial rows hard), solve it with every shape row soft; with False,
+        return ``|e|^2`` with ``info['lp_infeasible']`` instead.
 
     Returns
     -------
@@ -116,6 +155,10 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
     b_u = gain * rng.uniform(-1.0, 1.0, n_neurons)
     slope0 = _slope(expit(b_u))
 
+    def value_rows(u: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``L_u(u) = |u|^2 + rows @ w``."""
+        return expit(u @ a_u.T + b_u) - expit(b_u) - (u @ a_u.T) * slope0
+
     def grad_rows(u: NDArray[np.float64], direction: NDArray[np.float64]
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``grad_u L(u) . direction = const + rows @ w``."""
@@ -131,11 +174,24 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
         pick = rng.choice(u_data.shape[0], max_samples, replace=False)
         u_data, dirs = u_data[pick], dirs[pick]
     r_data, c_data = grad_rows(u_data, dirs)
+    if envelope_weight > 0:
+        rho = envelope_radius(positions, velocities, target) / scale
+        pick_env = rng.choice(positions.shape[0], min(max_samples, positions.shape[0]),
+                              replace=False)
+        u_env = (positions[pick_env] - target) / scale
+        phi_env = value_rows(u_env)
+        offset_env = rho[pick_env] ** 2 - np.sum(u_env**2, axis=1)
+        # |phi w - offset| <= t: two rows per sample, each with its own slack
+        r_env = np.vstack([phi_env, -phi_env])
+        b_env = np.concatenate([offset_env, -offset_env])
+    else:
+        r_env, b_env = np.zeros((0, n_neurons)), np.zeros(0)
     bound_data = -data_margin * np.linalg.norm(u_data, axis=1) - c_data
 
     # Radial positivity on a grid, except in the tube around outward-moving data.
     u_pos = (_grid_in_box(low_v, high_v, grid) - target) / scale
     u_pos = u_pos[np.linalg.norm(u_pos, axis=1) > 1e-9]
+    u_grid = u_pos
     outward = np.sum(u_all * d_all, axis=1) > 0.0
     distance = np.sqrt(((u_pos[:, None, :] - u_all[None, :, :]) ** 2).sum(-1))
     nearest = np.argmin(distance, axis=1)
@@ -157,6 +213,9 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
     upper = (np.arange(2**d)[:, None] >> np.arange(d)) & 1
     corners = np.where(upper == 1, high_v, low_v)
     near_corners = [corners + f * (centre - corners) for f in (0.0, 0.005, 0.01, 0.02)]
+    u_faces = (np.vstack(faces) - target) / scale
+    n_faces = np.repeat(np.vstack([sign * np.eye(d)[k] for k in range(d) for sign in (-1.0, 1.0)]),
+                        border_points, axis=0)
     u_pos = np.vstack([u_pos, (np.vstack(faces + near_corners) - target) / scale])
     if d == 2:
         angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
@@ -168,12 +227,28 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
     r_pos, c_pos = grad_rows(u_pos, u_pos)
     r_tube, c_tube = grad_rows(u_tube, d_tube)
     r_hess, b_hess = _hessian_rows(a_u, _curvature(expit(b_u)), positivity)
+    # Always-hard validity rows (all hold for w = 0, so the LP stays feasible): value bounds
+    # c_lo |u|^2 <= L_u <= c_hi |u|^2 on the grid and on the faces, and grad L . n >=
+    # 2 beta (u . n) on the faces (grad L never folds against the outward normal, so a
+    # field with n.v <= 0 and dL/dt < 0 exists there with room to spare).
+    valid_rows, valid_bounds = [r_hess], [b_hess]
+    if value_bounds is not None:
+        u_value = np.vstack([u_grid, u_faces])
+        phi, norm2 = value_rows(u_value), np.sum(u_value**2, axis=1)
+        valid_rows += [-phi, phi]
+        valid_bounds += [(1.0 - value_bounds[0]) * norm2, (value_bounds[1] - 1.0) * norm2]
+    if border_alignment > 0:
+        r_face, c_face = grad_rows(u_faces, n_faces)
+        valid_rows.append(-r_face)
+        valid_bounds.append(c_face - 2.0 * border_alignment * np.sum(u_faces * n_faces, axis=1))
+    r_valid, b_valid = np.vstack(valid_rows), np.concatenate(valid_bounds)
     n_r = n_neurons
-    n_data = len(bound_data)
+    n_data = len(bound_data) + len(b_env)
 
     def solve(extra_rows: NDArray[np.float64], extra_bounds: NDArray[np.float64]
               ) -> tuple[Any, bool]:
-        soft = [(r_data, bound_data, 1.0 / max(n_data, 1)),
+        soft = [(r_data, bound_data, 1.0 / max(len(bound_data), 1)),
+                (r_env, b_env, envelope_weight / max(len(b_env), 1)),
                 (-r_pos, c_pos - positivity * np.sum(u_pos**2, axis=1),
                  shape_weight / max(len(u_pos), 1)),
                 (r_tube, -c_tube - positivity * np.linalg.norm(u_tube, axis=1),
@@ -183,22 +258,33 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
         rows_soft = np.vstack([rows for rows, _, _ in soft])
         a_ub = np.vstack([
             np.hstack([rows_soft, np.zeros((n_soft, n_r)), -np.eye(n_soft)]),
-            np.hstack([r_hess, np.zeros((len(b_hess), n_r + n_soft))]),
+            np.hstack([r_valid, np.zeros((len(b_valid), n_r + n_soft))]),
             np.hstack([np.eye(n_r), -np.eye(n_r), np.zeros((n_r, n_soft))]),
             np.hstack([-np.eye(n_r), -np.eye(n_r), np.zeros((n_r, n_soft))]),
         ])
-        b_ub = np.concatenate([np.concatenate([bound for _, bound, _ in soft]), b_hess,
+        b_ub = np.concatenate([np.concatenate([bound for _, bound, _ in soft]), b_valid,
                                np.zeros(2 * n_r)])
         cost = np.concatenate([np.zeros(n_r), np.full(n_r, weight_decay)]
                               + [np.full(len(bound), weight) for _, bound, weight in soft])
         bounds = [(-w_max, w_max)] * n_r + [(0.0, None)] * (n_r + n_soft)
-        # First with the shape rows hard (their slacks fixed at 0); if infeasible, all soft.
+        # First with the shape rows hard (their slacks fixed at 0); if infeasible, with the
+        # radial rows hard and the tube and refinement rows soft (with value bounds or border
+        # alignment), then all soft.
         hard = list(bounds)
         for k in range(2 * n_r + n_data, 2 * n_r + n_soft):
             hard[k] = (0.0, 0.0)
         result = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=hard, method='highs')
         if result.x is not None:
             return result, True
+        if value_bounds is not None or border_alignment > 0:
+            radial_hard = list(bounds)
+            for k in range(2 * n_r + n_data, 2 * n_r + n_data + len(u_pos)):
+                radial_hard[k] = (0.0, 0.0)
+            result = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=radial_hard, method='highs')
+            if result.x is not None:
+                return result, False
+        if not soft_fallback:
+            return result, False
         return linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method='highs'), False
 
     extra_rows, extra_bounds = np.zeros((0, n_r)), np.zeros(0)
@@ -208,8 +294,11 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
     features_check = _slope(expit(u_check @ a_u.T + b_u)) - slope0
     n_refined = 0
     weights = np.zeros(n_r)
+    weak = np.zeros(0, dtype=np.int64)
     while True:
         result, is_hard = solve(extra_rows, extra_bounds)
+        if result.x is None and not soft_fallback:
+            break
         weights = result.x[:n_r] if result.x is not None else np.zeros(n_r)
         gradient = 2.0 * u_check + (features_check * weights) @ a_u
         weak = np.flatnonzero(np.linalg.norm(gradient, axis=1) / norm_check < positivity)
@@ -222,7 +311,8 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
         extra_rows = np.vstack([extra_rows, -features_check[weak] * (g0 @ a_u.T)])
         extra_bounds = np.concatenate([extra_bounds, 2.0 * np.sum(u_check[weak] * g0, axis=1)
                                        - 2.0 * positivity * norm_check[weak]])
-    fallback = not np.all(np.isfinite(weights))
+    infeasible = result.x is None
+    fallback = infeasible or not np.all(np.isfinite(weights))
     a_x, b_x = a_u / scale, b_u - (a_u / scale) @ target
     try:
         lyapunov = NeuralLyapunov(a_x, b_x, scale**2 * (0 * weights if fallback else weights),
@@ -236,6 +326,7 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
         'type': 'neural', 'n_neurons': int(n_neurons), 'gain': float(gain),
         'positivity': float(positivity), 'tube': float(tube),
         'lp_status': str(result.message)[:80], 'shape_rows_hard': bool(is_hard),
+        'lp_infeasible': bool(infeasible),
         'tube_points': len(u_tube), 'refinements': n_refined,
         'weak_points_left': int(weak.size), 'fallback_to_radial': bool(fallback),
         'violation_identity': float(np.mean(np.maximum(radial, 0.0))),
