@@ -53,10 +53,15 @@ AUTO_STAGES: tuple[tuple[str, dict[str, Any]], ...] = (
     ('neural_high_capacity', {'lyapunov': 'neural', 'lyapunov_neurons': 150,
                               'lyapunov_gain': 10.0, 'lyapunov_positivity': 0.1,
                               'lyapunov_tube': 0.06}),
+    ('neural_validated', {'lyapunov': 'neural', 'lyapunov_neurons': 80, 'lyapunov_gain': 6.0,
+                          'lyapunov_positivity': 0.2, 'lyapunov_tube': 0.1,
+                          'lyapunov_value_bounds': (0.05, 8.0),
+                          'lyapunov_border_alignment': 0.25}),
 )
 """Stages of ``lyapunov='auto'`` (name, option overrides), tried in order; the first
 certified one wins, else the quadratic candidate with the caller's options."""
-AUTO_STAGE_LIMITS = {'max_iterations': 25, 'certificate_rounds': 2, 'stall_iterations': 8}
+AUTO_STAGE_LIMITS = {'max_iterations': 25, 'certificate_rounds': 2, 'stall_iterations': 8,
+                     'lyapunov_screen': True}
 """Effort caps of the neural stages of ``auto`` (the quadratic fallback runs uncapped)."""
 
 
@@ -93,6 +98,19 @@ class FitOptions:
     radial positivity for descent along the demonstration."""
     lyapunov_weight_decay: float = 1e-4
     """L1 weight on the neural candidate's read-out."""
+    lyapunov_value_bounds: tuple[float, float] | None = None
+    """(c_lo, c_hi): hard rows c_lo |u|^2 <= L_u(u) <= c_hi |u|^2 on the neural candidate's
+    grid (None: none)."""
+    lyapunov_border_alignment: float = 0.0
+    """beta > 0: hard rows grad L . n >= 2 beta (x - x*) . n / l^2 on the faces of Omega for
+    the neural candidate (0: none)."""
+    lyapunov_envelope_weight: float = 0.0
+    """Weight of the neural candidate's regression L(x_i) ~ rho_i^2 to the envelope radius
+    (:func:`~stable_vf_ros.core.lyapunov.neural.envelope_radius`; 0: none)."""
+    lyapunov_screen: bool = False
+    """Refuse a neural candidate before Alg. 1 when a grid shows it unusable (L < 0, a
+    near-critical point, or grad L folding against a face's normal): ``auto`` sets it so a
+    hopeless stage costs only its LP."""
     n_candidates: int = 1000
     """N_C, fresh samples per iteration in Omega and on its border (each)."""
     success_fraction: float = 1.0
@@ -159,6 +177,13 @@ class FitOptions:
         if not self.lyapunov_weight_decay >= 0 or self.stall_iterations < 0:
             raise TrainingError('options lyapunov_weight_decay and stall_iterations must be '
                                 '>= 0')
+        bounds = self.lyapunov_value_bounds
+        if bounds is not None and not (len(bounds) == 2 and 0 <= bounds[0] < 1 < bounds[1]):
+            raise TrainingError('option lyapunov_value_bounds must be None or (c_lo, c_hi) with '
+                                f'0 <= c_lo < 1 < c_hi, got {bounds!r}')
+        if not (0 <= self.lyapunov_border_alignment < 1 and self.lyapunov_envelope_weight >= 0):
+            raise TrainingError('options lyapunov_border_alignment must be in [0, 1) and '
+                                'lyapunov_envelope_weight >= 0')
         if self.solver not in SOLVERS:
             raise TrainingError(f'option solver must be one of {SOLVERS}, got {self.solver!r}')
         if (self.border_margin < 0 or self.violator_separation < 0
@@ -511,7 +536,16 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
             positions, velocities, target, space.low, space.high,
             n_neurons=settings.lyapunov_neurons, gain=settings.lyapunov_gain, seed=seed,
             positivity=settings.lyapunov_positivity, tube=settings.lyapunov_tube,
-            weight_decay=settings.lyapunov_weight_decay)
+            weight_decay=settings.lyapunov_weight_decay,
+            value_bounds=settings.lyapunov_value_bounds,
+            border_alignment=settings.lyapunov_border_alignment,
+            envelope_weight=settings.lyapunov_envelope_weight,
+            soft_fallback=not settings.lyapunov_screen)
+        if settings.lyapunov_screen:
+            problem = ('its LP is infeasible with the shape rows hard'
+                       if lyapunov_info['lp_infeasible'] else _screen_candidate(lyapunov, space))
+            if problem:
+                raise TrainingError(f'neural candidate screened out: {problem}')
     else:
         lyapunov, lyapunov_info = fit_quadratic_lyapunov(
             positions, velocities, target, settings.lyapunov_alpha,
@@ -621,6 +655,43 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
     report['timings'] = timings
     model.report = report
     return model
+
+
+SCREEN_GRID = 41
+"""Points per axis of the grid :func:`_screen_candidate` inspects."""
+SCREEN_GRADIENT_RATIO = 0.05
+"""Smallest ``|grad L| l / L`` the screen accepts (Alg. 1 needs |v| ~ 2 kappa s / ratio)."""
+SCREEN_BORDER_COSINE = -0.5
+"""Smallest cosine between grad L and a face's outward normal the screen accepts."""
+
+
+def _screen_candidate(lyapunov: CertifiableCandidate, space: Workspace) -> str:
+    """Why Alg. 1 cannot succeed with this candidate ('' if the grid shows no reason)."""
+    n_dims = space.n_dims
+    if n_dims > 3:
+        return ''
+    axes = [np.linspace(lo, hi, SCREEN_GRID) for lo, hi in zip(space.low, space.high,
+                                                               strict=True)]
+    points = np.stack(np.meshgrid(*axes, indexing='ij'), -1).reshape(-1, n_dims)
+    scale = float(np.max(np.maximum(lyapunov.goal - space.low, space.high - lyapunov.goal)))
+    offset = np.linalg.norm(points - lyapunov.goal, axis=1)
+    points = points[offset > 0.02 * scale]
+    value = lyapunov.value(points)
+    if np.any(value <= 0):
+        return f'L <= 0 at {np.count_nonzero(value <= 0)} of {len(points)} grid points'
+    gradient = lyapunov.gradient(points)
+    ratio = np.linalg.norm(gradient, axis=1) * scale / value
+    if ratio.min() < SCREEN_GRADIENT_RATIO:
+        return f'near-critical point: |grad L| l / L = {ratio.min():.3g}'
+    norm = np.maximum(np.linalg.norm(gradient, axis=1), 1e-300)
+    for k in range(n_dims):
+        for side, sign in ((space.low[k], -1.0), (space.high[k], 1.0)):
+            on_face = np.isclose(points[:, k], side)
+            cosine = sign * gradient[on_face, k] / norm[on_face]
+            if cosine.size and cosine.min() < SCREEN_BORDER_COSINE:
+                return (f'grad L folds against the outward normal of a face (cosine '
+                        f'{cosine.min():.2f})')
+    return ''
 
 
 _SUMMED_STATS = ('iterations', 'final_checks', 'qp_solves', 'qp_seconds')
