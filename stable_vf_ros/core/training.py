@@ -661,8 +661,10 @@ SCREEN_GRID = 41
 """Points per axis of the grid :func:`_screen_candidate` inspects."""
 SCREEN_GRADIENT_RATIO = 0.05
 """Smallest ``|grad L| l / L`` the screen accepts (Alg. 1 needs |v| ~ 2 kappa s / ratio)."""
-SCREEN_BORDER_COSINE = -0.5
-"""Smallest cosine between grad L and a face's outward normal the screen accepts."""
+SCREEN_BORDER_COSINE = -0.99
+"""Smallest cosine between grad L and a face's outward normal the screen accepts (loose:
+certified stage-1 candidates of LShape and Worm reach -0.86 and -0.94; nearly antiparallel
+means no admissible field there)."""
 
 
 def _screen_candidate(lyapunov: CertifiableCandidate, space: Workspace) -> str:
