@@ -9,8 +9,10 @@ Long run (fresh random inputs; see ``fuzz_common``)::
 
 from __future__ import annotations
 
+import atexit
 import json
 import pathlib
+import shutil
 import tempfile
 from typing import Any
 
@@ -26,6 +28,7 @@ from stable_vf_ros.core.model import _checksum
 from stable_vf_ros.core.workspace import Workspace
 
 WORK = pathlib.Path(tempfile.mkdtemp(prefix='fuzz_model_'))
+atexit.register(shutil.rmtree, WORK, ignore_errors=True)  # hypothesis reuses it across examples
 
 
 def _valid_model() -> StableVectorField:

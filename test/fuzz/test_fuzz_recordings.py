@@ -13,6 +13,7 @@ against each other. Long run (fresh random inputs; see ``fuzz_common``)::
 
 from __future__ import annotations
 
+import atexit
 import pathlib
 import re
 import shutil
@@ -47,6 +48,7 @@ from stable_vf_ros.recordings.reader import RecordingError, read_pose_track
 
 N_POSES = 40
 WORK = pathlib.Path(tempfile.mkdtemp(prefix='fuzz_recordings_'))
+atexit.register(shutil.rmtree, WORK, ignore_errors=True)  # hypothesis reuses it across examples
 DROPPED = (re.compile(r'dropped (\d+) exact duplicate'),
            re.compile(r'(\d+) messages repeat an earlier timestamp'),
            re.compile(r'dropped (\d+) pose\(s\) that jump away'))
