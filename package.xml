@@ -30,7 +30,7 @@
   <!-- for launch/train_and_run.launch.py -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
-  <!-- osqp, mcap and mcap-ros2-support have no rosdep key: see README, "With a ROS 2 install". -->
+  <!-- daqp, osqp, mcap and mcap-ros2-support have no rosdep key: see README, "With a ROS 2 install". -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -159,13 +159,28 @@ class ConstraintBuilder:
         ``J~ = W dh/dz(x*)`` is the dimensionless Jacobian at the goal; the value is <= 0 iff
         the Jacobian condition holds with the fraction ``f`` of its margin for every e.
         """
+        eigenvalues, eigenvectors = self._goal_jacobian_form(output_weights, margin_fraction)
+        return float(eigenvalues[-1]), eigenvectors[:, -1]
+
+    def goal_jacobian_violating(self, output_weights: NDArray[np.float64],
+                                margin_fraction: float) -> NDArray[np.float64]:
+        """Every eigenvector of the form of :meth:`goal_jacobian_worst` with a positive value.
+
+        In d dimensions up to d directions can fail at once; adding them all in one iteration
+        instead of the worst alone saves up to d - 1 re-solves. Returns shape (m, n_dims).
+        """
+        eigenvalues, eigenvectors = self._goal_jacobian_form(output_weights, margin_fraction)
+        return np.asarray(eigenvectors[:, eigenvalues > 0].T)
+
+    def _goal_jacobian_form(self, output_weights: NDArray[np.float64], margin_fraction: float
+                            ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         metric = self._goal_hessian()
         hidden_slope = self.elm.hidden_jacobian(self.lyapunov.goal[None, :])[0]
         jacobian = output_weights @ (hidden_slope * self.elm.input_scale)
         product = metric @ jacobian
         form = 0.5 * (product + product.T) + margin_fraction * self.decay_margin * metric
         eigenvalues, eigenvectors = np.linalg.eigh(form)
-        return float(eigenvalues[-1]), eigenvectors[:, -1]
+        return eigenvalues, eigenvectors
 
     def _goal_hessian(self) -> NDArray[np.float64]:
         metric = getattr(self.lyapunov, 'P', None)

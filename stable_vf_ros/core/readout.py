@@ -1,10 +1,17 @@
-"""Constrained read-out (Eq. 7) as a well-conditioned projection solved by OSQP.
+"""Constrained read-out (Eq. 7) as a well-conditioned projection, solved exactly by DAQP.
 
 ``||W H - V||^2 + eps ||W||^2`` has, for every output row w_i, the Hessian ``G = H H^T + eps I``
 (cond ~ 5e8 on LASA). With the Cholesky factor ``G = L L^T`` and ``y_i = L^T w_i`` the objective
 becomes ``||y - y_ridge||^2`` up to a constant: a Euclidean projection of the ridge solution onto
-the constraint polyhedron, which OSQP solves fast and to tight tolerances. A constraint
-``g^T W h <= c`` turns into ``kron(g, L^-1 h) . y <= c``; rows are scaled to unit norm.
+the constraint polyhedron. A constraint ``g^T W h <= c`` turns into ``kron(g, L^-1 h) . y <= c``;
+rows are scaled to unit norm.
+
+The default solver is DAQP (Arnström et al. 2022), a dense dual active-set method: it ends on
+the exact optimum (up to round-off) of this small, dense, strictly convex QP, typically ~10x
+faster than OSQP here. ``'nnls'`` solves the dual by Lawson-Hanson NNLS (also exact), ``'osqp'``
+is ADMM with polishing; OSQP is also the fallback whenever DAQP or NNLS fails. Whatever the
+solver, an answer is only accepted when, in the original variables, every inequality holds
+with its full margin and every equality to ``EQUALITY_TOLERANCE``.
 """
 
 from __future__ import annotations
@@ -13,6 +20,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+import daqp
 import numpy as np
 import osqp
 import scipy.sparse as sp
@@ -22,14 +30,18 @@ from scipy.optimize import nnls
 
 from stable_vf_ros.core.constraints import ConstraintSet, constraint_rows
 
-VERIFY_MARGIN_FRACTION = 0.5
-"""A solution is accepted when every inequality holds with this fraction of its margin."""
+TIGHTENING = 1e-8
+"""Every inequality is imposed this much (on its unit-norm projected row) inside its bound, so
+the accepted solution meets the FULL margin despite the solvers' round-off."""
 
 EQUALITY_TOLERANCE = 1e-8
 """Largest accepted |g^T W h| on an equality row (dimensionless speed)."""
 
+DAQP_PRIMAL_TOLERANCE = 1e-11
+"""DAQP's primal feasibility tolerance (its default 1e-6 would let rows be violated by it)."""
 
-SOLVERS = ('osqp', 'nnls')
+SOLVERS = ('daqp', 'osqp', 'nnls')
+"""Read-out QP solvers; 'daqp' is the default, 'osqp' the fallback of the other two."""
 
 
 class ReadoutError(ValueError):
@@ -48,6 +60,8 @@ class SolveInfo:
     worst_equality_residual: float
     attempts: int
     extra: dict[str, Any] = field(default_factory=dict)
+    solver: str = 'none'
+    """The solver whose answer was accepted ('daqp', 'nnls', 'osqp', or 'ridge')."""
 
 
 class ConstrainedReadout:
@@ -63,15 +77,15 @@ class ConstrainedReadout:
         epsilon > 0.
     eps : float
         OSQP absolute and relative tolerance of the first attempt.
-    solver : {'osqp', 'nnls'}
-        ``'osqp'``: OSQP with polishing (the polish succeeds on the projection, so eps=1e-4
-        already gives the exact active-set solution); ``'nnls'``: the projection's dual solved
-        by Lawson-Hanson NNLS (least-distance programming, finite active set), 2-3x faster
-        per solve. Both solve the same problem and are verified the same way.
+    solver : {'daqp', 'osqp', 'nnls'}
+        ``'daqp'``: dense dual active set, exact (default); ``'nnls'``: the projection's dual
+        solved by Lawson-Hanson NNLS (least-distance programming, finite active set);
+        ``'osqp'``: OSQP with polishing (eps tightened until the answer verifies). All solve
+        the same problem, are verified the same way, and fall back to OSQP on failure.
     """
 
     def __init__(self, hidden: NDArray[np.float64], targets: NDArray[np.float64],
-                 regularization: float, *, eps: float = 1e-4, solver: str = 'osqp') -> None:
+                 regularization: float, *, eps: float = 1e-4, solver: str = 'daqp') -> None:
         if solver not in SOLVERS:
             raise ValueError(f'unknown read-out solver {solver!r}; choose one of {SOLVERS}')
         self.solver = solver
@@ -83,6 +97,7 @@ class ConstrainedReadout:
         self.n_dims, self.n_hidden = self.ridge_weights.shape
         self.eps = float(eps)
         self._warm: tuple[NDArray[np.float64], NDArray[np.float64], int, int] | None = None
+        self._active: NDArray[np.bool_] | None = None  # DAQP's last active inequality rows
 
     def weights_from_projection(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
         """Read-out W of shape (n_dims, n_hidden) from the stacked variable y."""
@@ -95,14 +110,15 @@ class ConstrainedReadout:
         rows = constraint_rows(constraints.directions, features)
         norms = np.linalg.norm(rows, axis=1)
         norms[norms == 0] = 1.0
-        return rows / norms[:, None], constraints.bounds / norms
+        return rows / norms[:, None], constraints.bounds / norms - TIGHTENING
 
     def solve(self, inequalities: ConstraintSet, equalities: ConstraintSet) -> tuple[
             NDArray[np.float64], SolveInfo]:
         """Minimise Eq. 7 subject to the given rows, verified in the original variables.
 
-        Each attempt is warm-started from the previous solve (new rows get zero duals); if the
-        verification fails the tolerance is tightened 100-fold, down to 1e-12.
+        The chosen solver is warm-started from the previous solve (DAQP with its last active
+        set, OSQP with its last primal/dual pair); if DAQP or NNLS fails or its answer does not
+        verify, OSQP solves the problem (``info.extra['fallback_from']`` says why).
 
         Returns
         -------
@@ -112,21 +128,72 @@ class ConstrainedReadout:
         Raises
         ------
         ReadoutError
-            If OSQP reports infeasibility or no attempt passes the verification.
+            If the problem is infeasible or no solver's answer passes the verification.
         """
         started = time.perf_counter()
         n_eq, n_ineq = len(equalities), len(inequalities)
         if n_eq + n_ineq == 0:
-            return self.ridge_weights.copy(), SolveInfo('ridge', 0, 0.0, 0.0, np.inf, 0.0, 0)
+            return self.ridge_weights.copy(), SolveInfo('ridge', 0, 0.0, 0.0, np.inf, 0.0, 0,
+                                                        solver='ridge')
         eq_rows, eq_bounds = self._projected_rows(equalities)
+        eq_bounds = eq_bounds + TIGHTENING  # equalities are not tightened
         in_rows, in_bounds = self._projected_rows(inequalities)
+        failures: list[str] = []
+        if self.solver in ('daqp', 'nnls'):
+            solve_exact = self._solve_daqp if self.solver == 'daqp' else self._solve_nnls
+            try:
+                return solve_exact(eq_rows, eq_bounds, in_rows, in_bounds, inequalities,
+                                   equalities, started)
+            except ReadoutError as error:
+                failures.append(str(error))
+        weights, info = self._solve_osqp(eq_rows, eq_bounds, in_rows, in_bounds, inequalities,
+                                         equalities, started)
+        if failures:
+            info.extra['fallback_from'] = {'solver': self.solver, 'reason': failures[0]}
+        return weights, info
+
+    def _solve_daqp(self, eq_rows: NDArray[np.float64], eq_bounds: NDArray[np.float64],
+                    in_rows: NDArray[np.float64], in_bounds: NDArray[np.float64],
+                    inequalities: ConstraintSet, equalities: ConstraintSet,
+                    started: float) -> tuple[NDArray[np.float64], SolveInfo]:
+        """``min 0.5 |y|^2 - y_ridge . y`` by DAQP, warm-started with the last active set."""
+        n_eq, n_ineq = eq_rows.shape[0], in_rows.shape[0]
+        matrix = np.ascontiguousarray(np.vstack([eq_rows, in_rows]))
+        upper = np.concatenate([eq_bounds, in_bounds])
+        lower = np.concatenate([eq_bounds, np.full(n_ineq, -1e30)])
+        sense = np.zeros(n_eq + n_ineq, dtype=np.int32)
+        sense[:n_eq] = 5
+        if self._active is not None and self._active.size <= n_ineq:
+            sense[n_eq:n_eq + self._active.size][self._active] = 1
+        n_vars = self.n_dims * self.n_hidden
+        x, _, exitflag, info = daqp.solve(
+            np.eye(n_vars), -self.ridge_target.reshape(-1), matrix, upper, lower, sense,
+            primal_tol=DAQP_PRIMAL_TOLERANCE, iter_limit=100 * (n_vars + n_eq + n_ineq))
+        if exitflag != 1 or not np.all(np.isfinite(x)):
+            raise ReadoutError(f'DAQP exit flag {exitflag} with {n_ineq} inequality and {n_eq} '
+                               'equality constraints')
+        weights = self.weights_from_projection(np.asarray(x, dtype=float))
+        slack_in, residual_eq = self._verify(weights, inequalities, equalities)
+        if slack_in < 0 or residual_eq > EQUALITY_TOLERANCE:
+            raise ReadoutError(f'DAQP solution fails verification (worst slack {slack_in:.3g}, '
+                               f'equality residual {residual_eq:.3g})')
+        multipliers = np.asarray(info['lam'], dtype=float)[n_eq:]
+        self._active = multipliers != 0
+        return weights, SolveInfo('solved (daqp)', int(info['iterations']),
+                                  time.perf_counter() - started, 0.0, slack_in, residual_eq, 1,
+                                  extra={'active_rows': int(np.count_nonzero(self._active))},
+                                  solver='daqp')
+
+    def _solve_osqp(self, eq_rows: NDArray[np.float64], eq_bounds: NDArray[np.float64],
+                    in_rows: NDArray[np.float64], in_bounds: NDArray[np.float64],
+                    inequalities: ConstraintSet, equalities: ConstraintSet,
+                    started: float) -> tuple[NDArray[np.float64], SolveInfo]:
+        """OSQP with polishing, eps tightened 100-fold down to 1e-12 until it verifies."""
+        n_eq, n_ineq = eq_rows.shape[0], in_rows.shape[0]
         matrix = sp.csc_matrix(np.vstack([eq_rows, in_rows]))
         lower = np.concatenate([eq_bounds, np.full(n_ineq, -np.inf)])
         upper = np.concatenate([eq_bounds, in_bounds])
         n_vars = self.n_dims * self.n_hidden
-        if self.solver == 'nnls':
-            return self._solve_nnls(eq_rows, eq_bounds, in_rows, in_bounds, inequalities,
-                                    equalities, started)
         linear = -self.ridge_target.reshape(-1)
         eps, attempts, status, iterations = self.eps, 0, 'not solved', 0
         while True:
@@ -149,7 +216,8 @@ class ConstrainedReadout:
                     return weights, SolveInfo(
                         status, iterations, time.perf_counter() - started, eps, slack_in,
                         residual_eq, attempts,
-                        extra={'polish_status': int(result.info.status_polish)})
+                        extra={'polish_status': int(result.info.status_polish)},
+                        solver='osqp')
             if eps <= 1e-12:
                 raise ReadoutError(
                     f'OSQP ({status}) did not meet the constraints after {attempts} attempts '
@@ -186,10 +254,11 @@ class ConstrainedReadout:
         weights = self.weights_from_projection(projection)
         slack_in, residual_eq = self._verify(weights, inequalities, equalities)
         if slack_in < 0 or residual_eq > EQUALITY_TOLERANCE:
-            raise ReadoutError(f'NNLS solution fails verification (worst relaxed slack '
+            raise ReadoutError(f'NNLS solution fails verification (worst slack '
                                f'{slack_in:.3g}, equality residual {residual_eq:.3g})')
         return weights, SolveInfo('solved (nnls)', int(np.count_nonzero(multipliers)),
-                                  time.perf_counter() - started, 0.0, slack_in, residual_eq, 1)
+                                  time.perf_counter() - started, 0.0, slack_in, residual_eq, 1,
+                                  solver='nnls')
 
     def _warm_start(self, solver: Any, n_eq: int, n_ineq: int) -> None:
         if self._warm is None:
@@ -204,12 +273,10 @@ class ConstrainedReadout:
     @staticmethod
     def _verify(weights: NDArray[np.float64], inequalities: ConstraintSet,
                 equalities: ConstraintSet) -> tuple[float, float]:
-        """Smallest relaxed slack of the inequalities and largest equality residual."""
+        """Smallest slack of the inequalities (full margin) and largest equality residual."""
         slack_in = np.inf
         if len(inequalities):
-            # Accept when g^T W h <= VERIFY_MARGIN_FRACTION * bound (bounds are <= 0 margins).
-            relaxed = VERIFY_MARGIN_FRACTION * inequalities.bounds
-            slack_in = float(np.min(relaxed - inequalities.values(weights)))
+            slack_in = float(np.min(inequalities.slack(weights)))
         residual_eq = 0.0
         if len(equalities):
             residual_eq = float(np.max(np.abs(equalities.slack(weights))))

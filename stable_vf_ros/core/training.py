@@ -2,11 +2,22 @@
 
 Alg. 1 as implemented: after a first solve with the equality v(x*) = 0 and the Jacobian rows at
 x*, each iteration draws N_C fresh uniform samples in Omega (minus the excluded ball around x*)
-and N_C on its border. A sample satisfies a condition when it holds with half of its margin
-(constraints are imposed with the full margin, so accepted samples keep some slack); the
-corners of Omega, where the border condition fails first, are part of every border draw. If
+and N_C d / 2 on its border (N_C / 4 per face in any d, as on the paper's square), plus N_C / 4
+points on the (d-2)-dimensional edges (d >= 3) with both faces' normals. A sample satisfies a
+condition when it holds with half of its margin (constraints are imposed with the full margin,
+so accepted samples keep some slack); the corners of Omega are part of every border draw. If
 fewer than the fraction p satisfy a condition, up to ``violators_per_iteration`` of the most
-violating, mutually well-separated samples of that condition are added and the QP is re-solved.
+violating, mutually well-separated samples of that condition are moved uphill in their
+violation to the worst point of their pocket (a few projected-gradient steps) and added, the
+failing directions of the Jacobian condition all at once, and the QP is re-solved. When a draw
+has fewer violators than ``violators_per_iteration``, a draw of ``final_check_points`` looks
+for more before the re-solve (evaluating the field is far cheaper than a QP solve).
+
+Why this matters in d >= 4 (measured on stacked LASA shapes): the border failures left are
+tiny pockets along the edges where two faces meet (n.v ~ 1e-4 of the speed scale in a band
+~1e-3 of the side wide), which a uniform draw on the faces almost never hits, and a random
+violator inside a pocket fixes only its neighbourhood, so the same pocket is hit again and
+again; with 2d faces and 2d(d-1) edges the number of such pockets grows with d.
 After ``clean_draws`` consecutive draws in which all conditions (and the Jacobian condition at
 x*) hold, one final draw of ``final_check_points`` must hold too (cheap next to a QP solve, and
 it catches violating regions of ~1e-4 of Omega that two draws of 1000 miss); otherwise its
@@ -115,16 +126,20 @@ class FitOptions:
     """Radius of the ball around x* without L-dot samples (fraction of the diagonal)."""
     workspace_margin: float = 0.1
     """Relative margin of the automatic workspace around the data."""
-    solver: str = 'osqp'
-    """Read-out QP solver: 'osqp' (polished ADMM) or 'nnls' (exact active set, ~15 % faster)."""
+    solver: str = 'daqp'
+    """Read-out QP solver: 'daqp' (exact dense active set), 'nnls' (exact, Lawson-Hanson on the
+    dual) or 'osqp' (polished ADMM; also the fallback of the other two)."""
     solver_eps: float = 1e-4
-    """OSQP tolerance of the first attempt (polishing makes it exact; tightened if needed)."""
+    """OSQP tolerance of its first attempt (tightened until the answer verifies)."""
     evaluation_starts: int = 100
     """N_s random starts for the S/N_s report (0 skips the evaluation)."""
-    certificate_time_budget: float = 10.0
-    """Seconds the rigorous certificate may take."""
-    dense_check_points: int = 100_000
-    """Points of the dense check run with the certificate."""
+    certificate_cell_budget: int = 1_000_000
+    """Cells (faces and interior) the rigorous certificate may bound: a count, not seconds,
+    so the verdict is the same on any machine under any load."""
+    dense_check_points: int = 10_000
+    """Points (interior, and as many on the border) of the dense check run once on the final
+    field after the proof: an independent sampled cross-check (a sound proof implies a clean
+    one), not part of the proof, so it is kept small (1e5 points were half of a 2-D fit)."""
     certificate_rounds: int = 5
     """When the certificate fails, rounds of adding its counterexamples (failing cell centres)
     as constraints and resuming Alg. 1 before giving up (0: report the first verdict)."""
@@ -137,7 +152,7 @@ class FitOptions:
                     'clean_draws', 'final_check_points', 'max_iterations',
                     'violators_per_iteration', 'decay_margin',
                     'exclusion_radius', 'workspace_margin', 'solver_eps',
-                    'certificate_time_budget', 'dense_check_points')
+                    'certificate_cell_budget', 'dense_check_points')
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
@@ -233,6 +248,135 @@ def _spread_violators(points: NDArray[np.float64], slack: NDArray[np.float64], c
     return np.array(chosen, dtype=np.int64)
 
 
+def _climb_border(elm: ExtremeLearningMachine, weights: NDArray[np.float64],
+                  points: NDArray[np.float64], normals: NDArray[np.float64],
+                  workspace: Workspace, steps: int = 12) -> NDArray[np.float64]:
+    """Move border violators uphill in ``n . v`` on their faces, to the worst point nearby.
+
+    A random violator lies somewhere in a small pocket where ``n . v > 0``; a constraint there
+    leaves the pocket's worst part violating, and the next draws hit it again. Projected
+    gradient ascent on the face (the normal coordinate fixed, the others clipped to the box)
+    with a step that halves on every failure finds the pocket's maximum in a few field
+    evaluations of the handful of points.
+
+    Returns
+    -------
+    ndarray, shape (m, n_dims): the moved points (each at least as violating as its start).
+    """
+    if points.shape[0] == 0:
+        return points
+    direction = normals @ weights  # (m, R): d(n . W h)/dh
+    tangent = 1.0 - np.abs(normals)  # zero on the face's own coordinate
+    current = points.copy()
+    value = np.sum(elm.hidden(current) * direction, axis=1)
+    step = np.full(points.shape[0], 0.05 * float(np.max(workspace.extent)))
+    for _ in range(steps):
+        slope = np.einsum('mr,mrd->md', direction, elm.hidden_jacobian(current)) * tangent
+        size = np.linalg.norm(slope, axis=1)
+        size[size == 0] = 1.0
+        trial = np.clip(current + (step / size)[:, None] * slope, workspace.low, workspace.high)
+        trial_value = np.sum(elm.hidden(trial) * direction, axis=1)
+        better = trial_value > value
+        current[better], value[better] = trial[better], trial_value[better]
+        step = np.where(better, step * 1.5, step * 0.5)
+    return current
+
+
+def _climb_decrease(builder: ConstraintBuilder, weights: NDArray[np.float64],
+                    points: NDArray[np.float64], workspace: Workspace, exclusion: float,
+                    steps: int = 12) -> NDArray[np.float64]:
+    """Move L-dot violators uphill in their violation, inside Omega and off the goal's ball.
+
+    The same search as :func:`_climb_border` on ``g(u)^T W h(u) - bound(u)``, with central
+    finite differences (one vectorised evaluation of 2 d + 1 points per violator and step) so
+    that it works for any Lyapunov candidate.
+
+    Returns
+    -------
+    ndarray, shape (m, n_dims): the moved points (each at least as violating as its start).
+    """
+    count, n_dims = points.shape
+    if count == 0:
+        return points
+    goal = builder.lyapunov.goal
+    delta = 1e-4 * float(np.max(workspace.extent))
+    offsets = np.vstack([np.zeros(n_dims), delta * np.eye(n_dims), -delta * np.eye(n_dims)])
+
+    def violation(u: NDArray[np.float64]) -> NDArray[np.float64]:
+        rows = builder.lyapunov_decrease(u)
+        return rows.values(weights) - rows.bounds
+
+    current = points.copy()
+    step = np.full(count, 0.05 * float(np.max(workspace.extent)))
+    value = violation(current)
+    for _ in range(steps):
+        probes = (current[:, None, :] + offsets[None, :, :]).reshape(-1, n_dims)
+        sampled = violation(probes).reshape(count, 2 * n_dims + 1)
+        slope = (sampled[:, 1:n_dims + 1] - sampled[:, n_dims + 1:]) / (2 * delta)
+        size = np.linalg.norm(slope, axis=1)
+        size[size == 0] = 1.0
+        trial = np.clip(current + (step / size)[:, None] * slope, workspace.low, workspace.high)
+        trial_value = violation(trial)
+        better = (trial_value > value) & (np.linalg.norm(trial - goal, axis=1) > exclusion)
+        current[better], value[better] = trial[better], trial_value[better]
+        step = np.where(better, step * 1.5, step * 0.5)
+    return current
+
+
+def _draw(builder: ConstraintBuilder, workspace: Workspace, rng: np.random.Generator,
+          size: int, weights: NDArray[np.float64], exclusion: float
+          ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                     NDArray[np.float64], NDArray[np.float64]]:
+    """Draw Alg. 1's samples (without the corners) and their slack at half the margin.
+
+    Interior points (off the goal's ball) with their L-dot slack; border points (the faces at
+    N_C / 4 per face as for the paper's square, in any d; and the edges, where two faces'
+    conditions meet and a uniform draw on the faces almost never lands in the thin band along
+    the edge), their outward normals and their n.v slack.
+    """
+    n_dims, goal = workspace.n_dims, builder.lyapunov.goal
+    interior = workspace.sample_interior(rng, size)
+    interior = interior[np.linalg.norm(interior - goal, axis=1) > exclusion]
+    border, normals = workspace.sample_border(rng, size * max(n_dims, 2) // 2)
+    edges, edge_normals = _edge_samples(workspace, rng, size // 4)
+    border, normals = np.vstack([edges, border]), np.vstack([edge_normals, normals])
+    decrease, inward = builder.lyapunov_decrease(interior), builder.border(border, normals)
+    return (interior, 0.5 * decrease.bounds - decrease.values(weights), border, normals,
+            0.5 * inward.bounds - inward.values(weights))
+
+
+def _edge_samples(workspace: Workspace, rng: np.random.Generator,
+                  n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Points drawn uniformly on the (d-2)-dimensional edges of Omega, once per adjacent face.
+
+    An edge is where two faces meet (coordinates i and j at a bound); it is chosen with
+    probability proportional to its (d-2)-volume. Each point comes twice, with the outward
+    normal of either face. In 2-D the edges are the corners, which are checked anyway.
+
+    Returns
+    -------
+    points, normals : ndarray, shape (2 n, n_dims) each (empty for d < 3)
+    """
+    n_dims = workspace.n_dims
+    if n_dims < 3 or n <= 0:
+        return np.zeros((0, n_dims)), np.zeros((0, n_dims))
+    extent = workspace.extent
+    first, second = np.triu_indices(n_dims, 1)
+    volumes = np.array([np.prod(np.delete(extent, [i, j])) for i, j in zip(first, second,
+                                                                             strict=True)])
+    pick = rng.choice(volumes.size, size=n, p=volumes / volumes.sum())
+    rows = np.arange(n)
+    points = workspace.sample_interior(rng, n)
+    normals = []
+    for axis in (first[pick], second[pick]):
+        upper = rng.random(n) < 0.5
+        points[rows, axis] = np.where(upper, workspace.high[axis], workspace.low[axis])
+        normal = np.zeros((n, n_dims))
+        normal[rows, axis] = np.where(upper, 1.0, -1.0)
+        normals.append(normal)
+    return np.vstack([points, points]), np.vstack(normals)
+
+
 MAX_CORNER_DIMS = 10
 """Corners are checked explicitly up to this dimension (2^d d rows per draw)."""
 
@@ -293,7 +437,6 @@ def _sample_constraints(builder: ConstraintBuilder, readout: ConstrainedReadout,
     them instead of starting from the goal's rows alone.
     """
     n_dims = builder.elm.n_dims
-    goal = builder.lyapunov.goal
     diagonal = workspace.diagonal
     exclusion = options.exclusion_radius * diagonal
     separation = options.violator_separation * diagonal
@@ -304,7 +447,9 @@ def _sample_constraints(builder: ConstraintBuilder, readout: ConstrainedReadout,
                                n_jacobian=directions.shape[0])
     weights, info = readout.solve(state.inequalities, equalities)
     solves, solver_seconds, worst_eps = 1, info.seconds, info.eps
+    used = {info.solver: 1}
     corners, corner_normals = _corner_samples(workspace)
+    corner_rows = builder.border(corners, corner_normals)
     clean, iteration, final_checks = 0, 0, 0
     best_violations, stalled = None, 0
     last: dict[str, Any] = {}
@@ -313,16 +458,14 @@ def _sample_constraints(builder: ConstraintBuilder, readout: ConstrainedReadout,
         final = clean >= options.clean_draws
         final_checks += int(final)
         size = options.final_check_points if final else options.n_candidates
-        interior = workspace.sample_interior(rng, size)
-        interior = interior[np.linalg.norm(interior - goal, axis=1) > exclusion]
-        border, normals = workspace.sample_border(rng, size)
-        # Corners are where the border fails first (two faces' conditions meet): always check.
-        border, normals = np.vstack([corners, border]), np.vstack([corner_normals, normals])
-        decrease = builder.lyapunov_decrease(interior)
-        inward = builder.border(border, normals)
         # A sample satisfies its condition with half the imposed margin (see module docstring).
-        slack_decrease = 0.5 * decrease.bounds - decrease.values(weights)
-        slack_border = 0.5 * inward.bounds - inward.values(weights)
+        interior, slack_decrease, border, normals, slack_border = _draw(
+            builder, workspace, rng, size, weights, exclusion)
+        # Corners are where the border fails first (several faces' conditions meet).
+        corner_slack = 0.5 * corner_rows.bounds - corner_rows.values(weights)
+        border = np.vstack([corners, border])
+        normals = np.vstack([corner_normals, normals])
+        slack_border = np.concatenate([corner_slack, slack_border])
         worst_jacobian, worst_direction = builder.goal_jacobian_worst(weights, 0.5)
         bad_decrease = int(np.count_nonzero(slack_decrease < 0))
         bad_border = int(np.count_nonzero(slack_border < 0))
@@ -361,24 +504,43 @@ def _sample_constraints(builder: ConstraintBuilder, readout: ConstrainedReadout,
                        if fail_jacobian else '']
             raise TrainingError(f'Alg. 1 did not converge in {options.max_iterations} '
                                 f'iterations: ' + '; '.join(f for f in failing if f))
+        if not final and 0 < bad_decrease + bad_border < options.violators_per_iteration:
+            # A few violators left: a re-solve costs far more than evaluating the field, so
+            # look for more of the small violating pockets in a larger draw first.
+            extra = _draw(builder, workspace, rng, options.final_check_points, weights,
+                          exclusion)
+            interior, slack_decrease = (np.vstack([interior, extra[0]]),
+                                        np.concatenate([slack_decrease, extra[1]]))
+            border, normals, slack_border = (np.vstack([border, extra[2]]),
+                                             np.vstack([normals, extra[3]]),
+                                             np.concatenate([slack_border, extra[4]]))
+            fail_decrease |= bool(np.any(extra[1] < 0))
+            fail_border |= bool(np.any(extra[4] < 0))
         if fail_decrease:
             pick = _spread_violators(interior, slack_decrease, options.violators_per_iteration,
                                      separation)
-            state.add(builder.lyapunov_decrease(interior[pick]), 'lyapunov', interior[pick])
+            worst = _climb_decrease(builder, weights, interior[pick], workspace, exclusion)
+            state.add(builder.lyapunov_decrease(worst), 'lyapunov', worst)
         if fail_border:
             pick = _spread_violators(border, slack_border, options.violators_per_iteration,
                                      separation)
-            state.add(builder.border(border[pick], normals[pick]), 'border', border[pick])
+            worst = _climb_border(builder.elm, weights, border[pick], normals[pick], workspace)
+            state.add(builder.border(worst, normals[pick]), 'border', worst)
         if fail_jacobian:
-            state.add(builder.goal_jacobian(worst_direction[None, :]), 'jacobian')
+            failing_directions = builder.goal_jacobian_violating(weights, 0.5)
+            if failing_directions.shape[0] == 0:  # round-off between the two eigen-solves
+                failing_directions = worst_direction[None, :]
+            state.add(builder.goal_jacobian(failing_directions), 'jacobian')
         weights, info = readout.solve(state.inequalities, equalities)
         solves += 1
+        used[info.solver] = used.get(info.solver, 0) + 1
         solver_seconds += info.seconds
         worst_eps = min(worst_eps, info.eps)
     stats = {'n_U1': state.n_lyapunov, 'n_U2': state.n_border,
              'n_jacobian_directions': state.n_jacobian, 'iterations': iteration,
              'final_checks': final_checks, 'qp_solves': solves,
              'qp_seconds': solver_seconds, 'qp_smallest_eps': worst_eps,
+             'qp_solver': options.solver, 'qp_solvers_used': used,
              'last_draw': last, 'exclusion_radius': exclusion,
              'U1_points': state.point_lists('lyapunov'), 'U2_points': state.point_lists('border')}
     return weights, stats, state
@@ -633,6 +795,10 @@ def _merged_sampling_stats(earlier: dict[str, Any], latest: dict[str, Any]) -> d
         merged[key] = earlier.get(key, 0) + latest[key]
     if earlier:
         merged['qp_smallest_eps'] = min(earlier['qp_smallest_eps'], latest['qp_smallest_eps'])
+        used = dict(earlier['qp_solvers_used'])
+        for name, count in latest['qp_solvers_used'].items():
+            used[name] = used.get(name, 0) + count
+        merged['qp_solvers_used'] = used
     return merged
 
 
@@ -658,8 +824,8 @@ def _certify(model: StableVectorField, lyapunov: CertifiableCandidate,
     space = model.workspace
     if lyapunov.kind != 'quadratic':
         return certify_candidate(a_matrix, b_vector, c_matrix, lyapunov, space.low,
-                                 space.high, time_budget=settings.certificate_time_budget,
+                                 space.high, cell_budget=settings.certificate_cell_budget,
                                  axis_names=model.axes)
     return certify_field(a_matrix, b_vector, c_matrix, lyapunov.P, lyapunov.goal,
-                         space.low, space.high, time_budget=settings.certificate_time_budget,
+                         space.low, space.high, cell_budget=settings.certificate_cell_budget,
                          axis_names=model.axes)

@@ -51,7 +51,7 @@ def test_no_constraints_gives_the_ridge_solution() -> None:
     assert info.status == 'ridge'
 
 
-@pytest.mark.parametrize('solver', ['nnls', 'osqp'])
+@pytest.mark.parametrize('solver', ['daqp', 'nnls', 'osqp'])
 def test_constrained_solution_holds_the_constraints_and_both_solvers_agree(solver: str) -> None:
     elm, x, v = toy_problem()
     builder = ConstraintBuilder(elm, QuadraticLyapunov(np.eye(2), np.zeros(2)),
@@ -64,8 +64,9 @@ def test_constrained_solution_holds_the_constraints_and_both_solvers_agree(solve
     hidden = elm.hidden(x)
     weights, info = ConstrainedReadout(hidden, v, 1e-4, solver=solver).solve(inequalities,
                                                                            equalities)
-    # Verified in the original variables: half the margin at least, and v(x*) = 0.
-    assert np.all(inequalities.values(weights) <= 0.5 * inequalities.bounds)
+    # Verified in the original variables: the full margin, and v(x*) = 0.
+    assert np.all(inequalities.values(weights) <= inequalities.bounds)
+    assert info.solver == solver
     npt.assert_allclose(equalities.values(weights), 0.0, atol=1e-8)
     reference, _ = ConstrainedReadout(hidden, v, 1e-4, solver='nnls').solve(inequalities,
                                                                           equalities)
@@ -104,7 +105,7 @@ def test_contradicting_constraints_are_infeasible() -> None:
     features = elm.hidden(point)
     contradiction = ConstraintSet(np.array([[1.0, 0.0], [-1.0, 0.0]]),
                                   np.vstack([features, features]), np.array([-1.0, -1.0]))
-    for solver in ('nnls', 'osqp'):
+    for solver in ('daqp', 'nnls', 'osqp'):
         with pytest.raises(ReadoutError, match='infeasible'):
             ConstrainedReadout(elm.hidden(x), v, 1e-4, solver=solver).solve(
                 contradiction, ConstraintSet.empty(2, elm.n_hidden))
@@ -129,3 +130,55 @@ def test_border_and_jacobian_rows_use_the_documented_margins() -> None:
     symmetric = 0.5 * (metric @ weights @ slope + (metric @ weights @ slope).T) + 0.1 * metric
     npt.assert_allclose(worst, np.linalg.eigvalsh(symmetric).max())
     npt.assert_allclose(np.linalg.norm(direction), 1.0)
+
+
+def test_daqp_is_the_exact_optimum_and_matches_a_second_solver_at_scale() -> None:
+    """4-D, many active rows: DAQP (default) meets every full margin and is the optimum.
+
+    The reference is NNLS on the dual (an independent exact method); the objective of the
+    two agrees to 1e-9 relative and the weights to 1e-6 of their size.
+    """
+    rng = np.random.default_rng(11)
+    space = Workspace(-np.ones(4), np.ones(4))
+    elm = ExtremeLearningMachine.initialize(space, 60, rng, input_gain=3.0, output_scale=1.0)
+    x = rng.uniform(-1, 1, size=(400, 4))
+    v = np.roll(x, 1, axis=1) - np.roll(x, -1, axis=1) + 0.3 * x  # rotating, outward
+    builder = ConstraintBuilder(elm, QuadraticLyapunov(np.eye(4), np.zeros(4)),
+                                decay_margin=0.05, border_margin=1e-3)
+    faces, normals = space.sample_border(rng, 150)
+    inequalities = builder.lyapunov_decrease(rng.uniform(-1, 1, size=(150, 4))).concatenate(
+        builder.border(faces, normals)).concatenate(
+        builder.goal_jacobian(initial_jacobian_directions(4)))
+    equalities = builder.goal_equilibrium()
+    hidden = elm.hidden(x)
+    weights, info = ConstrainedReadout(hidden, v, 1e-4).solve(inequalities, equalities)
+    reference, _ = ConstrainedReadout(hidden, v, 1e-4, solver='nnls').solve(inequalities,
+                                                                          equalities)
+    assert info.solver == 'daqp' and 'fallback_from' not in info.extra
+    assert info.extra['active_rows'] > 10
+    assert np.all(inequalities.slack(weights) >= 0)
+    npt.assert_allclose(equalities.values(weights), 0.0, atol=1e-8)
+
+    def objective(w: np.ndarray) -> float:
+        return float(np.sum((hidden @ w.T - v) ** 2) + 1e-4 * np.sum(w**2))
+
+    assert abs(objective(weights) - objective(reference)) <= 1e-9 * objective(reference)
+    npt.assert_allclose(weights, reference, atol=1e-6 * np.abs(reference).max())
+
+
+def test_a_failing_exact_solver_falls_back_to_osqp(monkeypatch: pytest.MonkeyPatch) -> None:
+    import stable_vf_ros.core.readout as readout_module
+
+    elm, x, v = toy_problem()
+    builder = ConstraintBuilder(elm, QuadraticLyapunov(np.eye(2), np.zeros(2)),
+                                decay_margin=0.05, border_margin=1e-3)
+    constraints = builder.lyapunov_decrease(np.random.default_rng(4).uniform(-1, 1, (20, 2)))
+
+    def broken(*_: object, **__: object) -> tuple[None, float, int, dict[str, object]]:
+        return None, 0.0, -4, {}
+
+    monkeypatch.setattr(readout_module.daqp, 'solve', broken)
+    weights, info = ConstrainedReadout(elm.hidden(x), v, 1e-4).solve(
+        constraints, ConstraintSet.empty(2, elm.n_hidden))
+    assert info.solver == 'osqp' and info.extra['fallback_from']['solver'] == 'daqp'
+    assert np.all(constraints.slack(weights) >= 0)

@@ -27,6 +27,7 @@ ROSDEP_KEY_OF_IMPORT = {
     'matplotlib': 'python3-matplotlib',
     'rosbags': 'python3-rosbags-pip',
     'osqp': None,
+    'daqp': None,
     'mcap': None,
     'mcap_ros2': None,
     'zstandard': None,

@@ -21,7 +21,7 @@ contracting sublevel set around x* and converges to the unique equilibrium there
 within ``rho_-`` (of the order of round-off when v(x*) = 0 is imposed) of x*. The proof
 holds for the network as given, in exact arithmetic; every bound carries a relative round-off
 slack of :data:`ROUNDOFF_RELATIVE_SLACK`. Nothing is claimed unless every piece holds within
-the time budget.
+the cell budget (a count of bounded cells, so the verdict does not depend on the machine).
 
 :func:`certify_candidate` does the same for any Lyapunov candidate L (e.g. the neural one of
 Neumann et al. 2013): ``dL/dt = grad L(x) . v(x)`` with grad L enclosed by the candidate,

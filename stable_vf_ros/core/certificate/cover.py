@@ -106,6 +106,26 @@ def split_cells(centres: NDArray[np.float64], half_widths: NDArray[np.float64],
     return centres, half_widths
 
 
+@dataclass
+class CellBudget:
+    """Cells the whole proof may still bound, shared by the faces and the interior.
+
+    Counting cells instead of seconds makes the verdict independent of the machine and of
+    its load: the same field, options and budget always give the same certificate.
+    """
+
+    remaining: int
+    exhausted: bool = False
+
+    def take(self, n_cells: int) -> bool:
+        """Spend ``n_cells`` if that many are left; else mark the budget exhausted."""
+        if n_cells > self.remaining:
+            self.exhausted = True
+            return False
+        self.remaining -= n_cells
+        return True
+
+
 @dataclass(frozen=True)
 class CoverSettings:
     """How a region is covered: refinement floor, budget and acceptance rule."""
@@ -114,6 +134,7 @@ class CoverSettings:
     deadline: float
     max_cells: int
     strict: bool  # dL/dt < 0 (interior) or n . v <= 0 (faces)
+    budget: CellBudget | None = None
 
 
 def cover(bound: CellBound, centres: NDArray[np.float64],
@@ -137,7 +158,8 @@ def cover(bound: CellBound, centres: NDArray[np.float64],
             centres, half_widths = centres[outside], half_widths[outside]
             if not len(centres):
                 break
-        if result.checked + len(centres) > settings.max_cells:
+        if (result.checked + len(centres) > settings.max_cells
+                or (settings.budget is not None and not settings.budget.take(len(centres)))):
             result.unresolved += len(centres)
             result.stopped_early = True
             break

@@ -20,6 +20,7 @@ from stable_vf_ros.core.certificate.bounds import (
 from stable_vf_ros.core.certificate.cover import (
     MAX_LISTED_CELLS,
     CellBound,
+    CellBudget,
     CoverResult,
     CoverSettings,
     cover,
@@ -31,6 +32,8 @@ from stable_vf_ros.core.lyapunov.candidates import CertifiableCandidate, Quadrat
 from stable_vf_ros.core.workspace import Workspace
 
 INITIAL_CELLS = 256  # coarse start: refinement goes only where the bound needs it
+DEFAULT_CELL_BUDGET = 1_000_000
+"""Cells (faces and interior together) a proof may bound when no budget is given."""
 
 
 def _validated(a_matrix: ArrayLike, b_vector: ArrayLike, c_matrix: ArrayLike,
@@ -69,7 +72,8 @@ def _validated(a_matrix: ArrayLike, b_vector: ArrayLike, c_matrix: ArrayLike,
 
 def certify_field(A: ArrayLike, b: ArrayLike, C: ArrayLike, P: ArrayLike,  # noqa: N803
                   goal: ArrayLike, low: ArrayLike, high: ArrayLike, *,
-                  time_budget: float = 10.0, min_cell_fraction: float = 1e-7,
+                  cell_budget: int = DEFAULT_CELL_BUDGET, time_budget: float | None = None,
+                  min_cell_fraction: float = 1e-7,
                   max_cells: int = 5_000_000, max_equilibrium_offset: float | None = None,
                   axis_names: Sequence[str] | None = None) -> Certificate:
     """Prove asymptotic stability of every start in Omega, or say where the proof fails.
@@ -86,8 +90,11 @@ def certify_field(A: ArrayLike, b: ArrayLike, C: ArrayLike, P: ArrayLike,  # noq
         x*, strictly inside Omega.
     low, high : array_like, shape (d,)
         Omega = [low, high].
-    time_budget : float
-        Seconds; when it runs out the result is not certified.
+    cell_budget : int
+        Cells (faces and interior together) the proof may bound; when they run out the
+        result is not certified. Deterministic: the verdict does not depend on the machine.
+    time_budget : float, optional
+        Additional wall-clock limit in seconds (None: none; machine-dependent verdicts).
     min_cell_fraction : float
         Cells are not bisected below this fraction of Omega's largest side.
     max_cells : int
@@ -116,14 +123,16 @@ def certify_field(A: ArrayLike, b: ArrayLike, C: ArrayLike, P: ArrayLike,  # noq
     """
     net, p_matrix, goal_v, low_v, high_v = _validated(A, b, C, P, goal, low, high)
     return _prove(net, QuadraticLyapunov(p_matrix, goal_v), low_v, high_v,
-                  time_budget=time_budget, min_cell_fraction=min_cell_fraction,
+                  cell_budget=cell_budget, time_budget=time_budget,
+                  min_cell_fraction=min_cell_fraction,
                   max_cells=max_cells, max_equilibrium_offset=max_equilibrium_offset,
                   axis_names=axis_names)
 
 
 def certify_candidate(A: ArrayLike, b: ArrayLike, C: ArrayLike,  # noqa: N803
                       candidate: CertifiableCandidate, low: ArrayLike, high: ArrayLike, *,
-                      time_budget: float = 10.0, min_cell_fraction: float = 1e-7,
+                      cell_budget: int = DEFAULT_CELL_BUDGET, time_budget: float | None = None,
+                  min_cell_fraction: float = 1e-7,
                       max_cells: int = 5_000_000, max_equilibrium_offset: float | None = None,
                       axis_names: Sequence[str] | None = None) -> Certificate:
     """:func:`certify_field` for any Lyapunov candidate (quadratic or not).
@@ -139,18 +148,23 @@ def certify_candidate(A: ArrayLike, b: ArrayLike, C: ArrayLike,  # noqa: N803
     where v contracts in the P-metric (P = Hessian of L at x*) around its unique equilibrium.
     """
     net, _, _, low_v, high_v = _validated(A, b, C, candidate.P, candidate.goal, low, high)
-    return _prove(net, candidate, low_v, high_v, time_budget=time_budget,
+    return _prove(net, candidate, low_v, high_v, cell_budget=cell_budget,
+                  time_budget=time_budget,
                   min_cell_fraction=min_cell_fraction, max_cells=max_cells,
                   max_equilibrium_offset=max_equilibrium_offset, axis_names=axis_names)
 
 
 def _prove(net: Network, candidate: CertifiableCandidate, low_v: NDArray[np.float64],
-           high_v: NDArray[np.float64], *, time_budget: float, min_cell_fraction: float,
+           high_v: NDArray[np.float64], *, cell_budget: int, time_budget: float | None,
+           min_cell_fraction: float,
            max_cells: int, max_equilibrium_offset: float | None,
            axis_names: Sequence[str] | None) -> Certificate:
     """Faces, interior cover and ball closure for validated inputs."""
     start = time.perf_counter()
-    deadline = start + float(time_budget)
+    deadline = math.inf if time_budget is None else start + float(time_budget)
+    if not cell_budget > 0:
+        raise ValueError(f'certify_field: cell_budget must be positive, got {cell_budget}')
+    budget = CellBudget(int(cell_budget))
     p_matrix, goal_v = np.asarray(candidate.P, dtype=float), candidate.goal
     quadratic = candidate.kind == 'quadratic'
     n_dims = net.n_dims
@@ -174,7 +188,8 @@ def _prove(net: Network, candidate: CertifiableCandidate, low_v: NDArray[np.floa
     border_failed_cells: list[dict[str, Any]] = []
     border = CoverResult()
     worst_border = -math.inf
-    face_settings = CoverSettings(min_half_width, deadline, max_cells, strict=False)
+    face_settings = CoverSettings(min_half_width, deadline, max_cells, strict=False,
+                                  budget=budget)
     for k in range(n_dims):
         free = np.ones(n_dims)
         free[k] = 0.0
@@ -213,7 +228,8 @@ def _prove(net: Network, candidate: CertifiableCandidate, low_v: NDArray[np.floa
                           AffineCoefficients(np.zeros(net.n_hidden), net.C.T @ p_matrix, goal_v))
         if quadratic else functools.partial(chunked_general_bounds, net, candidate))
     interior = cover(interior_bound, centres, half_widths, free,
-                      CoverSettings(min_half_width, deadline, max_cells, strict=True),
+                      CoverSettings(min_half_width, deadline, max_cells, strict=True,
+                                    budget=budget),
                       skip_centre=goal_v, skip_radius=ball.ball_radius)
     if interior.n_failed:
         reasons.append(f'dL/dt < 0 not proven in {interior.n_failed} cells '
@@ -223,6 +239,8 @@ def _prove(net: Network, candidate: CertifiableCandidate, low_v: NDArray[np.floa
     timed_out = interior.timed_out or border.timed_out
     if timed_out:
         reasons.append(f'time budget of {time_budget:g} s ran out')
+    if budget.exhausted:
+        reasons.append(f'cell budget of {int(cell_budget)} cells ran out')
     elapsed = time.perf_counter() - start
     certified = not reasons
     if certified:
@@ -252,8 +270,9 @@ def _prove(net: Network, candidate: CertifiableCandidate, low_v: NDArray[np.floa
         border_cells_unresolved=border.unresolved,
         failing_border_cells=border_failed_cells[:MAX_LISTED_CELLS],
         worst_border_bound=finite_or_none(worst_border), faces=faces,
-        min_cell_size=min_half_width, time_s=elapsed, time_budget_s=float(time_budget),
-        timed_out=timed_out, lyapunov=candidate.kind)
+        min_cell_size=min_half_width, time_s=elapsed,
+        time_budget_s=0.0 if time_budget is None else float(time_budget),
+        timed_out=timed_out, lyapunov=candidate.kind, cell_budget=int(cell_budget))
 
 
 

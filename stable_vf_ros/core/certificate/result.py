@@ -47,7 +47,9 @@ class Certificate:
         Per face: cells checked, failed, worst bound.
     min_cell_size : float
         Smallest half-width a cell may be bisected to (original units).
-    time_s, time_budget_s : float
+    time_s : float
+    time_budget_s : float
+        The optional wall-clock limit (0: none, the default since the cell budget).
     timed_out : bool
     lyapunov : str
         Kind of the Lyapunov candidate the proof uses ('quadratic' or 'neural'; files written
@@ -56,6 +58,8 @@ class Certificate:
         :meth:`~stable_vf_ros.core.model.StableVectorField.field_digest` of the field the
         proof is about ('' until the model is assembled): a proof of another field proves
         nothing about this one.
+    cell_budget : int
+        Cells the proof was allowed to bound (0 in files from before the cell budget).
     """
 
     certified: bool
@@ -86,6 +90,7 @@ class Certificate:
     timed_out: bool
     lyapunov: str = 'quadratic'
     field_digest: str = ''
+    cell_budget: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-Python (JSON-ready) copy: floats, ints, bools, str, lists, dicts, None."""
