@@ -120,8 +120,10 @@ class FitOptions:
     """Minimum distance between violators added together (fraction of the diagonal)."""
     decay_margin: float = 0.05
     """kappa: L-dot <= -2 kappa (s / l) L and the same rate for the Jacobian at x*."""
-    border_margin: float = 1e-3
-    """Inward speed required on the border, as a fraction of the speed scale s."""
+    border_margin: float = 0.01
+    """Inward speed required on the border, as a fraction of the speed scale s. (1e-3 before
+    the any-dimension work: in d >= 4 the field varies by more than that between the
+    constrained border points, leaving pockets with n.v > 0 for the certificate to find.)"""
     exclusion_radius: float = 0.005
     """Radius of the ball around x* without L-dot samples (fraction of the diagonal)."""
     workspace_margin: float = 0.1
@@ -323,6 +325,10 @@ def _climb_decrease(builder: ConstraintBuilder, weights: NDArray[np.float64],
     return current
 
 
+NEAR_GOAL_FRACTION = 0.2
+"""Side of the extra box of interior samples around x*, as a fraction of Omega's sides."""
+
+
 def _draw(builder: ConstraintBuilder, workspace: Workspace, rng: np.random.Generator,
           size: int, weights: NDArray[np.float64], exclusion: float
           ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
@@ -335,7 +341,12 @@ def _draw(builder: ConstraintBuilder, workspace: Workspace, rng: np.random.Gener
     the edge), their outward normals and their n.v slack.
     """
     n_dims, goal = workspace.n_dims, builder.lyapunov.goal
-    interior = workspace.sample_interior(rng, size)
+    # Near x* the L-dot margin (proportional to L) vanishes, so the pockets Alg. 1 misses sit
+    # there: a quarter more samples in the box of a tenth of Omega's sides around x*.
+    near = goal + (rng.random((size // 4, n_dims)) - 0.5) * (NEAR_GOAL_FRACTION
+                                                             * workspace.extent)
+    interior = np.vstack([workspace.sample_interior(rng, size),
+                          near[workspace.contains(near)]])
     interior = interior[np.linalg.norm(interior - goal, axis=1) > exclusion]
     border, normals = workspace.sample_border(rng, size * max(n_dims, 2) // 2)
     edges, edge_normals = _edge_samples(workspace, rng, size // 4)

@@ -16,6 +16,8 @@ from stable_vf_ros.core.certificate.bounds import (
     AffineCoefficients,
     Network,
     box_bounds,
+    chunked_bounds,
+    first_order_bounds,
 )
 
 LOW_2D = np.array([-1.0, -1.0])
@@ -114,6 +116,12 @@ def test_every_box_bound_is_at_least_the_sampled_maximum(kind):
             bound = getattr(bounds, name)[0] + bounds.slack[0]
             assert bound >= sampled_max, (name, bound, sampled_max)
         assert bounds.upper[0] >= sampled_max
+        first, centre_value = first_order_bounds(net, coef, centre, half_width)
+        assert first[0] >= sampled_max
+        assert first[0] >= min(bounds.interval[0], bounds.mean_value[0])
+        assert centre_value[0] == bounds.centre_value[0]
+        chunked = chunked_bounds(net, coef, centre, half_width, np.inf)
+        assert chunked is not None and chunked[0][0] >= sampled_max
 
 
 def test_box_bound_overestimate_shrinks_quadratically_with_the_box():
@@ -300,6 +308,20 @@ def test_goal_offset_beyond_the_linearisation_is_not_certified():
     assert small.equilibrium_radius >= true_offset
     large = certify_field(*drifted(0.3), np.eye(2), GOAL_2D, LOW_2D, HIGH_2D)
     assert not large.certified
+
+
+def test_cell_budget_exhausted_is_never_certified_and_the_verdict_is_deterministic():
+    net = elm_fit_of_linear_field(GOAL_2D, [[1.0, -0.5], [0.5, 1.0]], LOW_2D, HIGH_2D)
+    full = certify_field(*net, np.eye(2), GOAL_2D, LOW_2D, HIGH_2D)
+    assert full.certified and full.cell_budget > 0 and not full.timed_out
+    used = full.cells_checked + full.border_cells_checked
+    exact = certify_field(*net, np.eye(2), GOAL_2D, LOW_2D, HIGH_2D, cell_budget=used)
+    assert exact.certified
+    short = certify_field(*net, np.eye(2), GOAL_2D, LOW_2D, HIGH_2D, cell_budget=used - 1)
+    assert not short.certified and not short.timed_out
+    assert 'cell budget' in short.statement
+    again = certify_field(*net, np.eye(2), GOAL_2D, LOW_2D, HIGH_2D, cell_budget=used - 1)
+    assert again.statement == short.statement and again.cells_checked == short.cells_checked
 
 
 def test_time_budget_exhausted_is_never_certified():

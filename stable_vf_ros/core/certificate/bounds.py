@@ -233,17 +233,65 @@ def box_bounds(net: Network, coef: AffineCoefficients, centres: NDArray[np.float
                       taylor=taylor, taylor3=taylor3, slack=ROUNDOFF_RELATIVE_SLACK * magnitude)
 
 
+def first_order_bounds(net: Network, coef: AffineCoefficients, centres: NDArray[np.float64],
+                       half_widths: NDArray[np.float64]
+                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Return the interval and mean-value bounds of :func:`box_bounds` alone: O(R d) a box.
+
+    The same expressions as there; the round-off slack covers the terms these two bounds
+    and the centre value involve (the Taylor terms only enter :func:`box_bounds`'s slack).
+
+    Returns
+    -------
+    upper, centre_value : ndarray, shape (n_boxes,) each
+    """
+    a, abs_a = net.A, np.abs(net.A)
+    w_matrix, abs_w = coef.W, np.abs(coef.W)
+    z_centre = centres @ a.T + net.b
+    z_radius = half_widths @ abs_a.T
+    z_lo, z_hi = z_centre - z_radius, z_centre + z_radius
+    sig_c, sig_lo, sig_hi = expit(z_centre), expit(z_lo), expit(z_hi)
+    slope_lo, slope_hi = slope_interval(z_lo, z_hi, sig_lo, sig_hi)
+    w_centre = coef.w0 + (centres - coef.origin) @ w_matrix.T
+    w_radius = half_widths @ abs_w.T
+    w_lo, w_hi = w_centre - w_radius, w_centre + w_radius
+    centre_value = np.sum(w_centre * sig_c, axis=1)
+    interval = np.sum(product_with_nonnegative(w_lo, w_hi, sig_lo, sig_hi)[1], axis=1)
+    ws_lo, ws_hi = product_with_nonnegative(w_lo, w_hi, slope_lo, slope_hi)
+    grad_mid = 0.5 * (sig_lo + sig_hi) @ w_matrix + 0.5 * (ws_lo + ws_hi) @ a
+    grad_rad = 0.5 * (sig_hi - sig_lo) @ abs_w + 0.5 * (ws_hi - ws_lo) @ abs_a
+    spread = np.sum((np.abs(grad_mid) + grad_rad) * half_widths, axis=1)
+    mean_value = centre_value + spread
+    z_magnitude = np.abs(centres) @ abs_a.T + np.abs(net.b) + z_radius
+    w_abs_sum = np.abs(w_lo) + np.abs(w_hi)
+    magnitude = (np.sum(np.abs(w_centre) * sig_c, axis=1) + np.sum(w_abs_sum, axis=1)
+                 + np.sum(w_abs_sum * slope_hi * z_magnitude, axis=1) + spread)
+    return (np.minimum(interval, mean_value) + ROUNDOFF_RELATIVE_SLACK * magnitude,
+            centre_value)
+
+
 def chunked_bounds(net: Network, coef: AffineCoefficients, centres: NDArray[np.float64],
                     half_widths: NDArray[np.float64], deadline: float
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-    """Upper bound and centre value, shape (n_boxes,) each; None once the deadline passed."""
+    """Upper bound and centre value, shape (n_boxes,) each; None once the deadline passed.
+
+    The cheap :func:`first_order_bounds` go first; only the boxes they do not prove (upper
+    >= 0) get the second- and third-order bounds of :func:`box_bounds` (the O(R d^2) part):
+    on a 4-D field half of the cells are decided by the first pass. The minimum of sound
+    bounds is sound.
+    """
     upper = np.empty(len(centres))
     centre_value = np.empty(len(centres))
     for start in range(0, len(centres), CHUNK):
         if time.perf_counter() > deadline:
             return None
         part = slice(start, start + CHUNK)
-        bounds = box_bounds(net, coef, centres[part], half_widths[part])
-        upper[part] = bounds.upper
-        centre_value[part] = bounds.centre_value
+        first, values = first_order_bounds(net, coef, centres[part], half_widths[part])
+        open_boxes = np.flatnonzero(first >= 0.0)
+        if open_boxes.size:
+            bounds = box_bounds(net, coef, centres[part][open_boxes],
+                                half_widths[part][open_boxes])
+            first[open_boxes] = np.minimum(first[open_boxes], bounds.upper)
+        upper[part] = first
+        centre_value[part] = values
     return upper, centre_value
