@@ -135,9 +135,10 @@ class FitOptions:
     """OSQP tolerance of its first attempt (tightened until the answer verifies)."""
     evaluation_starts: int = 100
     """N_s random starts for the S/N_s report (0 skips the evaluation)."""
-    certificate_cell_budget: int = 1_000_000
+    certificate_cell_budget: int = 500_000
     """Cells (faces and interior) the rigorous certificate may bound: a count, not seconds,
-    so the verdict is the same on any machine under any load."""
+    so the verdict is the same on any machine under any load (500 k: enough for the 4-D
+    benchmark set, ~5 s; a round that exhausts it ends the certificate rounds)."""
     dense_check_points: int = 10_000
     """Points (interior, and as many on the border) of the dense check run once on the final
     field after the proof: an independent sampled cross-check (a sound proof implies a clean
@@ -736,6 +737,11 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
         if progress is not None:
             progress(f'certificate (round {certificate_round}): {certificate.statement}')
         if certificate.certified or certificate_round == settings.certificate_rounds:
+            break
+        if certificate.cell_budget_exhausted:
+            # The grid cannot close within the budget: counterexamples will not change that.
+            if progress is not None:
+                progress('certificate: cell budget exhausted, no further rounds')
             break
         if not _add_counterexamples(state, builder, certificate):
             break

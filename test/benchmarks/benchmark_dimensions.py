@@ -169,7 +169,7 @@ def solver_comparison(n_dims: int) -> list[dict[str, Any]]:
             reference = weights
         slack = inequalities.slack(weights)
         rows.append({'solver': solver, 'ms': 1e3 * elapsed, 'used': info.solver,
-                     'rows': len(inequalities), 'active': int(np.count_nonzero(slack < 1e-9)),
+                     'rows': len(inequalities), 'active': int(np.count_nonzero(slack < 1e-6)),
                      'min_slack': float(slack.min()),
                      'max_dW': float(np.max(np.abs(weights - reference)))})
     return rows

@@ -318,7 +318,8 @@ def test_cell_budget_exhausted_is_never_certified_and_the_verdict_is_determinist
     exact = certify_field(*net, np.eye(2), GOAL_2D, LOW_2D, HIGH_2D, cell_budget=used)
     assert exact.certified
     short = certify_field(*net, np.eye(2), GOAL_2D, LOW_2D, HIGH_2D, cell_budget=used - 1)
-    assert not short.certified and not short.timed_out
+    assert not short.certified and not short.timed_out and short.cell_budget_exhausted
+    assert not full.cell_budget_exhausted
     assert 'cell budget' in short.statement
     again = certify_field(*net, np.eye(2), GOAL_2D, LOW_2D, HIGH_2D, cell_budget=used - 1)
     assert again.statement == short.statement and again.cells_checked == short.cells_checked

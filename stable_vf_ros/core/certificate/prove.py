@@ -32,7 +32,7 @@ from stable_vf_ros.core.lyapunov.candidates import CertifiableCandidate, Quadrat
 from stable_vf_ros.core.workspace import Workspace
 
 INITIAL_CELLS = 256  # coarse start: refinement goes only where the bound needs it
-DEFAULT_CELL_BUDGET = 1_000_000
+DEFAULT_CELL_BUDGET = 500_000
 """Cells (faces and interior together) a proof may bound when no budget is given."""
 
 
@@ -272,7 +272,8 @@ def _prove(net: Network, candidate: CertifiableCandidate, low_v: NDArray[np.floa
         worst_border_bound=finite_or_none(worst_border), faces=faces,
         min_cell_size=min_half_width, time_s=elapsed,
         time_budget_s=0.0 if time_budget is None else float(time_budget),
-        timed_out=timed_out, lyapunov=candidate.kind, cell_budget=int(cell_budget))
+        timed_out=timed_out, lyapunov=candidate.kind, cell_budget=int(cell_budget),
+        cell_budget_exhausted=budget.exhausted)
 
 
 

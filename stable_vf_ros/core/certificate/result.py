@@ -60,6 +60,8 @@ class Certificate:
         nothing about this one.
     cell_budget : int
         Cells the proof was allowed to bound (0 in files from before the cell budget).
+    cell_budget_exhausted : bool
+        The budget ran out before every cell was decided (never certified then).
     """
 
     certified: bool
@@ -91,6 +93,7 @@ class Certificate:
     lyapunov: str = 'quadratic'
     field_digest: str = ''
     cell_budget: int = 0
+    cell_budget_exhausted: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-Python (JSON-ready) copy: floats, ints, bools, str, lists, dicts, None."""
