@@ -10,7 +10,7 @@ fewer than the fraction p satisfy a condition, up to ``violators_per_iteration``
 violating, mutually well-separated samples of that condition are moved uphill in their
 violation to the worst point of their pocket (a few projected-gradient steps) and added, the
 failing directions of the Jacobian condition all at once, and the QP is re-solved. When a draw
-has fewer violators than ``violators_per_iteration``, a draw of ``final_check_points`` looks
+has fewer violators than ``violators_per_iteration``, a draw of ``EXTRA_DRAW_FACTOR`` N_C looks
 for more before the re-solve (evaluating the field is far cheaper than a QP solve).
 
 Why this matters in d >= 4 (measured on stacked LASA shapes): the border failures left are
@@ -326,6 +326,9 @@ def _climb_decrease(builder: ConstraintBuilder, weights: NDArray[np.float64],
     return current
 
 
+EXTRA_DRAW_FACTOR = 2
+"""Size of the extra draw when few violators are left, in units of N_C (2: the fastest of
+2, 4, 10 over lasa4-7 and joints7, seeds 0 and 1: 12.8 s against 16.9 s and 19.2 s in all)."""
 NEAR_GOAL_FRACTION = 0.2
 """Side of the extra box of interior samples around x*, as a fraction of Omega's sides."""
 
@@ -519,8 +522,8 @@ def _sample_constraints(builder: ConstraintBuilder, readout: ConstrainedReadout,
         if not final and 0 < bad_decrease + bad_border < options.violators_per_iteration:
             # A few violators left: a re-solve costs far more than evaluating the field, so
             # look for more of the small violating pockets in a larger draw first.
-            extra = _draw(builder, workspace, rng, options.final_check_points, weights,
-                          exclusion)
+            extra = _draw(builder, workspace, rng, EXTRA_DRAW_FACTOR * options.n_candidates,
+                          weights, exclusion)
             interior, slack_decrease = (np.vstack([interior, extra[0]]),
                                         np.concatenate([slack_decrease, extra[1]]))
             border, normals, slack_border = (np.vstack([border, extra[2]]),
