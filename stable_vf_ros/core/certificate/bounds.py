@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -270,28 +272,45 @@ def first_order_bounds(net: Network, coef: AffineCoefficients, centres: NDArray[
             centre_value)
 
 
-def chunked_bounds(net: Network, coef: AffineCoefficients, centres: NDArray[np.float64],
-                    half_widths: NDArray[np.float64], deadline: float
-                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-    """Upper bound and centre value, shape (n_boxes,) each; None once the deadline passed.
+BoxBound = Callable[[NDArray[np.float64], NDArray[np.float64]],
+                    tuple[NDArray[np.float64], NDArray[np.float64]]]
+"""(centres, half_widths) of boxes -> (upper bound, centre value), each shape (n_boxes,)."""
 
-    The cheap :func:`first_order_bounds` go first; only the boxes they do not prove (upper
-    >= 0) get the second- and third-order bounds of :func:`box_bounds` (the O(R d^2) part):
-    on a 4-D field half of the cells are decided by the first pass. The minimum of sound
-    bounds is sound.
-    """
+
+def in_chunks(bound: BoxBound, centres: NDArray[np.float64], half_widths: NDArray[np.float64],
+              deadline: float) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """Apply ``bound`` to the boxes :data:`CHUNK` at a time; None once ``deadline`` passed."""
     upper = np.empty(len(centres))
     centre_value = np.empty(len(centres))
     for start in range(0, len(centres), CHUNK):
         if time.perf_counter() > deadline:
             return None
         part = slice(start, start + CHUNK)
-        first, values = first_order_bounds(net, coef, centres[part], half_widths[part])
-        open_boxes = np.flatnonzero(first >= 0.0)
-        if open_boxes.size:
-            bounds = box_bounds(net, coef, centres[part][open_boxes],
-                                half_widths[part][open_boxes])
-            first[open_boxes] = np.minimum(first[open_boxes], bounds.upper)
-        upper[part] = first
-        centre_value[part] = values
+        upper[part], centre_value[part] = bound(centres[part], half_widths[part])
     return upper, centre_value
+
+
+def two_pass_bounds(net: Network, coef: AffineCoefficients, centres: NDArray[np.float64],
+                    half_widths: NDArray[np.float64]
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Upper bound and centre value of the boxes, shape (n_boxes,) each.
+
+    The cheap :func:`first_order_bounds` go first; only the boxes they do not prove (upper
+    >= 0) get the second- and third-order bounds of :func:`box_bounds` (the O(R d^2) part):
+    on a 4-D field half of the cells are decided by the first pass. The minimum of sound
+    bounds is sound.
+    """
+    first, values = first_order_bounds(net, coef, centres, half_widths)
+    open_boxes = np.flatnonzero(first >= 0.0)
+    if open_boxes.size:
+        bounds = box_bounds(net, coef, centres[open_boxes], half_widths[open_boxes])
+        first[open_boxes] = np.minimum(first[open_boxes], bounds.upper)
+    return first, values
+
+
+def chunked_bounds(net: Network, coef: AffineCoefficients, centres: NDArray[np.float64],
+                   half_widths: NDArray[np.float64], deadline: float
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """:func:`two_pass_bounds` in chunks; None once the deadline passed."""
+    return in_chunks(functools.partial(two_pass_bounds, net, coef), centres, half_widths,
+                     deadline)

@@ -9,16 +9,16 @@ statement of the certificate are the same; only the two pieces here differ.
 
 from __future__ import annotations
 
-import time
+import functools
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.special import expit
 
 from stable_vf_ros.core.certificate.bounds import (
-    CHUNK,
     ROUNDOFF_RELATIVE_SLACK,
     Network,
+    in_chunks,
     interval_product,
     slope_interval,
 )
@@ -94,12 +94,5 @@ def chunked_general_bounds(net: Network, candidate: CertifiableCandidate,
                            deadline: float
                            ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
     """:func:`general_box_bounds` in chunks; None once the deadline passed."""
-    upper = np.empty(len(centres))
-    centre_value = np.empty(len(centres))
-    for start in range(0, len(centres), CHUNK):
-        if time.perf_counter() > deadline:
-            return None
-        part = slice(start, start + CHUNK)
-        upper[part], centre_value[part] = general_box_bounds(net, candidate, centres[part],
-                                                             half_widths[part])
-    return upper, centre_value
+    return in_chunks(functools.partial(general_box_bounds, net, candidate), centres,
+                     half_widths, deadline)
