@@ -55,6 +55,8 @@ stable_vf_trainer:
     seed: 0
     # Prove stability on the whole workspace; if the proof fails nothing is written. false: skip it and write an uncertified model.
     certify: true
+    # Stability proof when certify is true: grid (the cell cover of the learned field), filter (a run-time safety filter makes the executed field stable in any dimension; quadratic candidate) or auto (the grid up to 4-D, the filter where the grid does not certify or above). Allowed: 'auto' or 'grid' or 'filter'.
+    proof: 'auto'
     # Model file to write (JSON); required.
     output: ''
     # Replace an existing model file and report.

@@ -17,7 +17,9 @@ def make_certificate(*, certified: bool = True, statement: str = 'certified: by 
                      **overrides: Any) -> Certificate:
     values: dict[str, Any] = {}
     for spec in dataclasses.fields(Certificate):
-        if spec.name in _NUMBERS:
+        if spec.default is not dataclasses.MISSING:
+            values[spec.name] = spec.default
+        elif spec.name in _NUMBERS:
             values[spec.name] = _NUMBERS[spec.name]
         elif spec.type in ('int', int):
             values[spec.name] = 0

@@ -1,11 +1,13 @@
 """The learned model: a stable vector field with its metadata, and its JSON model file.
 
-File format (``"format": "stable_vf_ros/model"``, ``"version": 2``): one JSON object
+File format (``"format": "stable_vf_ros/model"``, ``"version": 3``): one JSON object
 ``{"format", "version", "sha256", "content"}``. ``content`` holds every array as nested lists
 of Python floats (``repr`` round-trips bit-exactly), the metadata (frame id, units, axes, goal,
 goal orientation, workspace), the normalisation, the ELM weights, the Lyapunov candidate
 (``{"type": "quadratic", "P"}`` or ``{"type": "neural", "eps", "input_weights", "biases",
-"output_weights"}``), the training report and the certificate. Version 1 (before candidates
+"output_weights"}``), the optional run-time safety filter (``{"decay_rate", "barrier_rate",
+"goal_velocity"}``, version 3; :mod:`~stable_vf_ros.core.safety`), the training report and the
+certificate. Version 2 files have no filter and read as such. Version 1 (before candidates
 had types other than quadratic) has the same layout with a quadratic candidate and is read as
 such. ``sha256`` is the hex digest of the canonical JSON
 (sorted keys, no whitespace) of ``{"format", "version", "content"}``, so any corruption or
@@ -46,12 +48,13 @@ from stable_vf_ros.core.lyapunov.candidates import (
     candidate_from_content,
 )
 from stable_vf_ros.core.quaternion import normalized
+from stable_vf_ros.core.safety import FusedFilter, SafetyFilter
 from stable_vf_ros.core.workspace import Workspace
 
 FORMAT_TAG = 'stable_vf_ros/model'
-FORMAT_VERSION = 2
-READABLE_VERSIONS = (1, 2)
-"""Versions :func:`load_model` reads (1: quadratic candidate only)."""
+FORMAT_VERSION = 3
+READABLE_VERSIONS = (1, 2, 3)
+"""Versions :func:`load_model` reads (1: quadratic candidate only; 2: no safety filter)."""
 DEFAULT_AXES = ('x', 'y', 'z')
 #: Limits applied when loading (a model file is a few hundred kB; its numbers are doubles).
 MAX_FILE_BYTES = 256 * 2**20
@@ -97,6 +100,10 @@ class StableVectorField:
         Training report.
     certificate : Certificate, optional
         The stability proof; ``certified`` is True only if it proves this field.
+    safety_filter : SafetyFilter, optional
+        When given, the executed field is the filter's v_safe of the learned field
+        (:mod:`~stable_vf_ros.core.safety`): :meth:`velocity` and :meth:`velocity_at` return
+        it, :meth:`learned_velocity` the network alone. Needs the quadratic candidate.
     """
 
     def __init__(self, elm: ExtremeLearningMachine,
@@ -105,7 +112,8 @@ class StableVectorField:
                  units: str = 'm', axes: Sequence[str] | None = None,
                  goal_orientation: ArrayLike | None = None,
                  report: dict[str, Any] | None = None,
-                 certificate: Certificate | None = None) -> None:
+                 certificate: Certificate | None = None,
+                 safety_filter: SafetyFilter | None = None) -> None:
         self.elm = elm
         n_dims = elm.n_dims
         self.goal = np.array(goal, dtype=float).reshape(-1)
@@ -129,8 +137,24 @@ class StableVectorField:
         self.units = str(units)
         self.axes, self.goal_orientation = validated_metadata(n_dims, axes, goal_orientation)
         self.report: dict[str, Any] = dict(report or {})
-        self.certificate = certificate
+        if safety_filter is not None and (
+                candidate.kind != 'quadratic'
+                or not np.array_equal(safety_filter.P, self.lyapunov_matrix)
+                or not np.array_equal(safety_filter.goal, self.goal)
+                or not np.array_equal(safety_filter.low, workspace.low)
+                or not np.array_equal(safety_filter.high, workspace.high)):
+            raise ValueError('the safety filter must use this model\'s quadratic candidate, '
+                             'goal and workspace')
+        self._safety_filter = safety_filter
         self._prepare_fast_path()
+        if safety_filter is not None:
+            at_goal = self._learned(self.goal[None])[0]
+            tolerance = 1e-9 * max(1.0, float(np.abs(at_goal).max()))
+            if np.abs(safety_filter.goal_velocity - at_goal).max() > tolerance:
+                # v_safe(x*) = 0 (continuity at the goal) needs exactly the field's v(x*).
+                raise ValueError(f'safety_filter.goal_velocity {safety_filter.goal_velocity} '
+                                 f'is not the field\'s v(x*) = {at_goal}')
+        self.certificate = certificate
 
     # --- evaluation -----------------------------------------------------------------------
     def _prepare_fast_path(self) -> None:
@@ -141,6 +165,15 @@ class StableVectorField:
         self._c_half = np.ascontiguousarray(0.5 * c_matrix)
         self._c_offset = self._c_half.sum(axis=1)
         self._hidden_buffer = np.empty(self.elm.n_hidden)
+        self._fused = (None if self._safety_filter is None
+                       else FusedFilter(self._safety_filter, self._c_half, self._c_offset))
+        if self._fused is not None:
+            self._hidden_buffer = self._fused.hidden
+
+    @property
+    def safety_filter(self) -> SafetyFilter | None:
+        """The run-time safety filter the executed field applies (None: the network alone)."""
+        return self._safety_filter
 
     @property
     def n_dims(self) -> int:
@@ -208,7 +241,7 @@ class StableVectorField:
         return points, single
 
     def velocity(self, x: ArrayLike) -> NDArray[np.float64]:
-        """v(x) in ``units`` per second.
+        """Evaluate the executed field, ``units`` per second: v(x), or v_safe(x) with a filter.
 
         Parameters
         ----------
@@ -219,23 +252,40 @@ class StableVectorField:
         ndarray, shape (n, n_dims) or (n_dims,)
         """
         points, single = self._points(x)
-        hidden = np.tanh(points @ self._a_half.T + self._b_half)
-        result = hidden @ self._c_half.T + self._c_offset
+        result = self._learned(points)
+        if self.safety_filter is not None:
+            result = self.safety_filter.apply(points, result)
         return result[0] if single else result
 
-    def velocity_at(self, point: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Fast v(x) for one point of shape (n_dims,) (float array, not validated).
+    def learned_velocity(self, x: ArrayLike) -> NDArray[np.float64]:
+        """Evaluate the network's v(x) alone (what the grid certificate is about).
 
-        Uses a preallocated hidden buffer: not thread-safe, a few microseconds per call.
+        Shapes as :meth:`velocity`.
+        """
+        points, single = self._points(x)
+        result = self._learned(points)
+        return result[0] if single else result
+
+    def _learned(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
+        hidden = np.tanh(points @ self._a_half.T + self._b_half)
+        return hidden @ self._c_half.T + self._c_offset
+
+    def velocity_at(self, point: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Fast executed field for one point of shape (n_dims,) (float array, not validated).
+
+        Uses a preallocated hidden buffer: not thread-safe, a few microseconds per call (the
+        safety filter, when present, adds its check).
         """
         buffer = self._hidden_buffer
         np.dot(self._a_half, point, out=buffer)
         buffer += self._b_half
         np.tanh(buffer, out=buffer)
+        if self._fused is not None:
+            return self._fused(point)
         return np.dot(self._c_half, buffer) + self._c_offset
 
     def jacobian(self, x: ArrayLike) -> NDArray[np.float64]:
-        """dv/dx.
+        """dv/dx of the learned field.
 
         Parameters
         ----------
@@ -265,6 +315,8 @@ class StableVectorField:
     def _field_content(self) -> dict[str, Any]:
         """Return the content defining the field, P, x* and Omega (what a certificate proves)."""
         elm = self.elm
+        extra = ({} if self.safety_filter is None
+                 else {'safety_filter': self.safety_filter.to_content()})
         return to_plain({
             'n_dims': self.n_dims,
             'n_hidden': elm.n_hidden,
@@ -275,6 +327,7 @@ class StableVectorField:
             'elm': {'activation': 'logistic', 'input_weights': elm.input_weights,
                     'biases': elm.biases, 'output_weights': elm.output_weights},
             'lyapunov': self.lyapunov.to_content(),
+            **extra,
         })
 
     def to_content(self) -> dict[str, Any]:
@@ -350,12 +403,21 @@ class StableVectorField:
         orientation = content.get('goal_orientation')
         stored = content.get('certificate')
         certificate = None if stored is None else Certificate.from_dict(stored)
-        return cls(elm, candidate, arrays['goal'],
-                   Workspace(arrays['workspace.low'], arrays['workspace.high']),
+        workspace = Workspace(arrays['workspace.low'], arrays['workspace.high'])
+        safety_filter = None
+        if 'safety_filter' in content:
+            if version < 3 or candidate.kind != 'quadratic':
+                raise ValueError('a safety filter needs a version 3 file and the quadratic '
+                                 'candidate')
+            safety_filter = SafetyFilter.from_content(
+                content['safety_filter'], candidate.P, arrays['goal'], workspace.low,
+                workspace.high)
+        return cls(elm, candidate, arrays['goal'], workspace,
                    frame_id=content['frame_id'], units=content['units'], axes=content['axes'],
                    goal_orientation=None if orientation is None else checked_array(
                        orientation, (4,), 'goal_orientation'),
-                   report=content.get('report') or {}, certificate=certificate)
+                   report=content.get('report') or {}, certificate=certificate,
+                   safety_filter=safety_filter)
 
 
 def _document(content: dict[str, Any]) -> dict[str, Any]:

@@ -52,6 +52,7 @@ from stable_vf_ros.core.lyapunov import (
 )
 from stable_vf_ros.core.model import StableVectorField, validated_metadata
 from stable_vf_ros.core.readout import SOLVERS, ConstrainedReadout, ReadoutError
+from stable_vf_ros.core.safety import SafetyFilter, design_filter, filter_statement
 from stable_vf_ros.core.workspace import Workspace
 
 MIN_SAMPLES = 10
@@ -74,6 +75,17 @@ certified one wins, else the quadratic candidate with the caller's options."""
 AUTO_STAGE_LIMITS = {'max_iterations': 25, 'certificate_rounds': 2, 'stall_iterations': 8,
                      'lyapunov_screen': True}
 """Effort caps of the neural stages of ``auto`` (the quadratic fallback runs uncapped)."""
+
+
+PROOF_CHOICES = ('auto', 'grid', 'filter')
+"""Values of the ``proof`` option."""
+GRID_AUTO_MAX_DIMS = 4
+"""Largest d for which ``proof='auto'`` runs the grid certificate (it needs ~2.3e5 cells at
+d = 4, and exhausts its budget at d >= 5 on the benchmark sets: there the filter proves)."""
+FILTER_DESIGN_POINTS = 20_000
+"""Uniform points of Omega (besides the demonstrations) the filter's rates are chosen on."""
+FILTER_ACTIVITY_POINTS = 100_000
+"""Uniform points of Omega on which the report measures how often the filter acts."""
 
 
 class TrainingError(ValueError):
@@ -167,6 +179,12 @@ class FitOptions:
     stall_iterations: int = 0
     """Give up Alg. 1 early when the violations in the draw have not reached a new low for
     this many iterations (0: never; ``auto`` uses it so a hopeless stage costs little)."""
+    proof: str = 'auto'
+    """Stability proof: 'grid' (the rigorous cell cover of the learned field; the executed
+    field is the network), 'filter' (the run-time safety filter of :mod:`~stable_vf_ros.core.
+    safety`: the executed field is v_safe, proven in any d; quadratic candidate only) or 'auto'
+    (the grid up to ``GRID_AUTO_MAX_DIMS``; the filter where the grid does not certify or
+    above that)."""
 
     def __post_init__(self) -> None:
         positive = ('hidden_neurons', 'regularization', 'input_gain', 'n_candidates',
@@ -202,6 +220,13 @@ class FitOptions:
         if not (0 <= self.lyapunov_border_alignment < 1 and self.lyapunov_envelope_weight >= 0):
             raise TrainingError('options lyapunov_border_alignment must be in [0, 1) and '
                                 'lyapunov_envelope_weight >= 0')
+        if self.proof not in PROOF_CHOICES:
+            raise TrainingError(f'option proof must be one of {PROOF_CHOICES}, got '
+                                f'{self.proof!r}')
+        if self.proof == 'filter' and self.lyapunov == 'neural':
+            raise TrainingError("option proof='filter' needs the quadratic candidate (lyapunov "
+                                "'quadratic' or 'auto'); the neural candidate is proven by the "
+                                'grid only')
         if self.solver not in SOLVERS:
             raise TrainingError(f'option solver must be one of {SOLVERS}, got {self.solver!r}')
         if (self.border_margin < 0 or self.violator_separation < 0
@@ -753,6 +778,8 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
     state: _SamplingState | None = None
     certificate: Certificate | None = None
     timings['certificate'] = 0.0
+    run_grid = certify and (settings.proof == 'grid' or (
+        settings.proof == 'auto' and n_dims <= GRID_AUTO_MAX_DIMS))
     for certificate_round in range(settings.certificate_rounds + 1):
         try:
             weights, round_stats, state = _sample_constraints(
@@ -764,7 +791,7 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
         if progress is not None:
             progress(f"constrained read-out solved: #U1 = {sampling['n_U1']}, #U2 = "
                      f"{sampling['n_U2']} after {sampling['iterations']} iterations")
-        if not certify:
+        if not run_grid:
             break
         tick = time.perf_counter()
         candidate = StableVectorField(elm, lyapunov, target, space, report={},
@@ -785,7 +812,7 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
         if progress is not None:
             progress(f'certificate round {certificate_round + 1}: its counterexamples become '
                      'constraints, Alg. 1 resumes')
-    sampling['certificate_rounds'] = certificate_round if certify else 0
+    sampling['certificate_rounds'] = certificate_round if run_grid else 0
     timings['constrained'] = time.perf_counter() - tick_constrained - timings['certificate']
 
     ridge_elm = dataclasses.replace(elm, output_weights=ridge_weights)
@@ -805,7 +832,19 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
         'certified': False,
     }
     report['E_tr'] = report['training_error']['relative']
-    model = StableVectorField(elm, lyapunov, target, space, report=report, **model_metadata)
+    safety: SafetyFilter | None = None
+    if (certify and settings.proof != 'grid' and lyapunov.kind == 'quadratic'
+            and (certificate is None or not certificate.certified)):
+        tick = time.perf_counter()
+        safety, report['safety_filter'] = _safety_filter(elm, lyapunov, space, positions, seed)
+        timings['safety_filter'] = time.perf_counter() - tick
+        if progress is not None:
+            progress(f"safety filter: kappa = {safety.decay_rate:.3g}/s, gamma = "
+                     f"{safety.barrier_rate:.3g}/s, active at "
+                     f"{report['safety_filter']['on_demonstrations']['active_fraction']:.2%} of "
+                     'the demonstration points')
+    model = StableVectorField(elm, lyapunov, target, space, report=report, **model_metadata,
+                              safety_filter=safety)
     if settings.evaluation_starts > 0:
         tick = time.perf_counter()
         convergence = convergence_from_random_starts(
@@ -813,6 +852,8 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
         timings['evaluation'] = time.perf_counter() - tick
         report['convergence'] = convergence
         report['S_over_Ns'] = convergence['success_ratio']
+    if safety is not None:
+        certificate = _filter_certificate(safety, elm, certificate)
     if certificate is not None:
         from stable_vf_ros.core.certificate import dense_check
 
@@ -906,6 +947,42 @@ def _add_counterexamples(state: _SamplingState, builder: ConstraintBuilder,
     if border.shape[0]:
         state.add(builder.border(border, normals), 'border', border)
     return bool(interior.shape[0] or border.shape[0])
+
+
+def _safety_filter(elm: ExtremeLearningMachine, lyapunov: CertifiableCandidate,
+                   space: Workspace, positions: NDArray[np.float64],
+                   seed: int) -> tuple[SafetyFilter, dict[str, Any]]:
+    """Design the run-time filter on the demonstrations and Omega; measure how often it acts."""
+    rng = np.random.default_rng([seed, 7])
+    inside = positions[space.contains(positions)]
+    design = np.vstack([inside, space.sample_interior(rng, FILTER_DESIGN_POINTS)])
+    safety = design_filter(lyapunov.P, lyapunov.goal, space.low, space.high, elm.velocity,
+                           design)
+    uniform = space.sample_interior(rng, FILTER_ACTIVITY_POINTS)
+    report = {'decay_rate': safety.decay_rate, 'barrier_rate': safety.barrier_rate,
+              'goal_velocity_norm': float(np.linalg.norm(safety.goal_velocity)),
+              'on_demonstrations': safety.activity(inside, elm.velocity(inside)),
+              'on_omega': safety.activity(uniform, elm.velocity(uniform))}
+    return safety, report
+
+
+def _filter_certificate(safety: SafetyFilter, elm: ExtremeLearningMachine,
+                        grid: Certificate | None) -> Certificate:
+    """Return the certificate of the filtered field (the grid attempt's figures, if any)."""
+    statement = filter_statement(safety, 'not attempted (proof option or d)' if grid is None
+                                 else grid.statement)
+    if grid is not None:
+        return dataclasses.replace(grid, certified=True, statement=statement, proof='filter')
+    n_dims = safety.goal.size
+    return Certificate(
+        certified=True, statement=statement, n_dims=n_dims, hidden_neurons=elm.n_hidden,
+        decay_rate=safety.decay_rate, goal_velocity_norm=0.0, hessian_bound=None,
+        linearisation_radius=0.0, ball_radius=0.0, equilibrium_radius=0.0, cells_checked=0,
+        cells_failed=0, counterexample_cells=0, cells_unresolved=0, failing_cells=[],
+        worst_interior_bound=None, border_cells_checked=0, border_cells_failed=0,
+        border_cells_unresolved=0, failing_border_cells=[], worst_border_bound=None, faces={},
+        min_cell_size=0.0, time_s=0.0, time_budget_s=0.0, timed_out=False,
+        lyapunov='quadratic', proof='filter')
 
 
 def _certify(model: StableVectorField, lyapunov: CertifiableCandidate,

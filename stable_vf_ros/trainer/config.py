@@ -185,6 +185,15 @@ class TrainerConfig:
         'false: skip it and write an uncertified model.',
         read_only=True,
     )
+    proof: str = setting(
+        _LEARNER.proof,
+        'Stability proof when certify is true: grid (the cell cover of the learned field), '
+        'filter (a run-time safety filter makes the executed field stable in any dimension; '
+        'quadratic candidate) or auto (the grid up to 4-D, the filter where the grid does not '
+        'certify or above).',
+        choices=('auto', 'grid', 'filter'),
+        read_only=True,
+    )
     output: str = setting('', 'Model file to write (JSON); required.', read_only=True)
     overwrite: bool = setting(False, 'Replace an existing model file and report.', read_only=True)
     report_dir: str = setting(

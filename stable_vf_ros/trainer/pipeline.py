@@ -203,7 +203,8 @@ def fit_model(config: TrainerConfig, data: TrainingData, log: LogFunction | None
         goal_orientation=data.goal_orientation, hidden_neurons=config.hidden_neurons,
         regularization=config.regularization, n_candidates=config.samples_per_iteration,
         max_iterations=config.max_iterations, workspace_margin=config.workspace_margin,
-        input_gain=config.input_gain, lyapunov=config.lyapunov, progress=log)
+        input_gain=config.input_gain, lyapunov=config.lyapunov, proof=config.proof,
+        progress=log)
     report = model.report
     log(f'learned in {report.get("timings", {}).get("total", float("nan")):.2f} s: '
         f'{report.get("iterations")} iteration(s), #U1 = {report.get("n_U1")}, '

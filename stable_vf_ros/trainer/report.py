@@ -172,6 +172,7 @@ def build_report(config: TrainerConfig, data: TrainingData, model: Any,
             'certified': bool(model.certified),
             'statement': model.certificate_statement(),
             'dense_check': learned.get('dense_check'),
+            'safety_filter': learned.get('safety_filter'),
         },
         'reproduction': [{
             'final_distance': item.final_distance, 'mean_deviation': item.mean_deviation,

@@ -14,13 +14,18 @@ Per set: ``fit(certify=False)`` timed over ``--repeats`` runs (median), its Alg.
 (iterations, constraints, QP seconds, the solver), then one ``fit(certify=True)``: the
 verdict, the proof time and the cells bounded (faces + interior) under the default cell
 budget. ``--solvers`` adds a read-out QP comparison: the final constraint set of one d solved
-by each solver, timed, and the largest difference of W against DAQP.
+by each solver, timed, and the largest difference of W against DAQP. The proof column says
+which proof holds (``grid``: the cell cover; ``filter``: the run-time safety filter, used by
+default above 4-D), and for the filter how often it changes the learned field on the
+demonstrations and on 10^5 uniform points of Omega. ``--ticks N`` adds the generator's tick
+cost with the filter against the same field without it.
 
 Usage::
 
     python test/benchmarks/benchmark_dimensions.py                 # all sets
     python test/benchmarks/benchmark_dimensions.py --sets lasa2 lasa4 --repeats 1
     python test/benchmarks/benchmark_dimensions.py --solvers 4      # + QP comparison at d=4
+    python test/benchmarks/benchmark_dimensions.py --sets lasa2 --ticks 20000   # + tick cost
 """
 
 from __future__ import annotations
@@ -125,12 +130,57 @@ def record(name: str, repeats: int, certify: bool, options: dict[str, Any]) -> d
         row['fit_certify_s'] = time.perf_counter() - tick
         certificate = certified.certificate
         assert certificate is not None
-        row.update(certified=certificate.certified, rounds=certified.report['certificate_rounds'],
-                   proof_s=certified.report['timings']['certificate'],
+        timings = certified.report['timings']
+        row.update(certified=certified.certified, proof=certificate.proof,
+                   rounds=certified.report['certificate_rounds'],
+                   proof_s=timings['certificate'] + timings.get('safety_filter', 0.0),
                    cells=certificate.cells_checked + certificate.border_cells_checked,
-                   dense_s=certified.report['timings'].get('dense_check', 0.0),
-                   statement=certificate.statement)
+                   dense_s=timings.get('dense_check', 0.0), statement=certificate.statement)
+        activity = certified.report.get('safety_filter')
+        if activity is not None:
+            row['filter'] = activity
     return row
+
+
+TICK_BLOCKS = 15
+
+
+def tick_cost(n_ticks: int, seed: int = 0) -> list[dict[str, Any]]:
+    """Generator tick cost with the safety filter against the same field without it.
+
+    A 3-D model (``lasa3``) is fitted with ``proof='filter'``; its twin is the same network
+    without the filter. Each tick takes a new pose along the demonstrations (so the command is
+    recomputed every tick), for the twist and the pose output, blocks alternating.
+    """
+    from stable_vf_ros.core.model import StableVectorField
+    from stable_vf_ros.runtime.config import GeneratorConfig
+    from stable_vf_ros.runtime.supervisor import GeneratorLogic
+
+    x, v, goal = lasa_stacked(3)
+    filtered = stable_vf_ros.fit(x, v, goal, seed=seed, proof='filter', evaluation_starts=0)
+    plain = StableVectorField(filtered.elm, filtered.lyapunov, filtered.goal,
+                              filtered.workspace, axes=filtered.axes)
+    clock = [0.0]
+    rows = []
+    for output in ('twist', 'pose'):
+        seconds: dict[str, list[float]] = {'filter': [], 'plain': []}
+        logics = {name: GeneratorLogic(model, GeneratorConfig(output=output, allow_uncertified=True,
+                                                              max_linear_speed=0.0),
+                                       clock=lambda: clock[0])
+                  for name, model in (('filter', filtered), ('plain', plain))}
+        for _ in range(TICK_BLOCKS):  # alternating blocks; the fastest of each counts
+            for name, logic in logics.items():
+                tick = time.perf_counter()
+                for k in range(n_ticks):
+                    clock[0] += 1e-3
+                    logic.on_pose('', x[k % len(x)], (0.0, 0.0, 0.0, 1.0))
+                    logic.tick()
+                seconds[name].append(time.perf_counter() - tick)
+        per_tick = {name: 1e6 * min(values) / n_ticks for name, values in seconds.items()}
+        rows.append({'output': output, 'filter_us': per_tick['filter'],
+                     'plain_us': per_tick['plain'],
+                     'ratio': per_tick['filter'] / per_tick['plain']})
+    return rows
 
 
 def solver_comparison(n_dims: int) -> list[dict[str, Any]]:
@@ -176,32 +226,42 @@ def solver_comparison(n_dims: int) -> list[dict[str, Any]]:
 
 
 def render(rows: list[dict[str, Any]], comparison: list[dict[str, Any]],
-           argv: Sequence[str]) -> str:
+           argv: Sequence[str], ticks: Sequence[dict[str, Any]] = ()) -> str:
     """Markdown table of the records (and the solver comparison)."""
     lines = [f'Command: `python test/benchmarks/benchmark_dimensions.py {" ".join(argv)}`', '',
              '| set | d | samples | fit s (certify=False, median) | Alg. 1 iterations | '
              'constraints | QP s | solvers | proof | rounds | proof s | cells | '
-             'fit(certify=True) s |',
-             '|---|---|---|---|---|---|---|---|---|---|---|---|---|']
+             'fit(certify=True) s | filter active: demos / Omega (largest change) |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
     for row in rows:
         if 'error' in row:
             lines.append(f"| {row['set']} | {row['d']} | {row['samples']} | TrainingError: "
-                         f"{row['error']} |" + ' |' * 9)
+                         f"{row['error']} |" + ' |' * 10)
             continue
-        proof = ('certified' if row.get('certified') else 'not certified') \
+        proof = (f"certified ({row['proof']})" if row.get('certified') else 'not certified') \
             if 'certified' in row else '-'
+        activity = row.get('filter')
+        active = '-' if activity is None else (
+            f"{activity['on_demonstrations']['active_fraction']:.2%} / "
+            f"{activity['on_omega']['active_fraction']:.3%} "
+            f"({activity['on_omega']['largest_relative_change']:.2g} of |v|)")
         lines.append(
             f"| {row['set']} | {row['d']} | {row['samples']} | {row['fit_s']:.2f} | "
             f"{row['iterations']} | {row['constraints']} | {row['qp_s']:.2f} | "
             f"{row['solvers']} | {proof} | {row.get('rounds', '-')} | "
-            + (f"{row['proof_s']:.2f} | {row['cells']} | {row['fit_certify_s']:.2f} |"
-               if 'certified' in row else '- | - | - |'))
+            + (f"{row['proof_s']:.2f} | {row['cells']} | {row['fit_certify_s']:.2f} | "
+               f'{active} |' if 'certified' in row else '- | - | - | - |'))
     if comparison:
         lines += ['', '| solver | ms | accepted from | rows | active | min slack | '
                   'max abs(W - W_daqp) |', '|---|---|---|---|---|---|---|']
         lines += [f"| {c['solver']} | {c['ms']:.1f} | {c['used']} | {c['rows']} | "
                   f"{c['active']} | {c['min_slack']:.2e} | {c['max_dW']:.2e} |"
                   for c in comparison]
+    if ticks:
+        lines += ['', '| generator output | tick with filter (us) | tick without (us) | ratio |',
+                  '|---|---|---|---|']
+        lines += [f"| {t['output']} | {t['filter_us']:.1f} | {t['plain_us']:.1f} | "
+                  f"{t['ratio']:.3f} |" for t in ticks]
     return '\n'.join(lines) + '\n'
 
 
@@ -214,12 +274,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--no-certify', action='store_true')
     parser.add_argument('--solvers', type=int, default=0, metavar='D',
                         help='also compare the QP solvers on lasa<D>')
+    parser.add_argument('--ticks', type=int, default=0, metavar='N',
+                        help='also time N generator ticks with and without the safety filter')
     parser.add_argument('--output', type=pathlib.Path)
     arguments = parser.parse_args(argv)
     rows = [record(name, arguments.repeats, not arguments.no_certify, {})
             for name in arguments.sets]
     comparison = solver_comparison(arguments.solvers) if arguments.solvers else []
-    table = render(rows, comparison, argv)
+    ticks = tick_cost(arguments.ticks) if arguments.ticks else []
+    table = render(rows, comparison, argv, ticks)
     print(table)
     if arguments.output is not None:
         arguments.output.write_text(table)

@@ -22,7 +22,8 @@ def test_the_data_sets_have_the_documented_shapes() -> None:
 def test_benchmark_prints_the_table(tmp_path, capsys) -> None:
     output = tmp_path / 'dimensions.md'
     assert benchmark_dimensions.main(['--sets', 'lasa2', 'lasa3', '--repeats', '1',
-                                      '--solvers', '2', '--output', str(output)]) == 0
+                                      '--solvers', '2', '--ticks', '200',
+                                      '--output', str(output)]) == 0
     table = output.read_text()
     assert table == capsys.readouterr().out.rstrip('\n') + '\n'
     assert table.startswith('Command: `python test/benchmarks/benchmark_dimensions.py --sets')
@@ -32,3 +33,15 @@ def test_benchmark_prints_the_table(tmp_path, capsys) -> None:
     solvers = [line.split('|')[1].strip() for line in table.splitlines()
                if line.startswith(('| daqp', '| nnls', '| osqp'))]
     assert solvers == ['daqp', 'nnls', 'osqp']
+    outputs = [line.split('|')[1].strip() for line in table.splitlines()
+               if line.startswith(('| twist', '| pose'))]
+    assert outputs == ['twist', 'pose']
+    assert all('certified (grid)' in row for row in rows)
+
+
+def test_above_four_dimensions_the_filter_proves(capsys) -> None:
+    row = benchmark_dimensions.record('lasa5', 1, True, {})
+    assert row['certified'] and row['proof'] == 'filter'
+    assert row['filter']['on_omega']['points'] == 100_000
+    table = benchmark_dimensions.render([row], [], ['--sets', 'lasa5'])
+    assert 'certified (filter)' in table and ' / ' in table.splitlines()[-1]

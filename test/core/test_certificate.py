@@ -3,13 +3,20 @@
 from __future__ import annotations
 
 import json
+import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 from numpy.testing import assert_array_less
 from scipy.special import expit
 
-from stable_vf_ros.core.certificate import certify_field, counterexample_points, dense_check
+from stable_vf_ros.core.certificate import (
+    certify_field,
+    counterexample_points,
+    dense_check,
+)
 from stable_vf_ros.core.certificate.ball import close_ball, hessian_bound
 from stable_vf_ros.core.certificate.bounds import (
     SIGMOID_SECOND_DERIVATIVE_MAX,
@@ -323,6 +330,36 @@ def test_cell_budget_exhausted_is_never_certified_and_the_verdict_is_determinist
     assert 'cell budget' in short.statement
     again = certify_field(*net, np.eye(2), GOAL_2D, LOW_2D, HIGH_2D, cell_budget=used - 1)
     assert again.statement == short.statement and again.cells_checked == short.cells_checked
+
+
+def _verdict(certificate):
+    """Everything a certificate says except how long it took."""
+    content = certificate.to_dict()
+    content.pop('time_s')
+    content['statement'] = re.sub(r'[0-9.]+ s\b', '<seconds>', content['statement'])
+    return content
+
+
+def test_the_verdict_is_the_same_with_four_busy_processes_beside_it():
+    goal = np.array([0.1, -0.2, 0.3])
+    net = tanh_field(goal, gain=6.0)
+    arguments = (np.diag([1.0, 0.5, 0.2]), goal, -np.ones(3), np.ones(3))
+    # A budget the proof needs most of: a wall-clock budget would cut it short under load.
+    idle = certify_field(*net, *arguments)
+    budget = idle.cells_checked + idle.border_cells_checked
+    quiet = certify_field(*net, *arguments, cell_budget=budget - 1)
+    busy = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+            for _ in range(4)]
+    try:
+        loaded_full = certify_field(*net, *arguments)
+        loaded_short = certify_field(*net, *arguments, cell_budget=budget - 1)
+    finally:
+        for process in busy:
+            process.kill()
+            process.wait()
+    assert idle.certified and not quiet.certified and quiet.cell_budget_exhausted
+    assert _verdict(loaded_full) == _verdict(idle)
+    assert _verdict(loaded_short) == _verdict(quiet)
 
 
 def test_time_budget_exhausted_is_never_certified():

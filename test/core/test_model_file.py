@@ -97,12 +97,12 @@ def test_refuses_to_overwrite_and_leaves_no_temp_files(tmp_path: pathlib.Path) -
 def test_model_file_is_versioned_and_self_describing(tmp_path: pathlib.Path) -> None:
     document = json.loads(make_model().save(tmp_path / 'm.json').read_text())
     assert document['format'] == FORMAT_TAG
-    assert document['version'] == 2
+    assert document['version'] == 3
     content = document['content']
     for key in ('frame_id', 'units', 'axes', 'goal', 'goal_orientation', 'workspace',
                 'normalisation', 'elm', 'lyapunov', 'report', 'certificate'):
         assert key in content
-    assert document['sha256'] == _checksum(FORMAT_TAG, 2, content)
+    assert document['sha256'] == _checksum(FORMAT_TAG, 3, content)
 
 
 def rewrite(path: pathlib.Path, edit: object, *, fix_checksum: bool) -> None:
@@ -115,7 +115,7 @@ def rewrite(path: pathlib.Path, edit: object, *, fix_checksum: bool) -> None:
 
 
 def set_version(d: dict) -> None:
-    d['version'] = 3
+    d['version'] = 4
 
 
 def set_format(d: dict) -> None:
@@ -135,7 +135,7 @@ def drop_goal(d: dict) -> None:
 
 
 @pytest.mark.parametrize(('edit', 'fix_checksum', 'message'), [
-    (set_version, True, 'version 3'),
+    (set_version, True, 'version 4'),
     (set_format, True, 'not a stable_vf_ros model file'),
     (change_weight, False, 'checksum mismatch'),
     (drop_bias, True, 'inconsistent model file: field elm.biases has shape'),

@@ -164,31 +164,14 @@ def box_bounds(net: Network, coef: AffineCoefficients, centres: NDArray[np.float
     -------
     BoxBounds
     """
-    a, abs_a = net.A, np.abs(net.A)
-    w_matrix, abs_w = coef.W, np.abs(coef.W)
-    z_centre = centres @ a.T + net.b
-    z_radius = half_widths @ abs_a.T
-    z_lo, z_hi = z_centre - z_radius, z_centre + z_radius
-
-    sig_c = expit(z_centre)
-    sig_lo, sig_hi = expit(z_lo), expit(z_hi)
+    a, w_matrix = net.A, coef.W
+    first = _first_order_terms(net, coef, centres, half_widths)
+    z_radius, sig_c, slope_hi, w_radius = first.z_radius, first.sig_c, first.slope_hi, \
+        first.w_radius
+    slope_lo, w_lo, w_hi, w_centre = first.slope_lo, first.w_lo, first.w_hi, first.w_centre
     slope_c = sigmoid_slope(sig_c)
-    slope_lo, slope_hi = slope_interval(z_lo, z_hi, sig_lo, sig_hi)
-    curv_lo, curv_hi = curvature_interval(z_lo, z_hi, sig_lo, sig_hi)
-
-    w_centre = coef.w0 + (centres - coef.origin) @ w_matrix.T
-    w_radius = half_widths @ abs_w.T
-    w_lo, w_hi = w_centre - w_radius, w_centre + w_radius
-
-    centre_value = np.sum(w_centre * sig_c, axis=1)
-    interval = np.sum(product_with_nonnegative(w_lo, w_hi, sig_lo, sig_hi)[1], axis=1)
-
-    # Gradient enclosure over the box (mid-radius form of each sum).
-    ws_lo, ws_hi = product_with_nonnegative(w_lo, w_hi, slope_lo, slope_hi)
-    grad_mid = 0.5 * (sig_lo + sig_hi) @ w_matrix + 0.5 * (ws_lo + ws_hi) @ a
-    grad_rad = 0.5 * (sig_hi - sig_lo) @ abs_w + 0.5 * (ws_hi - ws_lo) @ abs_a
-    grad_sup = np.abs(grad_mid) + grad_rad
-    mean_value = centre_value + np.sum(grad_sup * half_widths, axis=1)
+    curv_lo, curv_hi = curvature_interval(first.z_lo, first.z_hi, first.sig_lo, first.sig_hi)
+    centre_value = first.centre_value
 
     grad_centre = sig_c @ w_matrix + (w_centre * slope_c) @ a
     n_dims, n_hidden = net.n_dims, net.n_hidden
@@ -223,16 +206,66 @@ def box_bounds(net: Network, coef: AffineCoefficients, centres: NDArray[np.float
                    + w_abs * third_abs * z_radius**3, axis=1)
     taylor3 = centre_value + linear + 0.5 * quadratic_centre + cubic / 6.0
 
+    magnitude = first.magnitude + linear + quadratic + quadratic_centre + cubic
+    return BoxBounds(centre_value=centre_value, interval=first.interval,
+                     mean_value=first.mean_value, taylor=taylor, taylor3=taylor3,
+                     slack=ROUNDOFF_RELATIVE_SLACK * magnitude)
+
+
+@dataclass(frozen=True)
+class _FirstOrder:
+    """Enclosures over boxes shared by every bound, and the interval and mean-value bounds."""
+
+    z_lo: NDArray[np.float64]
+    z_hi: NDArray[np.float64]
+    z_radius: NDArray[np.float64]
+    sig_c: NDArray[np.float64]
+    sig_lo: NDArray[np.float64]
+    sig_hi: NDArray[np.float64]
+    slope_lo: NDArray[np.float64]
+    slope_hi: NDArray[np.float64]
+    w_centre: NDArray[np.float64]
+    w_radius: NDArray[np.float64]
+    w_lo: NDArray[np.float64]
+    w_hi: NDArray[np.float64]
+    centre_value: NDArray[np.float64]
+    interval: NDArray[np.float64]
+    mean_value: NDArray[np.float64]
+    magnitude: NDArray[np.float64]
+    """Magnitude of the terms above, for the round-off slack."""
+
+
+def _first_order_terms(net: Network, coef: AffineCoefficients, centres: NDArray[np.float64],
+                       half_widths: NDArray[np.float64]) -> _FirstOrder:
+    """Pre-activation, sigma, sigma' and w enclosures; the interval and mean-value bounds."""
+    a, abs_a = net.A, np.abs(net.A)
+    w_matrix, abs_w = coef.W, np.abs(coef.W)
+    z_centre = centres @ a.T + net.b
+    z_radius = half_widths @ abs_a.T
+    z_lo, z_hi = z_centre - z_radius, z_centre + z_radius
+    sig_c, sig_lo, sig_hi = expit(z_centre), expit(z_lo), expit(z_hi)
+    slope_lo, slope_hi = slope_interval(z_lo, z_hi, sig_lo, sig_hi)
+    w_centre = coef.w0 + (centres - coef.origin) @ w_matrix.T
+    w_radius = half_widths @ abs_w.T
+    w_lo, w_hi = w_centre - w_radius, w_centre + w_radius
+    centre_value = np.sum(w_centre * sig_c, axis=1)
+    interval = np.sum(product_with_nonnegative(w_lo, w_hi, sig_lo, sig_hi)[1], axis=1)
+    # Gradient enclosure over the box (mid-radius form of each sum).
+    ws_lo, ws_hi = product_with_nonnegative(w_lo, w_hi, slope_lo, slope_hi)
+    grad_mid = 0.5 * (sig_lo + sig_hi) @ w_matrix + 0.5 * (ws_lo + ws_hi) @ a
+    grad_rad = 0.5 * (sig_hi - sig_lo) @ abs_w + 0.5 * (ws_hi - ws_lo) @ abs_a
+    spread = np.sum((np.abs(grad_mid) + grad_rad) * half_widths, axis=1)
     # Round-off: of the sums themselves, and of z = A x + b (its error, ~1e-16 of
     # |A| |x| + |b|, moves sigma by at most sigma'_max times that).
     z_magnitude = np.abs(centres) @ abs_a.T + np.abs(net.b) + z_radius
-    magnitude = (np.sum(np.abs(w_centre) * sig_c, axis=1)
-                 + np.sum(np.abs(w_lo) + np.abs(w_hi), axis=1)
-                 + np.sum((np.abs(w_lo) + np.abs(w_hi)) * slope_hi * z_magnitude, axis=1)
-                 + np.sum(grad_sup * half_widths, axis=1) + linear + quadratic
-                 + quadratic_centre + cubic)
-    return BoxBounds(centre_value=centre_value, interval=interval, mean_value=mean_value,
-                      taylor=taylor, taylor3=taylor3, slack=ROUNDOFF_RELATIVE_SLACK * magnitude)
+    w_abs_sum = np.abs(w_lo) + np.abs(w_hi)
+    magnitude = (np.sum(np.abs(w_centre) * sig_c, axis=1) + np.sum(w_abs_sum, axis=1)
+                 + np.sum(w_abs_sum * slope_hi * z_magnitude, axis=1) + spread)
+    return _FirstOrder(z_lo=z_lo, z_hi=z_hi, z_radius=z_radius, sig_c=sig_c, sig_lo=sig_lo,
+                       sig_hi=sig_hi, slope_lo=slope_lo, slope_hi=slope_hi, w_centre=w_centre,
+                       w_radius=w_radius, w_lo=w_lo, w_hi=w_hi, centre_value=centre_value,
+                       interval=interval, mean_value=centre_value + spread,
+                       magnitude=magnitude)
 
 
 def first_order_bounds(net: Network, coef: AffineCoefficients, centres: NDArray[np.float64],
@@ -247,29 +280,9 @@ def first_order_bounds(net: Network, coef: AffineCoefficients, centres: NDArray[
     -------
     upper, centre_value : ndarray, shape (n_boxes,) each
     """
-    a, abs_a = net.A, np.abs(net.A)
-    w_matrix, abs_w = coef.W, np.abs(coef.W)
-    z_centre = centres @ a.T + net.b
-    z_radius = half_widths @ abs_a.T
-    z_lo, z_hi = z_centre - z_radius, z_centre + z_radius
-    sig_c, sig_lo, sig_hi = expit(z_centre), expit(z_lo), expit(z_hi)
-    slope_lo, slope_hi = slope_interval(z_lo, z_hi, sig_lo, sig_hi)
-    w_centre = coef.w0 + (centres - coef.origin) @ w_matrix.T
-    w_radius = half_widths @ abs_w.T
-    w_lo, w_hi = w_centre - w_radius, w_centre + w_radius
-    centre_value = np.sum(w_centre * sig_c, axis=1)
-    interval = np.sum(product_with_nonnegative(w_lo, w_hi, sig_lo, sig_hi)[1], axis=1)
-    ws_lo, ws_hi = product_with_nonnegative(w_lo, w_hi, slope_lo, slope_hi)
-    grad_mid = 0.5 * (sig_lo + sig_hi) @ w_matrix + 0.5 * (ws_lo + ws_hi) @ a
-    grad_rad = 0.5 * (sig_hi - sig_lo) @ abs_w + 0.5 * (ws_hi - ws_lo) @ abs_a
-    spread = np.sum((np.abs(grad_mid) + grad_rad) * half_widths, axis=1)
-    mean_value = centre_value + spread
-    z_magnitude = np.abs(centres) @ abs_a.T + np.abs(net.b) + z_radius
-    w_abs_sum = np.abs(w_lo) + np.abs(w_hi)
-    magnitude = (np.sum(np.abs(w_centre) * sig_c, axis=1) + np.sum(w_abs_sum, axis=1)
-                 + np.sum(w_abs_sum * slope_hi * z_magnitude, axis=1) + spread)
-    return (np.minimum(interval, mean_value) + ROUNDOFF_RELATIVE_SLACK * magnitude,
-            centre_value)
+    first = _first_order_terms(net, coef, centres, half_widths)
+    return (np.minimum(first.interval, first.mean_value)
+            + ROUNDOFF_RELATIVE_SLACK * first.magnitude, first.centre_value)
 
 
 BoxBound = Callable[[NDArray[np.float64], NDArray[np.float64]],

@@ -11,6 +11,9 @@ from typing import Any
 
 from stable_vf_ros.core.files import to_plain
 
+PROOFS = ('grid', 'filter')
+"""What a certificate's proof can be."""
+
 
 @dataclass(frozen=True)
 class Certificate:
@@ -62,6 +65,10 @@ class Certificate:
         Cells the proof was allowed to bound (0 in files from before the cell budget).
     cell_budget_exhausted : bool
         The budget ran out before every cell was decided (never certified then).
+    proof : str
+        What proves the executed field: 'grid' (this cover of the learned field) or 'filter'
+        (the run-time safety filter, :mod:`~stable_vf_ros.core.safety`; the grid figures
+        above are then those of the grid attempt on the learned field, if any).
     """
 
     certified: bool
@@ -94,6 +101,11 @@ class Certificate:
     field_digest: str = ''
     cell_budget: int = 0
     cell_budget_exhausted: bool = False
+    proof: str = 'grid'
+
+    def __post_init__(self) -> None:
+        if self.proof not in PROOFS:
+            raise ValueError(f'certificate.proof must be one of {PROOFS}, got {self.proof!r}')
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-Python (JSON-ready) copy: floats, ints, bools, str, lists, dicts, None."""
@@ -126,7 +138,7 @@ class Certificate:
 
     def summary(self) -> dict[str, Any]:
         """Return the figures a training report shows (plain types)."""
-        keys = ('certified', 'statement', 'lyapunov', 'ball_radius', 'equilibrium_radius',
+        keys = ('certified', 'statement', 'proof', 'lyapunov', 'ball_radius', 'equilibrium_radius',
                 'linearisation_radius', 'decay_rate', 'cells_checked', 'cells_failed',
                 'cells_unresolved', 'border_cells_checked', 'border_cells_failed',
                 'worst_interior_bound', 'worst_border_bound', 'failing_cells',
