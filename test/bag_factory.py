@@ -43,6 +43,7 @@ POSE_WITH_COVARIANCE_STAMPED = 'geometry_msgs/msg/PoseWithCovarianceStamped'
 TRANSFORM_STAMPED = 'geometry_msgs/msg/TransformStamped'
 ODOMETRY = 'nav_msgs/msg/Odometry'
 TF_MESSAGE = 'tf2_msgs/msg/TFMessage'
+JOINT_STATE = 'sensor_msgs/msg/JointState'
 POSE_TYPES = (POSE_STAMPED, POSE_WITH_COVARIANCE_STAMPED, TRANSFORM_STAMPED, ODOMETRY)
 STORAGES = ('rosbag2_mcap', 'rosbag2_sqlite3', 'mcap', 'db3', 'ros1')
 #: ``compression=`` values: rosbag2 directories take 'zstd' (chunk / file storage compression)
@@ -75,6 +76,16 @@ class TfMsg:
 
 
 @dataclass(frozen=True)
+class JointMsg:
+    """A sensor_msgs/msg/JointState: ``names``, ``positions`` (NaN allowed), empty velocities."""
+
+    stamp_ns: int
+    names: tuple[str, ...]
+    positions: tuple[float, ...]
+    frame_id: str = ''
+
+
+@dataclass(frozen=True)
 class FieldsMsg:
     """Any flat message type built from keyword fields, e.g. ``std_msgs/msg/String(data='x')``."""
 
@@ -95,7 +106,7 @@ class BagRecord:
     topic: str
     msgtype: str
     receive_ns: int
-    message: PoseMsg | TfMsg | FieldsMsg | RawMsg
+    message: PoseMsg | TfMsg | FieldsMsg | RawMsg | JointMsg
 
 
 @dataclass(frozen=True)
@@ -157,12 +168,18 @@ def _transform_stamped(store: Typestore, pose: PoseMsg, ros1: bool) -> Any:
         transform=types['geometry_msgs/msg/Transform'](translation=translation, rotation=rotation))
 
 
-def build_message(store: Typestore, msgtype: str, message: PoseMsg | TfMsg | FieldsMsg,
-                  *, ros1: bool = False) -> Any:
+def build_message(store: Typestore, msgtype: str,
+                  message: PoseMsg | TfMsg | FieldsMsg | JointMsg, *, ros1: bool = False) -> Any:
     """Return the rosbags message object of type ``msgtype`` for a payload description."""
     types = store.types
     if isinstance(message, FieldsMsg):
         return types[msgtype](**message.fields)
+    if isinstance(message, JointMsg):
+        empty = np.zeros(0)
+        return types[JOINT_STATE](
+            header=_header(store, message.stamp_ns, message.frame_id, ros1),
+            name=list(message.names), position=np.asarray(message.positions, dtype=float),
+            velocity=empty, effort=empty)
     if isinstance(message, TfMsg):
         if msgtype != TF_MESSAGE:
             raise ValueError(f'TfMsg must be written as {TF_MESSAGE}, not {msgtype}')
@@ -428,6 +445,33 @@ def write_pose_bag(path: str | Path, positions: np.ndarray, *, stamps: np.ndarra
                            receive_times=receive_times, zero_stamps=zero_stamps)
     return write_bag(path, [*records, *extra], storage=storage, compression=compression,
                      **bag_options)
+
+
+def joint_records(positions: np.ndarray, stamps: np.ndarray, names: Sequence[str], *,
+                  topic: str = '/joint_states', zero_stamps: bool = False,
+                  receive_times: np.ndarray | None = None) -> list[BagRecord]:
+    """Return one sensor_msgs/JointState :class:`BagRecord` per row of ``positions``.
+
+    Parameters
+    ----------
+    positions : array, shape (n, n_joints)
+        Joint positions (rad); NaN allowed.
+    stamps : array, shape (n,)
+        Header stamps in seconds.
+    names : sequence of str
+        Joint names, one per column.
+    zero_stamps : bool
+        Write all header stamps as zero.
+    receive_times : array, shape (n,), optional
+        Receive times in seconds (default stamps + 0.5 ms).
+    """
+    positions = np.asarray(positions, dtype=float)
+    stamps = np.asarray(stamps, dtype=float)
+    receive = stamps + 5e-4 if receive_times is None else np.asarray(receive_times, dtype=float)
+    return [BagRecord(topic, JOINT_STATE, seconds_to_ns(receive[index]),
+                      JointMsg(0 if zero_stamps else seconds_to_ns(stamps[index]), tuple(names),
+                               tuple(float(value) for value in row)))
+            for index, row in enumerate(positions)]
 
 
 def tf_records(links: Sequence[TfLink], *, zero_stamps: bool = False,

@@ -50,8 +50,8 @@ from stable_vf_ros.recordings.samples import (
     concatenate,
 )
 
-__all__ = ['POSE_TYPES', 'TF_MESSAGE', 'PoseTrack', 'RecordingError', 'list_pose_topics',
-           'read_pose_track']
+__all__ = ['JOINT_STATE', 'POSE_TYPES', 'TF_MESSAGE', 'PoseTrack', 'RecordingError',
+           'list_pose_topics', 'read_joint_track', 'read_pose_track']
 
 POSE_STAMPED = 'geometry_msgs/msg/PoseStamped'
 POSE_WITH_COVARIANCE_STAMPED = 'geometry_msgs/msg/PoseWithCovarianceStamped'
@@ -68,6 +68,7 @@ FIELDS = {
     ODOMETRY: FieldNames('pose.pose.position', 'pose.pose.orientation'),
     TRANSFORM_STAMPED: FieldNames('transform.translation', 'transform.rotation'),
 }
+JOINT_STATE = 'sensor_msgs/msg/JointState'
 TF_FIELDS = FieldNames('transforms[].transform.translation', 'transforms[].transform.rotation')
 DEFAULT_TF_TOPIC = '/tf'
 #: One message: topic, message type, receive time (ns), serialised payload.
@@ -101,6 +102,10 @@ class PoseTrack:
         Message type read (``tf2_msgs/msg/TFMessage`` for TF).
     child_frame_id : str
         Child frame (Odometry, TransformStamped, TF), else ''.
+    names : tuple of str
+        sensor_msgs/JointState tracks (:func:`read_joint_track`): the joint of each position
+        column (``positions`` then has shape (n, len(names)), radians or metres as recorded,
+        and ``orientations`` shape (n, 0)); else ().
     """
 
     source: str
@@ -113,6 +118,7 @@ class PoseTrack:
     notes: tuple[str, ...]
     msgtype: str = ''
     child_frame_id: str = ''
+    names: tuple[str, ...] = ()
 
     @property
     def duration(self) -> float:
@@ -734,3 +740,141 @@ def read_pose_messages(path: str | Path, topic: str) -> PoseMessages:
                         frame_ids=tuple(str(decoded[i].header.frame_id) for i in order),
                         positions=values[order, :3], orientations=values[order, 3:],
                         notes=notes)
+
+
+def _resolve_joint_topic(path: Path, types: dict[str, set[str]], topic: str | None) -> str:
+    """Return the JointState topic to read, or raise naming what exists."""
+    joint_topics = sorted(t for t, kinds in types.items() if JOINT_STATE in kinds)
+    listing = ', '.join(joint_topics) or 'none'
+    if topic is None:
+        if len(joint_topics) == 1:
+            return joint_topics[0]
+        if not joint_topics:
+            raise RecordingError(f'{path}: no {JOINT_STATE} topic found; '
+                                 f'{_describe(_pose_like(types))} (space:=task reads poses)')
+        raise RecordingError(f'{path}: several {JOINT_STATE} topics, choose one with topic: '
+                             f'{listing}')
+    if topic not in types:
+        raise RecordingError(f'{path}: topic {topic!r} is not in the recording; '
+                             f'{JOINT_STATE} topics: {listing}')
+    if types[topic] != {JOINT_STATE}:
+        raise RecordingError(f'{path}: topic {topic!r} has type {sorted(types[topic])}; '
+                             f'joint space reads {JOINT_STATE} (topics: {listing})')
+    return topic
+
+
+def _read_joint_messages(messages: Iterable[Message], deserialize: Callable[[bytes, str], Any],
+                         joints: tuple[str, ...], where: str,
+                         ) -> tuple[RawPoses, tuple[str, ...]]:
+    """Deserialise every JointState of one topic; return the raw samples and joint names.
+
+    Every message must carry the same ``name`` list with one finite-or-not ``position`` per
+    name (NaN is judged later, by :func:`~stable_vf_ros.recordings.samples.clean`).
+    """
+    header_ns = array('q')
+    receive_ns = array('q')
+    values = array('d')
+    names: tuple[str, ...] | None = None
+    columns: list[int] = []
+    frame_id: str | None = None
+    for _, msgtype, receive, raw in messages:
+        msg: Any = deserialize(raw, msgtype)
+        index = len(header_ns)
+        stamp = msg.header.stamp
+        stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        at = f'message #{index} (stamp {stamp_ns / 1e9:.6f} s, receive time {receive / 1e9:.6f} s)'
+        message_names = tuple(str(name) for name in msg.name)
+        if names is None:
+            names, frame_id = message_names, str(msg.header.frame_id)
+            if len(set(names)) != len(names):
+                raise RecordingError(f'{where}: {at}: field name lists a joint twice: '
+                                     f'{list(names)}')
+            missing = [joint for joint in joints if joint not in names]
+            if missing:
+                raise RecordingError(f'{where}: joints {missing} (parameter joints) are not in '
+                                     f'the field name of {at}: {list(names)}')
+            columns = [names.index(joint) for joint in joints] if joints else list(
+                range(len(names)))
+        elif message_names != names:
+            raise RecordingError(f'{where}: {at}: field name is {list(message_names)}, the '
+                                 f'first message had {list(names)}; every message must name '
+                                 'the same joints in the same order')
+        position = msg.position
+        if len(position) != len(names):
+            raise RecordingError(f'{where}: {at}: field position has {len(position)} values for '
+                                 f'{len(names)} names {list(names)}')
+        header_ns.append(stamp_ns)
+        receive_ns.append(receive)
+        values.extend(float(position[column]) for column in columns)
+    selected = tuple((names or ())[column] for column in columns)
+    n = len(header_ns)
+    table = np.frombuffer(values, dtype=np.float64).reshape(n, len(selected)).copy()
+    # The cleaning rules work on poses: joint tracks carry a constant identity orientation.
+    orientations = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+    return (RawPoses(np.frombuffer(header_ns, dtype=np.int64).copy(),
+                     np.frombuffer(receive_ns, dtype=np.int64).copy(), table, orientations,
+                     frame_id or ''), selected)
+
+
+def read_joint_track(path: str | Path, *, topic: str | None = None,
+                     joints: Iterable[str] = (), sample_rate: float = 0.0) -> PoseTrack:
+    """Read the joint positions of one sensor_msgs/JointState topic.
+
+    The same verified reading (damaged indexes) and the same time, order, duplicate, NaN and
+    jump rules (:mod:`~stable_vf_ros.recordings.samples`) as :func:`read_pose_track`; the
+    recorded ``velocity`` field is not used (velocities come from the positions).
+
+    Parameters
+    ----------
+    path : str or Path
+        rosbag2 directory, bare ``.mcap`` / ``.db3`` file, or ROS 1 ``.bag`` file.
+    topic : str, optional
+        JointState topic. None: the recording's only one (several is an error listing them).
+    joints : iterable of str
+        Joints to read, in this order; empty: every joint of the messages, in message order.
+    sample_rate : float
+        As in :func:`read_pose_track`.
+
+    Returns
+    -------
+    PoseTrack
+        ``positions`` (n, n_joints), ``names`` the joints, ``orientations`` (n, 0).
+
+    Raises
+    ------
+    RecordingError
+        Naming the file, topic, message (index, stamp) and field: everything
+        :func:`read_pose_track` refuses, a name list that differs between messages, names a
+        joint twice or lacks a requested joint, and a position array of the wrong length.
+    """
+    path = Path(path)
+    wanted = tuple(str(joint) for joint in joints)
+    if len(set(wanted)) != len(wanted):
+        raise RecordingError(f'{path}: parameter joints names a joint twice: {list(wanted)}')
+    if not (math.isfinite(sample_rate) and sample_rate >= 0.0):
+        raise RecordingError(f'{path}: sample_rate must be a finite rate >= 0 Hz (0: use the '
+                             f'stamps), got {sample_rate}')
+    with _open(path) as reader:
+        storage = _mcap_storage(path)
+        types = _discover_types(path, reader, storage)
+        if storage is not None and (topic not in types if topic else not any(
+                JOINT_STATE in kinds for kinds in types.values())):
+            for name, msgtypes in _scan_types(storage).items():
+                types.setdefault(name, set()).update(msgtypes)
+        topic = _resolve_joint_topic(path, types, topic)
+        where = f'{path}: topic {topic!r}'
+        (raw, names), notes = _read_verified(
+            path, reader, storage, {topic: JOINT_STATE},
+            lambda messages: _read_joint_messages(messages, _deserializer(reader), wanted, where),
+            where)
+    if not len(raw):
+        raise RecordingError(f'{where}: the topic has no messages')
+    if not names:
+        raise RecordingError(f'{where}: the messages name no joints (field name is empty)')
+    time_source, time_notes = choose_time_source([raw], where, sample_rate=sample_rate)
+    labels = tuple(f'[{name!r}]' for name in names)
+    cleaned = clean(raw, time_source, where, FieldNames('position', 'orientation', labels),
+                    sample_rate=sample_rate)
+    return PoseTrack(str(path), topic, raw.frame_id, cleaned.stamps, cleaned.positions,
+                     np.zeros((len(cleaned.stamps), 0)), time_source,
+                     notes + time_notes + cleaned.notes, JOINT_STATE, '', names)

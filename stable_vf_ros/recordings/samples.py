@@ -108,10 +108,15 @@ class CleanPoses:
 
 @dataclass(frozen=True)
 class FieldNames:
-    """Message field paths used in error messages, e.g. ``pose.position`` / ``pose.orientation``."""
+    """Message field paths used in error messages, e.g. ``pose.position`` / ``pose.orientation``.
+
+    ``position_labels`` name the position columns after the field (``.x``; for JointState
+    ``[2] (joint_3)``).
+    """
 
     position: str
     orientation: str
+    position_labels: tuple[str, ...] = ('.x', '.y', '.z')
 
 
 def concatenate(parts: list[RawPoses], frame_id: str, child_frame_id: str = '') -> RawPoses:
@@ -182,8 +187,9 @@ def _clock_jump(times_ns: np.ndarray) -> tuple[int, float, float] | None:
 
 
 def _check_finite(raw: RawPoses, times_s: np.ndarray, where: str, fields: FieldNames) -> None:
-    for values, field, axes in ((raw.positions, fields.position, AXES_XYZ),
-                                (raw.orientations, fields.orientation, AXES_XYZW)):
+    for values, field, axes in ((raw.positions, fields.position, fields.position_labels),
+                                (raw.orientations, fields.orientation,
+                                 tuple(f'.{axis}' for axis in AXES_XYZW))):
         bad = ~np.isfinite(values)
         if bad.any():
             rows = np.flatnonzero(bad.any(axis=1))
@@ -191,7 +197,7 @@ def _check_finite(raw: RawPoses, times_s: np.ndarray, where: str, fields: FieldN
             axis = int(np.flatnonzero(bad[index])[0])
             raise RecordingError(
                 f'{where}: message #{index} (t = {times_s[index]:.6f} s) has '
-                f'{field}.{axes[axis]} = {values[index, axis]}; {len(rows)} of {len(raw)} '
+                f'{field}{axes[axis]} = {values[index, axis]}; {len(rows)} of {len(raw)} '
                 'messages have non-finite values')
 
 
