@@ -11,6 +11,18 @@ stable_vf_trainer:
     tf_parent: ''
     # TF child frame (the end effector) when reading /tf.
     tf_child: ''
+    # What the model learns: 'task' (positions of a pose topic or TF chain, metres) or 'joint' (positions of a sensor_msgs/JointState topic, the joints' units, normally rad; topic empty: the only JointState topic). In joint space the speed and distance parameters are in those units. Allowed: 'task' or 'joint'.
+    space: 'task'
+    # Joint space: the joints the model uses, in order (empty: every joint that moves in the recordings, in message order; the trainer logs which).
+    joints: []
+    # Joint space: lower joint limits, one per model joint (empty: none). Omega is clipped to the limits; demonstrations outside them are an error.
+    joint_lower: []
+    # Joint space: upper joint limits, one per model joint (empty: none).
+    joint_upper: []
+    # Omega's lower corner in the model's axes (empty: from the data and workspace_margin); set together with workspace_high. Demonstrations and goal must lie inside.
+    workspace_low: []
+    # Omega's upper corner in the model's axes (empty: from the data).
+    workspace_high: []
     # Position axes the model uses, in order: 2 or 3 of x, y, z, as a list (quote them: ['x', 'y']; a bare y is a boolean in ROS YAML) or a string such as xy.
     axes: ['x', 'y', 'z']
     # Frame the recordings must be in (empty: take it from the recordings, which must agree).

@@ -7,7 +7,9 @@ goal orientation, workspace), the normalisation, the ELM weights, the Lyapunov c
 (``{"type": "quadratic", "P"}`` or ``{"type": "neural", "eps", "input_weights", "biases",
 "output_weights"}``), the training report and the certificate. Version 1 (before candidates
 had types other than quadratic) has the same layout with a quadratic candidate and is read as
-such. ``sha256`` is the hex digest of the canonical JSON
+such. ``content.space`` is ``"task"`` (positions, the default when absent: files written
+before it existed) or ``"joint"`` (the axes are joint names, positions joint angles).
+``sha256`` is the hex digest of the canonical JSON
 (sorted keys, no whitespace) of ``{"format", "version", "content"}``, so any corruption or
 truncation is detected on load. No pickle anywhere.
 
@@ -50,6 +52,8 @@ from stable_vf_ros.core.workspace import Workspace
 
 FORMAT_TAG = 'stable_vf_ros/model'
 FORMAT_VERSION = 2
+#: What a model's axes can be (``content.space``).
+SPACES = ('task', 'joint')
 READABLE_VERSIONS = (1, 2)
 """Versions :func:`load_model` reads (1: quadratic candidate only)."""
 DEFAULT_AXES = ('x', 'y', 'z')
@@ -93,6 +97,8 @@ class StableVectorField:
         Name of each dimension; default :func:`default_axes`.
     goal_orientation : array_like, shape (4,), optional
         Quaternion (x, y, z, w) to hold at the goal; stored normalised.
+    space : {'task', 'joint'}
+        What the axes are: task-space positions or joints (``axes`` are the joint names).
     report : dict, optional
         Training report.
     certificate : Certificate, optional
@@ -105,7 +111,7 @@ class StableVectorField:
                  units: str = 'm', axes: Sequence[str] | None = None,
                  goal_orientation: ArrayLike | None = None,
                  report: dict[str, Any] | None = None,
-                 certificate: Certificate | None = None) -> None:
+                 certificate: Certificate | None = None, space: str = 'task') -> None:
         self.elm = elm
         n_dims = elm.n_dims
         self.goal = np.array(goal, dtype=float).reshape(-1)
@@ -128,6 +134,9 @@ class StableVectorField:
         self.frame_id = str(frame_id)
         self.units = str(units)
         self.axes, self.goal_orientation = validated_metadata(n_dims, axes, goal_orientation)
+        if space not in SPACES:
+            raise ValueError(f'space must be one of {SPACES}, got {space!r}')
+        self.space = space
         self.report: dict[str, Any] = dict(report or {})
         self.certificate = certificate
         self._prepare_fast_path()
@@ -285,6 +294,7 @@ class StableVectorField:
                 'frame_id': self.frame_id,
                 'units': self.units,
                 'axes': list(self.axes),
+                'space': self.space,
                 'goal_orientation': self.goal_orientation,
                 'report': self.report,
                 'certificate': (None if self._certificate is None
@@ -355,7 +365,8 @@ class StableVectorField:
                    frame_id=content['frame_id'], units=content['units'], axes=content['axes'],
                    goal_orientation=None if orientation is None else checked_array(
                        orientation, (4,), 'goal_orientation'),
-                   report=content.get('report') or {}, certificate=certificate)
+                   report=content.get('report') or {}, certificate=certificate,
+                   space=content.get('space', 'task'))
 
 
 def _document(content: dict[str, Any]) -> dict[str, Any]:

@@ -51,6 +51,40 @@ class TrainerConfig:
     tf_child: str = setting(
         '', 'TF child frame (the end effector) when reading /tf.', read_only=True
     )
+    space: str = setting(
+        'task',
+        "What the model learns: 'task' (positions of a pose topic or TF chain, metres) or "
+        "'joint' (positions of a sensor_msgs/JointState topic, the joints' units, normally "
+        'rad; topic empty: the only JointState topic). In joint space the speed and distance '
+        'parameters are in those units.',
+        choices=('task', 'joint'),
+        read_only=True,
+    )
+    joints: tuple[str, ...] = setting(
+        (),
+        'Joint space: the joints the model uses, in order (empty: every joint that moves in '
+        'the recordings, in message order; the trainer logs which).',
+        read_only=True,
+    )
+    joint_lower: tuple[float, ...] = setting(
+        (),
+        'Joint space: lower joint limits, one per model joint (empty: none). Omega is clipped '
+        'to the limits; demonstrations outside them are an error.',
+        read_only=True,
+    )
+    joint_upper: tuple[float, ...] = setting(
+        (), 'Joint space: upper joint limits, one per model joint (empty: none).', read_only=True
+    )
+    workspace_low: tuple[float, ...] = setting(
+        (),
+        "Omega's lower corner in the model's axes (empty: from the data and "
+        'workspace_margin); set together with workspace_high. Demonstrations and goal must '
+        'lie inside.',
+        read_only=True,
+    )
+    workspace_high: tuple[float, ...] = setting(
+        (), "Omega's upper corner in the model's axes (empty: from the data).", read_only=True
+    )
     axes: tuple[str, ...] = setting(
         ('x', 'y', 'z'),
         'Position axes the model uses, in order: 2 or 3 of x, y, z, as a list '

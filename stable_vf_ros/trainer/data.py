@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stable_vf_ros.trainer.demonstrations import Demonstration, GoalEstimate
+from stable_vf_ros.trainer.omega import OmegaChoice
 
 
 @dataclass(frozen=True)
@@ -47,6 +48,9 @@ class TrainingData:
     frame_id: str
     axes: tuple[str, ...]
     notes: tuple[str, ...]
+    omega: OmegaChoice | None = None
+    space: str = 'task'
+    units: str = 'm'
 
     @property
     def demonstrations(self) -> tuple[Demonstration, ...]:

@@ -47,6 +47,7 @@ from stable_vf_ros.trainer.demonstrations import (
     stack_training_data,
     time_windows_from_flat,
 )
+from stable_vf_ros.trainer.omega import choose_omega
 
 LogFunction = Callable[[str], None]
 
@@ -105,27 +106,22 @@ def resolve_outputs(config: TrainerConfig, log: LogFunction | None = None) -> Ou
     return paths
 
 
+#: A joint whose recorded positions span less than this (its units) does not move.
+JOINT_MOTION = 1e-2
+
+
 def load_training_data(config: TrainerConfig, log: LogFunction | None = None) -> TrainingData:
-    """Read, segment and check every recording, and estimate the goal.
+    """Read, segment and check every recording, estimate the goal and choose Omega.
 
     Raises
     ------
     ConfigError, RecordingError, DemonstrationError
         With a message naming the recording, topic or parameter at fault.
     """
-    from stable_vf_ros.recordings.reader import read_pose_track
-
     log = log or _silent
     if not config.bags:
         raise ConfigError('parameter bags is empty: give the recordings to learn from, '
                           'e.g. -p "bags:=[/path/to/bag]"')
-    if bool(config.tf_parent) != bool(config.tf_child):
-        raise ConfigError('set both tf_parent and tf_child (or neither), got '
-                          f'tf_parent={config.tf_parent!r} tf_child={config.tf_child!r}')
-    if config.topic and config.tf_parent:
-        raise ConfigError(f'set either topic ({config.topic!r}) or tf_parent/tf_child, not both')
-    axis_columns = parse_axes(config.axes)
-    axes = tuple(AXIS_NAMES[column] for column in axis_columns)
     segmentation = SegmentationOptions(
         split_gap=config.split_gap, pause_speed=config.pause_speed,
         pause_duration=config.pause_duration,
@@ -134,18 +130,16 @@ def load_training_data(config: TrainerConfig, log: LogFunction | None = None) ->
     differentiation = DifferentiationOptions(
         savgol_window=config.savgol_window, savgol_order=config.savgol_order,
         resample_rate=config.resample_rate)
-    if config.sample_rate and config.tf_parent:
-        raise ConfigError('sample_rate applies to pose topics, not to TF chains '
-                          '(tf_parent/tf_child)')
+    if config.space == 'joint':
+        tracks, axes, axis_columns = _read_joint_tracks(config, log)
+    else:
+        tracks, axes, axis_columns = _read_pose_tracks(config)
 
     recordings, demonstrations, notes = [], [], []
     frames: dict[str, list[str]] = {}
-    for bag in config.bags:
-        track = read_pose_track(bag, topic=config.topic or None,
-                                tf_parent=config.tf_parent or None,
-                                tf_child=config.tf_child or None,
-                                sample_rate=config.sample_rate)
-        frame = _track_frame(track, config.frame_id)
+    for bag, track in zip(config.bags, tracks, strict=True):
+        frame = (config.frame_id if config.space == 'joint'
+                 else _track_frame(track, config.frame_id))
         frames.setdefault(frame, []).append(str(bag))
         found = segment_track(track, axis_columns, segmentation, differentiation)
         demonstrations.extend(found.demonstrations)
@@ -155,8 +149,9 @@ def load_training_data(config: TrainerConfig, log: LogFunction | None = None) ->
             path=str(bag), topic=track.topic, frame_id=frame, time_source=track.time_source,
             n_poses=int(stamps.shape[0]), duration=float(stamps[-1] - stamps[0]),
             n_demonstrations=len(found.demonstrations), notes=tuple(track.notes)))
-        log(f'{bag}: {stamps.shape[0]} poses on {track.topic} in {frame!r} '
-            f'({track.time_source} time), {len(found.demonstrations)} demonstration(s)')
+        log(f'{bag}: {stamps.shape[0]} {"joint states" if track.names else "poses"} on '
+            f'{track.topic} in {frame!r} ({track.time_source} time), '
+            f'{len(found.demonstrations)} demonstration(s)')
         for note in (*track.notes, *found.notes):
             log(f'note: {note}')
     if len(frames) > 1:
@@ -164,14 +159,77 @@ def load_training_data(config: TrainerConfig, log: LogFunction | None = None) ->
         raise ConfigError(f'the recordings are in different frames ({listing}); '
                           'record all demonstrations in one frame')
     goal = estimate_goal(demonstrations, config.goal_tolerance, config.align_goals)
+    omega = choose_omega(goal.demonstrations, goal.goal, axes, margin=config.workspace_margin,
+                         workspace_low=config.workspace_low, workspace_high=config.workspace_high,
+                         joint_lower=config.joint_lower, joint_upper=config.joint_upper)
+    log(f'workspace Omega from {omega.source}: [{np.round(omega.workspace.low, 4).tolist()}, '
+        f'{np.round(omega.workspace.high, 4).tolist()}]')
     orientations = [demo.end_orientation for demo in demonstrations
                     if demo.end_orientation is not None]
     goal_orientation = average_quaternion(np.stack(orientations)) if orientations else None
-    if goal_orientation is None:
+    if goal_orientation is None and config.space == 'task':
         notes.append('no usable orientations recorded: the model has no goal orientation')
     return TrainingData(recordings=tuple(recordings), goal=goal,
                         goal_orientation=goal_orientation, frame_id=next(iter(frames)),
-                        axes=axes, notes=tuple(notes))
+                        axes=axes, notes=tuple(notes), omega=omega, space=config.space,
+                        units='rad' if config.space == 'joint' else 'm')
+
+
+def _read_pose_tracks(config: TrainerConfig) -> tuple[list[Any], tuple[str, ...], tuple[int, ...]]:
+    """Task space: read the pose track of every recording; return tracks, axes, columns."""
+    from stable_vf_ros.recordings.reader import read_pose_track
+
+    if bool(config.tf_parent) != bool(config.tf_child):
+        raise ConfigError('set both tf_parent and tf_child (or neither), got '
+                          f'tf_parent={config.tf_parent!r} tf_child={config.tf_child!r}')
+    if config.topic and config.tf_parent:
+        raise ConfigError(f'set either topic ({config.topic!r}) or tf_parent/tf_child, not both')
+    if config.sample_rate and config.tf_parent:
+        raise ConfigError('sample_rate applies to pose topics, not to TF chains '
+                          '(tf_parent/tf_child)')
+    for name in ('joints', 'joint_lower', 'joint_upper'):
+        if getattr(config, name):
+            raise ConfigError(f'parameter {name} applies to joint space: set space:=joint')
+    axis_columns = parse_axes(config.axes)
+    tracks = [read_pose_track(bag, topic=config.topic or None,
+                              tf_parent=config.tf_parent or None,
+                              tf_child=config.tf_child or None, sample_rate=config.sample_rate)
+              for bag in config.bags]
+    return tracks, tuple(AXIS_NAMES[column] for column in axis_columns), axis_columns
+
+
+def _read_joint_tracks(config: TrainerConfig, log: LogFunction,
+                       ) -> tuple[list[Any], tuple[str, ...], tuple[int, ...]]:
+    """Joint space: read the JointState track of every recording; return tracks, joints, columns.
+
+    Without ``joints`` every recording must name the same joints in the same order, and the
+    model takes those that move (span more than :data:`JOINT_MOTION`) in any recording.
+    """
+    from stable_vf_ros.recordings.reader import read_joint_track
+
+    if config.tf_parent or config.tf_child:
+        raise ConfigError('tf_parent/tf_child read poses: joint space (space:=joint) reads a '
+                          'sensor_msgs/JointState topic')
+    tracks = [read_joint_track(bag, topic=config.topic or None, joints=config.joints,
+                               sample_rate=config.sample_rate) for bag in config.bags]
+    names = tracks[0].names
+    for bag, track in zip(config.bags, tracks, strict=True):
+        if track.names != names:
+            raise ConfigError(f'{bag} ({track.topic}) names the joints {list(track.names)}, '
+                              f'{config.bags[0]} names {list(names)}: set joints to the ones '
+                              'to learn')
+    if config.joints:
+        return tracks, names, tuple(range(len(names)))
+    spans = np.max([np.ptp(np.asarray(track.positions), axis=0) for track in tracks], axis=0)
+    moving = tuple(int(k) for k in np.flatnonzero(spans > JOINT_MOTION))
+    if len(moving) < 2:
+        raise ConfigError(f'only {len(moving)} of the joints {list(names)} move by more than '
+                          f'{JOINT_MOTION:g} (spans {np.round(spans, 4).tolist()}); the model '
+                          'needs 2 or more: set joints')
+    still = [names[k] for k in range(len(names)) if k not in moving]
+    log(f'joints: learning {[names[k] for k in moving]} (the ones that move)'
+        + (f'; leaving out {still} (they span less than {JOINT_MOTION:g})' if still else ''))
+    return tracks, tuple(names[k] for k in moving), moving
 
 
 def _track_frame(track: Any, required: str) -> str:
@@ -198,12 +256,14 @@ def fit_model(config: TrainerConfig, data: TrainingData, log: LogFunction | None
         f'N_C = {config.samples_per_iteration}, Lyapunov candidate {config.lyapunov}'
         f'{", with certificate" if config.certify else ", no certificate"}')
     model = fit(
-        x, v, data.goal.goal, workspace=None, seed=config.seed, certify=config.certify,
-        frame_id=data.frame_id, units='m', axes=data.axes,
+        x, v, data.goal.goal, workspace=None if data.omega is None else data.omega.workspace,
+        seed=config.seed, certify=config.certify, frame_id=data.frame_id, units=data.units,
+        axes=data.axes,
         goal_orientation=data.goal_orientation, hidden_neurons=config.hidden_neurons,
         regularization=config.regularization, n_candidates=config.samples_per_iteration,
         max_iterations=config.max_iterations, workspace_margin=config.workspace_margin,
         input_gain=config.input_gain, lyapunov=config.lyapunov, progress=log)
+    model.space = data.space
     report = model.report
     log(f'learned in {report.get("timings", {}).get("total", float("nan")):.2f} s: '
         f'{report.get("iterations")} iteration(s), #U1 = {report.get("n_U1")}, '
