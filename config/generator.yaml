@@ -7,7 +7,7 @@ stable_vf_generator:
     model_path: ''
     # Command rate, Hz. Allowed: > 0 and <= 10000.
     rate_hz: 100.0
-    # 'twist': TwistStamped on cmd_twist; 'pose': PoseStamped on cmd_pose. Allowed: 'twist' or 'pose'.
+    # 'twist': TwistStamped on cmd_twist; 'pose': PoseStamped on cmd_pose (task-space models); 'joint_velocity': std_msgs/Float64MultiArray on /forward_velocity_controller/commands; 'joint_trajectory': a one-point trajectory_msgs/JointTrajectory on /joint_trajectory_controller/joint_trajectory (joint-space models; both read sensor_msgs/JointState on joint_states). Allowed: 'twist' or 'pose' or 'joint_velocity' or 'joint_trajectory'.
     output: 'twist'
     # Stop when no pose arrived for this long, s. Allowed: > 0.
     pose_timeout: 0.1
@@ -15,6 +15,10 @@ stable_vf_generator:
     max_linear_speed: 0.25
     # Norm limit of the angular velocity, rad/s (0: none). Allowed: >= 0.
     max_angular_speed: 1.0
+    # Joint outputs: norm limit of the joint velocity vector, rad/s (0: none). Allowed: >= 0.
+    max_joint_speed: 0.5
+    # Joint outputs: the joints the controller expects, in its order (its 'joints' parameter); must equal the model's joints (checked at start). Empty: the model's.
+    joints: []
     # Factor applied to the learned field. Allowed: >= 0.
     speed_scale: 1.0
     # Within this distance of the goal the field command is zero. Allowed: >= 0.

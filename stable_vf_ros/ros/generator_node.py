@@ -8,6 +8,12 @@ Interface (names relative, remappable): subscribes ``current_pose`` and ``goal``
 (geometry_msgs/TwistStamped, ``output: twist``) or ``cmd_pose`` (geometry_msgs/PoseStamped,
 ``output: pose``), ``omega_exit``, ``~/planned_path`` (nav_msgs/Path) and ``/diagnostics``;
 services ``~/reset`` (std_srvs/Trigger) and ``~/enable`` (std_srvs/SetBool).
+
+Joint-space models (outputs ``joint_velocity`` / ``joint_trajectory``): subscribe
+``joint_states`` and ``joint_goal`` (sensor_msgs/JointState) instead of ``current_pose`` and
+``goal``; publish std_msgs/Float64MultiArray on ``/forward_velocity_controller/commands`` or
+trajectory_msgs/JointTrajectory on ``/joint_trajectory_controller/joint_trajectory`` (the
+model's joints, in its order); no ``~/planned_path``.
 """
 
 from __future__ import annotations
@@ -34,8 +40,10 @@ from rclpy.qos import (
 )
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import try_shutdown
-from std_msgs.msg import Bool
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from stable_vf_ros.core.model import load_model
 from stable_vf_ros.core.settings import SettingError, from_values
@@ -56,6 +64,11 @@ OWN_TRUE_WINDOWS_KEPT = 8
 OWN_STAMP_SLACK_NS = 1_000_000
 SPIN_TIMEOUT_S = 0.1
 STOP_ACK_TIMEOUT_S = 2.0
+#: Where ros2_control's forward velocity and joint trajectory controllers listen.
+JOINT_VELOCITY_TOPIC = '/forward_velocity_controller/commands'
+JOINT_TRAJECTORY_TOPIC = '/joint_trajectory_controller/joint_trajectory'
+
+
 class GeneratorStartupError(RuntimeError):
     """The generator cannot start (bad parameter, unreadable or uncertified model)."""
 
@@ -108,7 +121,8 @@ class GeneratorNode(Node):
             self.logic = GeneratorLogic(model, config, clock=time.monotonic)
         except GeneratorConfigError as error:
             raise GeneratorStartupError(f'{error} (model {self._model_path})') from error
-        if not self.logic.frame_id:
+        joint_space = self.logic.joint_space
+        if not self.logic.frame_id and not joint_space:
             raise GeneratorStartupError(
                 f'the model {self._model_path} has no frame_id and the frame_id parameter is '
                 f'empty: commands need a frame, set frame_id:=<frame>')
@@ -122,11 +136,14 @@ class GeneratorNode(Node):
             self.get_logger().warning('running an UNCERTIFIED model (allow_uncertified is true)')
 
         timer_mode = config.timer_mode
+        state_type: Any = JointState if joint_space else PoseStamped
+        state_topic = 'joint_states' if joint_space else 'current_pose'
+        on_state: Any = self._on_joints if joint_space else self._on_pose
         if timer_mode == 'thread':
             # The loop thread takes the poses itself right before each tick (no executor
             # round trip per pose); the executor never sees them.
             self._pose_sub = self.create_subscription(
-                PoseStamped, 'current_pose', self._on_pose, qos_profile_sensor_data,
+                state_type, state_topic, on_state, qos_profile_sensor_data,
                 callback_group=pose_intake.LoopOwnedCallbackGroup())
             problem = pose_intake.take_supported(self._pose_sub)
             if problem:
@@ -137,8 +154,12 @@ class GeneratorNode(Node):
                 timer_mode = 'executor'
         if timer_mode == 'executor':
             self._pose_sub = self.create_subscription(
-                PoseStamped, 'current_pose', self._on_pose, qos_profile_sensor_data)
-        self._goal_sub = self.create_subscription(PoseStamped, 'goal', self._on_goal, 10)
+                state_type, state_topic, on_state, qos_profile_sensor_data)
+        if joint_space:
+            self._goal_sub = self.create_subscription(JointState, 'joint_goal',
+                                                      self._on_joint_goal, 10)
+        else:
+            self._goal_sub = self.create_subscription(PoseStamped, 'goal', self._on_goal, 10)
         self._omega_pub = self.create_publisher(Bool, 'omega_exit', OMEGA_EXIT_QOS)
         self._own_true_windows: list[tuple[int, int]] = []
         # Transient local hears latched values; volatile also hears default-QoS publishers.
@@ -149,7 +170,18 @@ class GeneratorNode(Node):
             self.create_subscription(Bool, 'omega_exit', self._on_omega_exit,  # type: ignore[arg-type]
                                      10),
         ]
-        if config.output == 'twist':
+        if config.output == 'joint_velocity':
+            self._cmd_pub = self.create_publisher(Float64MultiArray, JOINT_VELOCITY_TOPIC, 10)
+            self._velocity_msg = Float64MultiArray()
+        elif config.output == 'joint_trajectory':
+            self._cmd_pub = self.create_publisher(JointTrajectory, JOINT_TRAJECTORY_TOPIC, 10)
+            self._trajectory_msg = JointTrajectory()
+            # A zero stamp: the controller starts the point on receipt (its own clock).
+            self._trajectory_msg.joint_names = list(self.logic.joint_names)
+            point = JointTrajectoryPoint()
+            point.time_from_start = Duration(seconds=1.0 / config.rate_hz).to_msg()
+            self._trajectory_msg.points = [point]
+        elif config.output == 'twist':
             self._cmd_pub = self.create_publisher(TwistStamped, 'cmd_twist', 10)
             self._twist_msg = TwistStamped()
             self._twist_msg.header.frame_id = self.logic.frame_id
@@ -162,7 +194,7 @@ class GeneratorNode(Node):
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.create_timer(1.0, self._publish_diagnostics)
-        if config.path_rate_hz > 0.0:
+        if config.path_rate_hz > 0.0 and not joint_space:
             self.create_timer(1.0 / config.path_rate_hz, self._publish_path)
         self.timer_mode = timer_mode
         if timer_mode == 'executor':
@@ -197,7 +229,23 @@ class GeneratorNode(Node):
             self._feed_pose(msg, None)
             self._flush_events()
 
-    def _feed_pose(self, msg: PoseStamped, received_at: float | None) -> None:
+    def _on_joints(self, msg: JointState) -> None:
+        with self._lock:
+            self._feed_pose(msg, None)
+            self._flush_events()
+
+    def _on_joint_goal(self, msg: JointState) -> None:
+        with self._lock:
+            accepted, message = self.logic.on_joint_goal(msg.name, msg.position)
+        if accepted:
+            self.get_logger().info(message)
+        else:
+            self.get_logger().warning(message)
+
+    def _feed_pose(self, msg: Any, received_at: float | None) -> None:
+        if self.logic.joint_space:
+            self.logic.on_joints(msg.name, msg.position, received_at=received_at)
+            return
         position, orientation = msg.pose.position, msg.pose.orientation
         self.logic.on_pose(msg.header.frame_id, (position.x, position.y, position.z),
                            (orientation.x, orientation.y, orientation.z, orientation.w),
@@ -274,6 +322,16 @@ class GeneratorNode(Node):
             self._flush_events()
 
     def _publish_command(self, command: Command) -> None:
+        if command.kind == 'joint_velocity':
+            self._velocity_msg.data = command.joint_velocities.tolist()
+            self._cmd_pub.publish(self._velocity_msg)
+            return
+        if command.kind == 'joint_trajectory':
+            point = self._trajectory_msg.points[0]
+            point.positions = command.joint_positions.tolist()
+            point.velocities = command.joint_velocities.tolist()
+            self._cmd_pub.publish(self._trajectory_msg)
+            return
         stamp = self.get_clock().now().to_msg()
         if command.kind == 'twist':
             msg = self._twist_msg

@@ -10,7 +10,9 @@ from dataclasses import dataclass
 
 from stable_vf_ros.core.settings import SettingError, check_all, setting
 
-OUTPUT_MODES = ('twist', 'pose')
+#: Outputs of a joint-space model (its ``space`` is ``'joint'``).
+JOINT_OUTPUTS = ('joint_velocity', 'joint_trajectory')
+OUTPUT_MODES = ('twist', 'pose', *JOINT_OUTPUTS)
 TIMER_MODES = ('executor', 'thread')
 
 
@@ -33,7 +35,11 @@ class GeneratorConfig:
     )
     output: str = setting(
         'twist',
-        "'twist': TwistStamped on cmd_twist; 'pose': PoseStamped on cmd_pose.",
+        "'twist': TwistStamped on cmd_twist; 'pose': PoseStamped on cmd_pose (task-space "
+        "models); 'joint_velocity': std_msgs/Float64MultiArray on "
+        "/forward_velocity_controller/commands; 'joint_trajectory': a one-point "
+        'trajectory_msgs/JointTrajectory on /joint_trajectory_controller/joint_trajectory '
+        '(joint-space models; both read sensor_msgs/JointState on joint_states).',
         choices=OUTPUT_MODES,
         read_only=True,
     )
@@ -45,6 +51,15 @@ class GeneratorConfig:
     )
     max_angular_speed: float = setting(
         1.0, 'Norm limit of the angular velocity, rad/s (0: none).', low=0.0
+    )
+    max_joint_speed: float = setting(
+        0.5, 'Joint outputs: norm limit of the joint velocity vector, rad/s (0: none).', low=0.0
+    )
+    joints: tuple[str, ...] = setting(
+        (),
+        "Joint outputs: the joints the controller expects, in its order (its 'joints' "
+        "parameter); must equal the model's joints (checked at start). Empty: the model's.",
+        read_only=True,
     )
     speed_scale: float = setting(1.0, 'Factor applied to the learned field.', low=0.0)
     goal_tolerance: float = setting(
@@ -98,4 +113,5 @@ class GeneratorConfig:
             raise GeneratorConfigError(str(error)) from None
 
 
-__all__ = ['OUTPUT_MODES', 'TIMER_MODES', 'GeneratorConfig', 'GeneratorConfigError']
+__all__ = ['JOINT_OUTPUTS', 'OUTPUT_MODES', 'TIMER_MODES', 'GeneratorConfig',
+           'GeneratorConfigError']

@@ -33,6 +33,20 @@ target is the state after ``lookahead`` seconds of these laws: the position by `
 steps of the clipped field (kept inside Omega), the other axes and the orientation by the
 closed-form solution of their first-order laws.
 
+Joint space
+-----------
+A model whose ``space`` is ``'joint'`` (its axes are joint names) runs with the outputs
+``joint_velocity`` and ``joint_trajectory`` only (and those need such a model). The state is
+the model's joints, taken by name from each joint state (:meth:`GeneratorLogic.on_joints`);
+a joint state that lacks a model joint or holds NaN stops with ``invalid_pose``, one outside
+Omega with ``omega_exit``, none for ``pose_timeout`` with ``stale_pose``, as poses do. The
+command is ``v = speed_scale * f(q - offset)`` clipped to ``max_joint_speed`` by norm
+(``joint_velocity``), or the state one period (``1 / rate_hz``) ahead by one RK4 step of that
+velocity, kept inside Omega, with the velocity there (``joint_trajectory``). Within
+``goal_tolerance`` of the goal the velocity is zero. The stop command is zero velocities, or
+the last safe joint positions with zero velocities. :meth:`GeneratorLogic.on_joint_goal`
+moves the attractor and Omega as a goal pose does.
+
 The command depends on the latest pose and goal only, so it is computed once per new pose or
 goal (in the first tick after it) and re-published unchanged by the ticks in between.
 """
@@ -53,7 +67,7 @@ from stable_vf_ros.core import quaternion as quat
 from stable_vf_ros.core.integrate import rollout, step
 from stable_vf_ros.core.settings import specs
 from stable_vf_ros.core.workspace import Workspace
-from stable_vf_ros.runtime.config import GeneratorConfig, GeneratorConfigError
+from stable_vf_ros.runtime.config import JOINT_OUTPUTS, GeneratorConfig, GeneratorConfigError
 
 FloatArray = NDArray[np.float64]
 
@@ -157,6 +171,10 @@ class Command:
         Target position (pose mode).
     orientation : array, shape (4,)
         Target orientation ``(x, y, z, w)`` (pose mode).
+    joint_positions : array, shape (n_joints,)
+        Target joint positions one period ahead (``joint_trajectory``), in the model's order.
+    joint_velocities : array, shape (n_joints,)
+        Joint velocities (``joint_velocity``, ``joint_trajectory``), in the model's order.
     is_stop : bool
         True for the single command published when stopping.
     """
@@ -166,6 +184,8 @@ class Command:
     angular: FloatArray = field(default_factory=lambda: np.zeros(3))
     position: FloatArray = field(default_factory=lambda: np.zeros(3))
     orientation: FloatArray = field(default_factory=lambda: quat.IDENTITY_QUATERNION.copy())
+    joint_positions: FloatArray = field(default_factory=lambda: np.zeros(0))
+    joint_velocities: FloatArray = field(default_factory=lambda: np.zeros(0))
     is_stop: bool = False
 
 
@@ -228,6 +248,24 @@ def model_axis_indices(axes: tuple[str, ...] | list[str]) -> tuple[int, ...]:
     return tuple(AXIS_INDEX[a] for a in names)
 
 
+def _joint_space(model: VectorFieldModel, config: GeneratorConfig) -> bool:
+    """Return whether the model runs in joint space; refuse model/output/joints mismatches."""
+    joint_model = getattr(model, 'space', 'task') == 'joint'
+    if joint_model and config.output not in JOINT_OUTPUTS:
+        raise GeneratorConfigError(
+            f'the model is a joint-space model (joints {list(model.axes)}): set output to one '
+            f'of {", ".join(JOINT_OUTPUTS)}, not {config.output!r}')
+    if not joint_model and config.output in JOINT_OUTPUTS:
+        raise GeneratorConfigError(
+            f'output {config.output!r} needs a joint-space model (trainer space:=joint); this '
+            f'model is in task space (axes {list(model.axes)})')
+    if joint_model and config.joints and tuple(config.joints) != tuple(model.axes):
+        raise GeneratorConfigError(
+            f'parameter joints {list(config.joints)} does not match the model joints '
+            f'{list(model.axes)} (names and order must agree)')
+    return joint_model
+
+
 class GeneratorLogic:
     """State machine, command law and watchdogs of the generator (see the module docstring).
 
@@ -259,9 +297,18 @@ class GeneratorLogic:
                 'the model has no stability certificate: refusing to run it (set '
                 'allow_uncertified:=true to run it anyway, without the stability guarantee)')
         self.frame_id = self._resolve_frame(str(model.frame_id or ''), config.frame_id)
-        self._model_idx = np.array(model_axis_indices(tuple(model.axes)), dtype=int)
-        self._off_idx = np.array([i for i in range(3) if i not in set(self._model_idx.tolist())],
-                                 dtype=int)
+        self.joint_space = _joint_space(model, config)
+        #: The model's joints in its order (joint space), else ().
+        self.joint_names: tuple[str, ...] = tuple(model.axes) if self.joint_space else ()
+        self._joint_columns: dict[tuple[str, ...], list[int] | list[str]] = {}
+        if self.joint_space:
+            self._model_idx = np.arange(len(self.joint_names))
+            self._off_idx = np.zeros(0, dtype=int)
+        else:
+            self._model_idx = np.array(model_axis_indices(tuple(model.axes)), dtype=int)
+            self._off_idx = np.array(
+                [i for i in range(3) if i not in set(self._model_idx.tolist())], dtype=int)
+        state_dims = self._model_idx.size if self.joint_space else 3
         self._model_goal = np.asarray(model.goal, dtype=float).copy()
         n_dims = self._model_idx.size
         try:
@@ -293,10 +340,10 @@ class GeneratorLogic:
         # Latest pose in the expected frame (valid or not) and the last one that was safe.
         self._pose_time = -math.inf
         self._pose_valid = False
-        self._position = np.zeros(3)
+        self._position = np.zeros(state_dims)
         self._orientation = quat.IDENTITY_QUATERNION.copy()
         self._have_pose = False
-        self._safe_position = np.zeros(3)
+        self._safe_position = np.zeros(state_dims)
         self._safe_orientation = quat.IDENTITY_QUATERNION.copy()
         self._have_safe_pose = False
         self._wrong_frame_count = 0
@@ -308,6 +355,9 @@ class GeneratorLogic:
         self._refresh_axis_tables()
         self._derive_settings()
         self._command = Command(kind=config.output)
+        if self.joint_space:
+            self._command.joint_positions = np.zeros(n_dims)
+            self._command.joint_velocities = np.zeros(n_dims)
         if not config.start_enabled:
             self.enabled = False
             self._stop(StopReason.DISABLED, 'start_enabled is false')
@@ -339,7 +389,8 @@ class GeneratorLogic:
         config = self.config
         self._dt_sub = config.lookahead / config.substeps
         self._goal_tolerance_sq = config.goal_tolerance * config.goal_tolerance
-        self._max_v = config.max_linear_speed
+        self._max_v = config.max_joint_speed if self.joint_space else config.max_linear_speed
+        self._period = 1.0 / config.rate_hz
 
     # ----------------------------------------------------------------------------- inputs
     def on_pose(self, frame_id: str, position: Iterable[float], orientation: Iterable[float], *,
@@ -415,6 +466,73 @@ class GeneratorLogic:
         self._have_safe_pose = True
         return PoseVerdict.ACCEPTED
 
+    def on_joints(self, names: Iterable[str], positions: Iterable[float], *,
+                  received_at: float | None = None) -> PoseVerdict:
+        """Take a joint state from ``joint_states`` (joint space; the watchdogs of poses).
+
+        The model's joints are picked by name (other joints are ignored). A joint state that
+        lacks one of them, has fewer positions than names, or a NaN/inf position stops with
+        ``invalid_pose``; a state outside Omega stops with ``omega_exit``.
+
+        Parameters
+        ----------
+        names : sequence of str
+            ``name`` of the message.
+        positions : sequence of float
+            ``position`` of the message, one per name.
+        received_at : float, optional
+            As in :meth:`on_pose`.
+
+        Returns
+        -------
+        PoseVerdict
+            What was done with the joint state.
+        """
+        now = self._clock() if received_at is None else min(received_at, self._clock())
+        self._pose_time = now
+        self._have_pose = True
+        self._input_serial += 1
+        picked = self._pick_joints(tuple(names), list(positions))
+        if isinstance(picked, str):
+            self._pose_valid = False
+            if self.state is not GeneratorState.STOPPED:
+                self._stop(StopReason.INVALID_POSE, picked)
+            return PoseVerdict.INVALID
+        self._position[:] = picked
+        self._pose_valid = math.isfinite(math.fsum(picked.tolist()))
+        if not self._pose_valid:
+            if self.state is not GeneratorState.STOPPED:
+                self._stop(StopReason.INVALID_POSE, (
+                    f'joint positions {dict(zip(self.joint_names, picked.tolist(), strict=True))}'
+                    ' are not finite'))
+            return PoseVerdict.INVALID
+        if not self._inside_omega(self._position):
+            if self.state is not GeneratorState.STOPPED:
+                self._stop(StopReason.OMEGA_EXIT, (
+                    f'joint state {self._position.tolist()} ({list(self.joint_names)}) left '
+                    f'the workspace [{self._low.tolist()}, {self._high.tolist()}]'),
+                    omega_exit=True)
+            return PoseVerdict.OUTSIDE_OMEGA
+        self._safe_position[:] = self._position
+        self._have_safe_pose = True
+        return PoseVerdict.ACCEPTED
+
+    def _pick_joints(self, names: tuple[str, ...], positions: list[float]) -> FloatArray | str:
+        """Return the model's joints out of a joint state, or why they cannot be taken."""
+        columns = self._joint_columns.get(names)
+        if columns is None:
+            missing = [joint for joint in self.joint_names if joint not in names]
+            columns = missing or [names.index(joint) for joint in self.joint_names]
+            if len(self._joint_columns) < 16:  # name lists repeat: remember a few
+                self._joint_columns[names] = columns
+        if columns and isinstance(columns[0], str):
+            return (f'joint state lacks the model joints {columns} (it names {list(names)}; '
+                    f'the model needs {list(self.joint_names)})')
+        if len(positions) != len(names):
+            return (f'joint state has {len(positions)} positions for {len(names)} names '
+                    f'{list(names)}')
+        return np.array([positions[int(k)] for k in columns], dtype=float)
+
     def on_goal(self, frame_id: str, position: ArrayLike,
                 orientation: ArrayLike | None = None) -> tuple[bool, str]:
         """Move the attractor (and Omega with it) to a new goal pose.
@@ -445,7 +563,36 @@ class GeneratorLogic:
                 if not quat.is_valid_quaternion(q):
                     return False, f'goal refused: orientation {q.tolist()} is not a unit quaternion'
                 q_new = quat.normalized(q)
-        goal = p[self._model_idx]
+        return self._move_goal(p[self._model_idx], p[self._off_idx].copy(), q_new,
+                               p.tolist())
+
+    def on_joint_goal(self, names: Iterable[str], positions: Iterable[float]) -> tuple[bool, str]:
+        """Move the attractor (and Omega with it) to new goal joint positions (joint space).
+
+        Parameters
+        ----------
+        names : sequence of str
+            ``name`` of the joint state; must contain every model joint.
+        positions : sequence of float
+            ``position``, one per name.
+
+        Returns
+        -------
+        (bool, str)
+            Whether the goal was accepted, and why.
+        """
+        picked = self._pick_joints(tuple(names), list(positions))
+        if isinstance(picked, str):
+            return False, f'goal refused: {picked}'
+        if not np.isfinite(picked).all():
+            return False, f'goal refused: joint positions {picked.tolist()} are not finite'
+        return self._move_goal(picked, np.zeros(0), None, dict(zip(self.joint_names,
+                                                                   picked.tolist(),
+                                                                   strict=True)))
+
+    def _move_goal(self, goal: FloatArray, off_goal: FloatArray, q_new: FloatArray | None,
+                   shown: object) -> tuple[bool, str]:
+        """Shift the attractor to ``goal`` (model axes) unless the state would leave Omega."""
         offset = goal - self._model_goal
         moved = self._omega0.translated(offset)
         if self._have_pose and self._pose_valid:
@@ -458,11 +605,11 @@ class GeneratorLogic:
         self._offset, self._goal = offset, goal
         self._goal_moved = bool(np.any(offset != 0.0))
         self._set_workspace(moved)
-        self._off_goal = p[self._off_idx].copy()
+        self._off_goal = off_goal
         self._refresh_axis_tables()
         if q_new is not None:
             self._goal_q = q_new
-        return True, f'goal moved to {p.tolist()}'
+        return True, f'goal moved to {shown}'
 
     def on_omega_exit(self, value: bool, sent_at: float | None = None) -> None:
         """Take a message from the ``omega_exit`` topic (anyone's, including our own).
@@ -754,6 +901,14 @@ class GeneratorLogic:
         self._computed_serial = -1  # the shared command object now holds the stop command
         command = self._command
         command.is_stop = True
+        if self.joint_space:
+            command.joint_velocities.fill(0.0)
+            if self.config.output == 'joint_velocity':
+                return command
+            if not self._have_safe_pose:
+                return None
+            command.joint_positions[:] = self._safe_position
+            return command
         if self.config.output == 'twist':
             command.linear.fill(0.0)
             command.angular.fill(0.0)
@@ -778,10 +933,15 @@ class GeneratorLogic:
         # The command is a function of the latest pose and goal only: compute it once per new
         # input, not once per tick (poses often arrive slower than the command rate).
         if self._computed_serial != self._input_serial:
-            command = self._twist_command() if self.config.output == 'twist' else \
-                self._pose_command()
-            values = (*command.linear, *command.angular) if command.kind == 'twist' else \
-                (*command.position, *command.orientation)
+            if self.joint_space:
+                command = self._joint_command()
+                values = (*command.joint_positions, *command.joint_velocities)
+            elif self.config.output == 'twist':
+                command = self._twist_command()
+                values = (*command.linear, *command.angular)
+            else:
+                command = self._pose_command()
+                values = (*command.position, *command.orientation)
             if not math.isfinite(math.fsum(values)):
                 # Never publish what the field cannot vouch for: stop with the reason.
                 self._stop(StopReason.INVALID_COMMAND, (
@@ -847,6 +1007,26 @@ class GeneratorLogic:
             angular[0], angular[1], angular[2] = gain * ex, gain * ey, gain * ez
         else:
             angular.fill(0.0)
+        return command
+
+    def _joint_command(self) -> Command:
+        """Joint velocities, and for ``joint_trajectory`` the state one period ahead."""
+        command = self._command
+        command.is_stop = False
+        x = self._position
+        distance = x - self._goal
+        self.reached = float(distance @ distance) <= self._goal_tolerance_sq
+        if self.reached:
+            command.joint_positions[:] = x
+            command.joint_velocities.fill(0.0)
+            return command
+        if self.config.output == 'joint_velocity':
+            command.joint_velocities[:] = self._clipped_field(x.copy())
+            return command
+        target = np.clip(step(self._clipped_field, x.copy(), self._period), self._low,
+                         self._high)
+        command.joint_positions[:] = target
+        command.joint_velocities[:] = self._clipped_field(target)
         return command
 
     def _pose_command(self) -> Command:

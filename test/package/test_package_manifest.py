@@ -20,6 +20,8 @@ ROSDEP_KEY_OF_IMPORT = {
     'std_msgs': 'std_msgs',
     'std_srvs': 'std_srvs',
     'nav_msgs': 'nav_msgs',
+    'sensor_msgs': 'sensor_msgs',
+    'trajectory_msgs': 'trajectory_msgs',
     'diagnostic_msgs': 'diagnostic_msgs',
     'numpy': 'python3-numpy',
     'scipy': 'python3-scipy',
