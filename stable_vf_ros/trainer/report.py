@@ -284,10 +284,13 @@ def plot_report(path: str | pathlib.Path, model: Any, data: TrainingData,
             held = ({0, 1, 2} - {i, j}).pop()
             axes.set_title(f'{model.axes[i]}{model.axes[j]} (field at '
                            f'{model.axes[held]} = {goal[held]:.3g} {model.units})')
+        elif n_dims > 3:
+            axes.set_title(f'{model.axes[i]} / {model.axes[j]} (others at the goal)')
         if index == 0:
             axes.legend(loc='best', fontsize='small')
     verdict = 'certified' if model.certified else 'NOT certified'
+    where = 'joint space' if data.space == 'joint' else (model.frame_id or '?')
     figure.suptitle(f'stable_vf_ros: {len(data.demonstrations)} demonstration(s) in '
-                    f'{model.frame_id or "?"}, {verdict}')
+                    f'{where}, {verdict}')
     figure.savefig(path, format='png')
 
