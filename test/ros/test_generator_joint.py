@@ -125,12 +125,14 @@ def inside_start(model: Any) -> np.ndarray:
     return model.goal + 0.5 * (model.workspace_high - model.goal)
 
 
+@pytest.mark.parametrize('timer_mode', ['executor', 'thread'])
 def test_joint_velocity_commands_follow_the_field_and_stop_on_omega_exit(
-        ros: Any, joint_model: dict[str, Any], tmp_path: pathlib.Path) -> None:
+        ros: Any, joint_model: dict[str, Any], tmp_path: pathlib.Path, timer_mode: str) -> None:
     model = joint_model['model']
     log = tmp_path / 'generator.log'
     with generator_process(joint_model['path'], log, output='joint_velocity',
                            allow_uncertified=True, max_joint_speed=MAX_JOINT_SPEED,
+                           timer_mode=timer_mode,
                            joints=f'[{", ".join(JOINT_NAMES)}]') as process:
         controller = Controller(ros, 'joint_velocity')
         controller.wait_ready(process)
@@ -151,7 +153,9 @@ def test_joint_velocity_commands_follow_the_field_and_stop_on_omega_exit(
         controller.ros.spin_for(0.3)
         assert len(controller.commands) == count, 'commands after the Omega-exit stop'
         assert process.poll() is None
-    assert 'left the workspace' in log.read_text()
+    text = log.read_text()
+    assert 'left the workspace' in text
+    assert f'({timer_mode} timer)' in text
 
 
 def test_joint_trajectory_is_one_point_one_period_ahead_with_the_model_joints(
