@@ -45,7 +45,8 @@ command is ``v = speed_scale * f(q - offset)`` clipped to ``max_joint_speed`` by
 velocity, kept inside Omega, with the velocity there (``joint_trajectory``). Within
 ``goal_tolerance`` of the goal the velocity is zero. The stop command is zero velocities, or
 the last safe joint positions with zero velocities. :meth:`GeneratorLogic.on_joint_goal`
-moves the attractor and Omega as a goal pose does.
+moves the attractor and Omega as a goal pose does, and refuses a goal that would move Omega
+beyond the joint limits the trainer stored (``model.report['joint_limits']``).
 
 The command depends on the latest pose and goal only, so it is computed once per new pose or
 goal (in the first tick after it) and re-published unchanged by the ticks in between.
@@ -266,6 +267,22 @@ def _joint_space(model: VectorFieldModel, config: GeneratorConfig) -> bool:
     return joint_model
 
 
+def _joint_limits(model: VectorFieldModel, n_dims: int) -> tuple[FloatArray, FloatArray] | None:
+    """Return the joint limits the trainer stored in the model's report, or None."""
+    stored = (getattr(model, 'report', None) or {}).get('joint_limits')
+    if stored is None:
+        return None
+    try:
+        lower = np.asarray(stored['lower'], dtype=float)
+        upper = np.asarray(stored['upper'], dtype=float)
+    except (KeyError, TypeError, ValueError):
+        lower = upper = np.zeros(0)
+    if lower.shape != (n_dims,) or upper.shape != (n_dims,) or not np.all(lower < upper):
+        raise GeneratorConfigError(f'model report joint_limits {stored!r} are not {n_dims} '
+                                   'lower < upper pairs')
+    return lower, upper
+
+
 class GeneratorLogic:
     """State machine, command law and watchdogs of the generator (see the module docstring).
 
@@ -319,6 +336,7 @@ class GeneratorLogic:
             raise GeneratorConfigError(
                 f'model goal/workspace shapes {self._model_goal.shape}/{self._omega0.low.shape} '
                 f'do not match its {n_dims} axes')
+        self._limits = _joint_limits(model, n_dims) if self.joint_space else None
         self._offset = np.zeros(n_dims)
         self._goal_moved = False
         self._set_workspace(self._omega0)
@@ -595,6 +613,14 @@ class GeneratorLogic:
         """Shift the attractor to ``goal`` (model axes) unless the state would leave Omega."""
         offset = goal - self._model_goal
         moved = self._omega0.translated(offset)
+        if self._limits is not None:
+            beyond = np.flatnonzero((moved.low < self._limits[0]) | (moved.high > self._limits[1]))
+            if beyond.size:
+                k = int(beyond[0])
+                return False, (f'goal {goal.tolist()} refused: the moved workspace '
+                               f'[{moved.low[k]:.6g}, {moved.high[k]:.6g}] of joint '
+                               f'{self.joint_names[k]!r} would exceed its limits '
+                               f'[{self._limits[0][k]:.6g}, {self._limits[1][k]:.6g}]')
         if self._have_pose and self._pose_valid:
             x = self._position[self._model_idx]
             if not moved.contains(x):

@@ -264,6 +264,11 @@ def fit_model(config: TrainerConfig, data: TrainingData, log: LogFunction | None
         max_iterations=config.max_iterations, workspace_margin=config.workspace_margin,
         input_gain=config.input_gain, lyapunov=config.lyapunov, progress=log)
     model.space = data.space
+    if config.joint_lower:
+        # Stored with the model (the report is part of the checksummed file): the generator
+        # keeps a moved Omega inside them.
+        model.report['joint_limits'] = {'lower': list(config.joint_lower),
+                                        'upper': list(config.joint_upper)}
     report = model.report
     log(f'learned in {report.get("timings", {}).get("total", float("nan")):.2f} s: '
         f'{report.get("iterations")} iteration(s), #U1 = {report.get("n_U1")}, '

@@ -146,3 +146,20 @@ def test_model_output_and_joint_names_are_checked_at_start(space: str, output: s
     config = GeneratorConfig(model_path='m.json', output=output, joints=joints)
     with pytest.raises(GeneratorConfigError, match=expected):
         GeneratorLogic(model, config, clock=FakeClock())
+
+
+def test_a_joint_goal_may_not_move_omega_beyond_the_stored_joint_limits() -> None:
+    model = joint_model(report={'joint_limits': {'lower': [-1.0, -1.2, -1.0],
+                                                 'upper': [1.1, 1.0, 1.0]}})
+    generator = GeneratorLogic(model, GeneratorConfig(model_path='m.json',
+                                                      output='joint_velocity'),
+                               clock=FakeClock())
+    accepted, message = generator.on_joint_goal(JOINTS, GOAL + np.array([0.1, 0.0, 0.0]))
+    assert accepted, message
+    refused, why = generator.on_joint_goal(JOINTS, GOAL + np.array([0.0, 0.1, 0.0]))
+    assert not refused and "of joint 'j2' would exceed its limits [-1.2, 1]" in why
+    assert_allclose(generator.goal, GOAL + np.array([0.1, 0.0, 0.0]))
+    bad = joint_model(report={'joint_limits': {'lower': [0.0], 'upper': [1.0]}})
+    with pytest.raises(GeneratorConfigError, match='joint_limits'):
+        GeneratorLogic(bad, GeneratorConfig(model_path='m.json', output='joint_velocity'),
+                       clock=FakeClock())

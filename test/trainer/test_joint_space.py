@@ -117,6 +117,7 @@ def test_a_joint_model_is_written_with_its_space_joints_and_omega(
     outcome = train_from_recordings(TrainerConfig.from_parameters({
         'bags': [str(joint_bag)], 'space': 'joint', 'joints': joints, 'certify': True,
         'workspace_low': [-0.3, -2.4, 1.4], 'workspace_high': [0.9, -1.2, 2.6],
+        'joint_lower': [-0.5, -2.5, 1.2], 'joint_upper': [1.0, -1.0, 2.8],
         'output': str(tmp_path / 'model.json')}))
     model = stable_vf_ros.load_model(outcome.paths.model)
     assert model.space == 'joint' and model.axes == tuple(joints) and model.units == 'rad'
@@ -125,4 +126,6 @@ def test_a_joint_model_is_written_with_its_space_joints_and_omega(
     report = yaml.safe_load(outcome.paths.report.read_text())
     assert report['data']['space'] == 'joint' and report['data']['units'] == 'rad'
     assert report['learning']['workspace_source'] == 'workspace_low/high'
+    assert model.report['joint_limits'] == {'lower': [-0.5, -2.5, 1.2],
+                                            'upper': [1.0, -1.0, 2.8]}
     assert outcome.paths.plot is not None and outcome.paths.plot.stat().st_size > 0
