@@ -137,7 +137,8 @@ def build_report(config: TrainerConfig, data: TrainingData, model: Any,
         'files': {'model': str(paths.model), 'report': str(paths.report),
                   'plot': None if paths.plot is None else str(paths.plot)},
         'data': {
-            'frame_id': data.frame_id, 'units': 'm', 'axes': list(data.axes),
+            'space': data.space, 'frame_id': data.frame_id, 'units': data.units,
+            'axes': list(data.axes),
             'recordings': [dataclasses.asdict(recording) for recording in data.recordings],
             'n_demonstrations': len(demos),
             'n_samples': sum(demo.n_samples for demo in demos),
@@ -165,6 +166,7 @@ def build_report(config: TrainerConfig, data: TrainingData, model: Any,
             'ridge_training_error': learned.get('ridge_training_error'),
             'S_over_Ns': learned.get('S_over_Ns'), 'convergence': learned.get('convergence'),
             'workspace': model.workspace.to_dict(),
+            'workspace_source': None if data.omega is None else data.omega.source,
             'timings_s': learned.get('timings'),
         },
         'certificate': {
@@ -283,10 +285,13 @@ def plot_report(path: str | pathlib.Path, model: Any, data: TrainingData,
             held = ({0, 1, 2} - {i, j}).pop()
             axes.set_title(f'{model.axes[i]}{model.axes[j]} (field at '
                            f'{model.axes[held]} = {goal[held]:.3g} {model.units})')
+        elif n_dims > 3:
+            axes.set_title(f'{model.axes[i]} / {model.axes[j]} (others at the goal)')
         if index == 0:
             axes.legend(loc='best', fontsize='small')
     verdict = 'certified' if model.certified else 'NOT certified'
+    where = 'joint space' if data.space == 'joint' else (model.frame_id or '?')
     figure.suptitle(f'stable_vf_ros: {len(data.demonstrations)} demonstration(s) in '
-                    f'{model.frame_id or "?"}, {verdict}')
+                    f'{where}, {verdict}')
     figure.savefig(path, format='png')
 
