@@ -38,8 +38,6 @@ from rclpy.qos import (
     ReliabilityPolicy,
     qos_profile_sensor_data,
 )
-from rclpy.signals import SignalHandlerOptions
-from rclpy.utilities import try_shutdown
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
@@ -49,8 +47,8 @@ from stable_vf_ros.core.model import load_model
 from stable_vf_ros.core.settings import SettingError, from_values
 from stable_vf_ros.core.signing import SigningKeyError, load_key
 from stable_vf_ros.ros import pose_intake
-from stable_vf_ros.ros.entry_points import install_interrupt_handlers
 from stable_vf_ros.ros.parameters import ParameterError, declare_settings, live_update_callback
+from stable_vf_ros.ros.process import RosStartError, ros_process
 from stable_vf_ros.runtime.config import GeneratorConfig, GeneratorConfigError
 from stable_vf_ros.runtime.supervisor import (
     Command,
@@ -496,32 +494,33 @@ def main(args: Sequence[str] | None = None) -> int:
     int
         0 after a clean shutdown, 1 when the node could not start.
     """
-    # Ctrl-C / SIGTERM raise KeyboardInterrupt here instead of rclpy shutting the context
-    # down first, so that the stop command still goes out before the node is destroyed.
-    install_interrupt_handlers()
-    rclpy.init(args=None if args is None else list(args),
-               signal_handler_options=SignalHandlerOptions.NO)
+    # Ctrl-C / SIGTERM raise KeyboardInterrupt here (ros_process), not a context shutdown,
+    # so that the stop command still goes out before the node is destroyed.
     node: GeneratorNode | None = None
     exit_code = 0
     try:
-        node = GeneratorNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        # Short waits: with rclpy's signal handlers off, Ctrl-C is seen between waits.
-        while node.context.ok():
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
-    except GeneratorStartupError as error:
-        rclpy.logging.get_logger(NODE_NAME).error(str(error))
-        exit_code = 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        if node is not None:
-            node.publish_stop(StopReason.SHUTDOWN, 'the node is shutting down')
-    finally:
-        if node is not None:
-            if node.fault:
+        with ros_process(args):
+            try:
+                node = GeneratorNode()
+                executor = SingleThreadedExecutor()
+                executor.add_node(node)
+                # Short waits: with rclpy's signal handlers off, Ctrl-C is seen between waits.
+                while node.context.ok():
+                    executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+            except GeneratorStartupError as error:
+                rclpy.logging.get_logger(NODE_NAME).error(str(error))
                 exit_code = 1
-            node.destroy_node()
-        try_shutdown()
+            except (KeyboardInterrupt, ExternalShutdownException):
+                if node is not None:
+                    node.publish_stop(StopReason.SHUTDOWN, 'the node is shutting down')
+            finally:
+                if node is not None:
+                    if node.fault:
+                        exit_code = 1
+                    node.destroy_node()
+    except RosStartError as error:
+        print(f'[{NODE_NAME}] cannot start: {error}', file=sys.stderr)
+        exit_code = 1
     return exit_code
 
 

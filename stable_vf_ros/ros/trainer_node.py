@@ -20,11 +20,9 @@ import traceback
 from collections.abc import Sequence
 
 import rclpy
-from rclpy.signals import SignalHandlerOptions
-from rclpy.utilities import try_shutdown
 
-from stable_vf_ros.ros.entry_points import install_interrupt_handlers
 from stable_vf_ros.ros.parameters import ParameterError, command_line_parameters
+from stable_vf_ros.ros.process import RosStartError, ros_process
 from stable_vf_ros.trainer.pipeline import (
     CertificateError,
     ConfigError,
@@ -107,25 +105,19 @@ def main(args: Sequence[str] | None = None) -> int:
     int
         See the module docstring.
     """
-    # Training runs in this thread: SIGINT / SIGTERM must raise KeyboardInterrupt here
-    # (installed first by the console script, see entry_points; again here for callers of
-    # main()), and staged outputs are removed on the way out.
-    install_interrupt_handlers()
+    # Training runs in this thread: an interrupt raises KeyboardInterrupt here, and staged
+    # outputs are removed on the way out.
     try:
-        rclpy.init(args=None if args is None else list(args),
-                   signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as error:  # e.g. a malformed --ros-args or params file
+        with ros_process(args):
+            try:
+                return Trainer(sys.argv if args is None else args).run()
+            except KeyboardInterrupt:
+                rclpy.logging.get_logger(NODE_NAME).warning('interrupted: no model written')
+                return EXIT_INTERRUPTED
+    except RosStartError as error:
         print(f'[{NODE_NAME}] cannot start: {error}', file=sys.stderr)
         return EXIT_BAD_INPUT
-    exit_code = EXIT_FAILURE
-    try:
-        exit_code = Trainer(sys.argv if args is None else args).run()
-    except KeyboardInterrupt:
-        rclpy.logging.get_logger(NODE_NAME).warning('interrupted: no model written')
-        exit_code = EXIT_INTERRUPTED
-    finally:
-        try_shutdown()
-    return exit_code
+
 
 if __name__ == '__main__':
     sys.exit(main())
