@@ -140,31 +140,56 @@ def _define(table: dict[int, tuple[Any, ...]], key: int, value: tuple[Any, ...],
                               f'{value[0]!r}): corrupt')
 
 
-class _Decoder:
+def _record_head(buf: bytes | memoryview, pos: int, end: int) -> tuple[int, int, int]:
+    """Opcode, length and end of the record at ``pos`` of a chunk's content of ``end`` bytes."""
+    if pos + 9 > end:
+        raise McapFormatError(f'record header cut off at chunk offset {pos}')
+    op, length = _RECORD_HEAD.unpack_from(buf, pos)
+    stop = pos + 9 + length
+    if stop > end:
+        raise McapFormatError(f'record at chunk offset {pos} runs past the chunk end')
+    return int(op), int(length), stop
+
+
+class _Definitions:
+    """The schema and channel records seen so far, by id.
+
+    A redefinition that differs (a summary that disagrees with the data section) is damage.
+    """
+
+    def __init__(self) -> None:
+        self.schemas: dict[int, tuple[str, str]] = {}
+        self.definitions: dict[int, tuple[str, int, str]] = {}
+
+    def schema(self, body: bytes | memoryview) -> None:
+        schema_id, name, encoding = _parse_schema(body)
+        _define(self.schemas, schema_id, (name, encoding), 'schema')
+
+    def define_channel(self, body: bytes | memoryview) -> tuple[int, str, str, str]:
+        """Record a channel; return its id, topic, schema name and message encoding."""
+        channel_id, schema_id, topic, encoding = _parse_channel(body)
+        _define(self.definitions, channel_id, (topic, schema_id, encoding), 'channel')
+        return channel_id, topic, self.schemas.get(schema_id, ('', ''))[0], encoding
+
+
+class _Decoder(_Definitions):
     """Accumulates the poses of one topic over the records of an MCAP file."""
 
     def __init__(self, topic: str, where: str) -> None:
+        super().__init__()
         self.topic = topic
         self.where = where
-        self.schemas: dict[int, tuple[str, str]] = {}
-        self.channels: dict[int, tuple[str, int, str]] = {}
         self.wanted: set[int] = set()
         self.frame: bytes | None = None
         self.parts: list[RawPoses] = []
         # Messages of the wanted channels found, to compare with the summary's statistics.
         self.count = 0
 
-    def schema(self, body: bytes | memoryview) -> None:
-        schema_id, name, encoding = _parse_schema(body)
-        _define(self.schemas, schema_id, (name, encoding), 'schema')
-
     def channel(self, body: bytes | memoryview) -> None:
-        channel_id, schema_id, topic, encoding = _parse_channel(body)
-        # The summary repeats the data section's channels: any difference is damage.
-        _define(self.channels, channel_id, (topic, schema_id, encoding), 'channel')
+        channel_id, topic, schema_name, encoding = self.define_channel(body)
         if topic != self.topic:
             return
-        if self.schemas.get(schema_id, ('', ''))[0] != POSE_STAMPED or encoding != 'cdr':
+        if schema_name != POSE_STAMPED or encoding != 'cdr':
             raise _UnsupportedError
         self.wanted.add(channel_id)
 
@@ -184,12 +209,7 @@ class _Decoder:
         runs: list[np.ndarray] = []
         singles: list[int] = []
         while pos < end:
-            if pos + 9 > end:
-                raise McapFormatError(f'record header cut off at chunk offset {pos}')
-            op, length = _RECORD_HEAD.unpack_from(buf, pos)
-            stop = pos + 9 + length
-            if stop > end:
-                raise McapFormatError(f'record at chunk offset {pos} runs past the chunk end')
+            op, length, stop = _record_head(buf, pos, end)
             if op == OP_MESSAGE:
                 if length < PAYLOAD_AT - 9:
                     raise McapFormatError(f'message record at chunk offset {pos} is too short '
@@ -494,26 +514,20 @@ class ScanResult:
     messages: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict)
 
 
-class _Scanner:
+class _Scanner(_Definitions):
     """Walks records for :func:`scan_messages`."""
 
     def __init__(self, topics: set[str] | None, keep: bool) -> None:
+        super().__init__()
         self.wanted_topics = topics
         self.keep = keep
-        self.schemas: dict[int, tuple[str, str]] = {}
         self.channels: dict[int, tuple[str, str, str]] = {}
-        self.definitions: dict[int, tuple[str, int, str]] = {}
         self.counts: dict[int, int] = {}
         self.result = ScanResult()
 
-    def schema(self, body: bytes | memoryview) -> None:
-        schema_id, name, encoding = _parse_schema(body)
-        _define(self.schemas, schema_id, (name, encoding), 'schema')
-
     def channel(self, body: bytes | memoryview) -> None:
-        channel_id, schema_id, topic, encoding = _parse_channel(body)
-        _define(self.definitions, channel_id, (topic, schema_id, encoding), 'channel')
-        self.channels[channel_id] = (topic, self.schemas.get(schema_id, ('', ''))[0], encoding)
+        channel_id, topic, schema_name, encoding = self.define_channel(body)
+        self.channels[channel_id] = (topic, schema_name, encoding)
 
     def message(self, buf: bytes | memoryview, at: int, length: int, where: str) -> None:
         if length < PAYLOAD_AT - 9:
@@ -536,12 +550,7 @@ class _Scanner:
     def records(self, buf: bytes | memoryview) -> None:
         pos, end = 0, len(buf)
         while pos < end:
-            if pos + 9 > end:
-                raise McapFormatError(f'record header cut off at chunk offset {pos}')
-            op, length = _RECORD_HEAD.unpack_from(buf, pos)
-            stop = pos + 9 + length
-            if stop > end:
-                raise McapFormatError(f'record at chunk offset {pos} runs past the chunk end')
+            op, length, stop = _record_head(buf, pos, end)
             if op == OP_MESSAGE:
                 self.message(buf, pos, length, 'chunk')
             elif op == OP_SCHEMA:
