@@ -28,6 +28,7 @@ names the failing condition and its count.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -61,6 +62,9 @@ LYAPUNOV_CHOICES = ('quadratic', 'neural', 'auto')
 AUTO_STAGES: tuple[tuple[str, dict[str, Any]], ...] = (
     ('neural', {'lyapunov': 'neural', 'lyapunov_neurons': 80, 'lyapunov_gain': 6.0,
                 'lyapunov_positivity': 0.2, 'lyapunov_tube': 0.1}),
+    ('neural_reference', {'lyapunov': 'neural', 'lyapunov_neurons': 150, 'lyapunov_gain': 10.0,
+                          'lyapunov_positivity': 0.1, 'lyapunov_reference_cost': 3.0,
+                          'lyapunov_refinements': 0}),
     ('neural_high_capacity', {'lyapunov': 'neural', 'lyapunov_neurons': 150,
                               'lyapunov_gain': 10.0, 'lyapunov_positivity': 0.1,
                               'lyapunov_tube': 0.06}),
@@ -69,8 +73,11 @@ AUTO_STAGES: tuple[tuple[str, dict[str, Any]], ...] = (
                           'lyapunov_value_bounds': (0.05, 8.0),
                           'lyapunov_border_alignment': 0.25}),
 )
-"""Stages of ``lyapunov='auto'`` (name, option overrides), tried in order; the first
-certified one wins, else the quadratic candidate with the caller's options."""
+"""Stages of ``lyapunov='auto'`` (name, option overrides): the first ``AUTO_POOL`` are all
+tried and the certified one that reproduces the training data best wins; else the later ones in
+order, the first certified winning; else the quadratic candidate with the caller's options."""
+AUTO_POOL = 2
+"""Stages of ``AUTO_STAGES`` always tried and compared by :func:`reproduction_score`."""
 AUTO_STAGE_LIMITS = {'max_iterations': 25, 'certificate_rounds': 2, 'stall_iterations': 8,
                      'lyapunov_screen': True}
 """Effort caps of the neural stages of ``auto`` (the quadratic fallback runs uncapped)."""
@@ -118,6 +125,13 @@ class FitOptions:
     lyapunov_envelope_weight: float = 0.0
     """Weight of the neural candidate's regression L(x_i) ~ rho_i^2 to the envelope radius
     (:func:`~stable_vf_ros.core.lyapunov.neural.envelope_radius`; 0: none)."""
+    lyapunov_reference_cost: float = 0.0
+    """> 0: the neural candidate descends along the cost-to-go flow of the demonstrations
+    (:func:`~stable_vf_ros.core.lyapunov.neural.reference_directions`, this access cost) on
+    its grid instead of radially with a tube (0)."""
+    lyapunov_refinements: int = 3
+    """Rounds of the neural candidate's LP adding ``|grad L| >= gamma |u|`` rows where a finer
+    grid shows it weak (each round is one more LP solve)."""
     lyapunov_screen: bool = False
     """Refuse a neural candidate before Alg. 1 when a grid shows it unusable (L < 0, a
     near-critical point, or grad L folding against a face's normal): ``auto`` sets it so a
@@ -192,13 +206,17 @@ class FitOptions:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
                 raise TrainingError(f'option {name} must be a positive number, got {value!r}')
-        if not self.lyapunov_weight_decay >= 0 or self.stall_iterations < 0:
-            raise TrainingError('options lyapunov_weight_decay and stall_iterations must be '
-                                '>= 0')
+        if (not self.lyapunov_weight_decay >= 0 or self.stall_iterations < 0
+                or self.lyapunov_refinements < 0):
+            raise TrainingError('options lyapunov_weight_decay, lyapunov_refinements and '
+                                'stall_iterations must be >= 0')
         bounds = self.lyapunov_value_bounds
         if bounds is not None and not (len(bounds) == 2 and 0 <= bounds[0] < 1 < bounds[1]):
             raise TrainingError('option lyapunov_value_bounds must be None or (c_lo, c_hi) with '
                                 f'0 <= c_lo < 1 < c_hi, got {bounds!r}')
+        if not self.lyapunov_reference_cost >= 0:
+            raise TrainingError('option lyapunov_reference_cost must be >= 0, got '
+                                f'{self.lyapunov_reference_cost!r}')
         if not (0 <= self.lyapunov_border_alignment < 1 and self.lyapunov_envelope_weight >= 0):
             raise TrainingError('options lyapunov_border_alignment must be in [0, 1) and '
                                 'lyapunov_envelope_weight >= 0')
@@ -639,8 +657,11 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
               progress: Callable[[str], None] | None, **arguments: Any) -> StableVectorField:
     """``lyapunov='auto'``: the neural stages with capped effort, then the quadratic one.
 
-    A stage wins when its model is certified (with ``certify=False``: when it trains). The
-    report's ``auto`` entry lists every stage tried, its outcome and its time.
+    The first ``AUTO_POOL`` stages are all tried; of those certified (with ``certify=False``:
+    trained) the one whose reproductions of the training demonstrations follow them best
+    (:func:`reproduction_score`, training data only) wins. If none is, the later stages are
+    tried in order and the first certified wins, else the quadratic candidate. The report's
+    ``auto`` entry lists every stage tried, its outcome, its score and its time.
     """
     started = time.perf_counter()
     arguments_options = {key: value for key, value in arguments.items()
@@ -648,6 +669,7 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
     FitOptions.from_options(arguments_options)  # unknown or bad options fail before any stage
     base = {key: value for key, value in arguments.items() if key in _FIT_KEYWORDS}
     stages: list[dict[str, Any]] = []
+    positions, velocities, _ = _validated_data(x, v, goal)
 
     def finish(model: StableVectorField, chosen: str, reason: str) -> StableVectorField:
         model.report['auto'] = {'chosen': chosen, 'reason': reason, 'stages': stages,
@@ -655,7 +677,10 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
         model.report['timings']['auto_total'] = time.perf_counter() - started
         return model
 
-    for name, overrides in AUTO_STAGES:
+    pool: list[tuple[float, str, StableVectorField]] = []
+    for index, (name, overrides) in enumerate(AUTO_STAGES):
+        if index == AUTO_POOL and pool:
+            break
         tick = time.perf_counter()
         trial = {**arguments_options, **AUTO_STAGE_LIMITS, **overrides}
         try:
@@ -666,14 +691,24 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
             if progress is not None:
                 progress(f'auto: stage {name} failed to train ({error}); next stage')
             continue
+        usable = model.certified or not certify
+        score = reproduction_score(model.velocity, positions, velocities) if usable else None
         stages.append({'name': name, 'outcome': 'certified' if model.certified else
                        ('trained (certify=False)' if not certify else 'not certified'),
-                       'certified': model.certified, 'seconds': time.perf_counter() - tick})
-        if model.certified or not certify:
-            return finish(model, name, f'stage {name} is the first that '
-                          + ('was certified' if certify else 'trained (certify=False)'))
-        if progress is not None:
+                       'certified': model.certified, 'reproduction_score': score,
+                       'seconds': time.perf_counter() - tick})
+        if score is not None:
+            pool.append((score, name, model))
+            if index >= AUTO_POOL:
+                break
+        elif progress is not None:
             progress(f'auto: stage {name} not certified; next stage')
+    if pool:
+        score, name, model = min(pool, key=lambda item: item[0])
+        done = 'certified' if certify else 'trained (certify=False)'
+        return finish(model, name, f'stage {name} was {done} and reproduces the training '
+                      f'demonstrations best of {[item[1] for item in pool]} (score '
+                      f'{score:.4g}, DTW on 100 points per demonstration, in units)')
     tick = time.perf_counter()
     model = _fit(x, v, goal, certify=certify, progress=progress, **base,
                  **{**arguments_options, 'lyapunov': 'quadratic'})
@@ -682,6 +717,49 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
                    'seconds': time.perf_counter() - tick})
     return finish(model, 'quadratic', 'no neural stage was certified: the quadratic '
                   'candidate (the paper\'s) is the fallback')
+
+
+VALIDATION_START = 20
+"""Sample of each training demonstration a validation reproduction starts from (as the
+benchmark's held-out starts; the first samples of LASA demonstrations barely move)."""
+
+
+def reproduction_score(velocity: Callable[[NDArray[np.float64]], NDArray[np.float64]],
+                       positions: NDArray[np.float64], velocities: NDArray[np.float64]
+                       ) -> float:
+    """How well a field reproduces the training demonstrations (lower is better, in units).
+
+    Each demonstration (the runs of :func:`~stable_vf_ros.core.lyapunov.neural.
+    demonstration_runs`) is reproduced by explicit Euler from its ``VALIDATION_START``-th
+    sample (its first if shorter) with 1/200 of the longest demonstration's duration as step,
+    for at most 2000 steps; the score is the mean over demonstrations of the DTW on both paths
+    resampled to 100 points evenly spaced in arc length, divided by 100.
+
+    Parameters
+    ----------
+    velocity : callable
+        Field, points (n, d) -> velocities (n, d).
+    positions, velocities : ndarray, shape (n_samples, d)
+    """
+    from stable_vf_ros.core.evaluation import dtw_distance, euler_reproduction, resample_path
+    from stable_vf_ros.core.lyapunov.neural import demonstration_runs
+
+    starts, lengths = demonstration_runs(positions, velocities)
+    speed = np.maximum(np.linalg.norm(velocities[:-1], axis=1), 1e-12)
+    runs = [(begin, end) for begin, end in itertools.pairwise(starts)
+            if end - begin >= 2]
+    if not runs:
+        return 0.0
+    duration = max(float(np.sum(lengths[begin:end - 1] / speed[begin:end - 1]))
+                   for begin, end in runs)
+    first = [begin + (VALIDATION_START if end - begin > 2 * VALIDATION_START else 0)
+             for begin, end in runs]
+    scale = float(np.sqrt(np.mean(np.sum(velocities**2, axis=1))))
+    paths = euler_reproduction(velocity, positions[first], dt=duration / 200.0,
+                               max_steps=2000, still_speed=1e-3 * scale)
+    return float(np.mean([dtw_distance(resample_path(paths[k]),
+                                       resample_path(positions[begin:end])) / 100.0
+                          for k, (begin, end) in enumerate(runs)]))
 
 
 _OPTION_NAMES = frozenset(f.name for f in dataclasses.fields(FitOptions))
@@ -717,6 +795,8 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
             value_bounds=settings.lyapunov_value_bounds,
             border_alignment=settings.lyapunov_border_alignment,
             envelope_weight=settings.lyapunov_envelope_weight,
+            reference_cost=settings.lyapunov_reference_cost,
+            refinements=settings.lyapunov_refinements,
             soft_fallback=not settings.lyapunov_screen)
         if settings.lyapunov_screen:
             problem = ('its LP is infeasible with the shape rows hard'

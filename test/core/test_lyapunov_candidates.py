@@ -25,7 +25,7 @@ from stable_vf_ros.core.lyapunov import (
     fit_neural_lyapunov,
 )
 from stable_vf_ros.core.model import _checksum
-from stable_vf_ros.core.training import AUTO_STAGES
+from stable_vf_ros.core.training import AUTO_POOL, AUTO_STAGES
 
 GOAL = np.array([0.3, -0.2])
 LOW, HIGH = np.array([-1.0, -1.0]), np.array([1.0, 1.5])
@@ -214,13 +214,19 @@ def test_bended_line_is_followed_and_certified_with_auto() -> None:
     assert model.certified, model.certificate_statement()
     assert model.lyapunov.kind == 'neural'
     auto = model.report['auto']
-    assert auto['chosen'] != 'quadratic' and auto['stages'][-1]['certified']
+    assert auto['chosen'] != 'quadratic'
+    chosen = [stage for stage in auto['stages'] if stage['name'] == auto['chosen']]
+    assert chosen[0]['certified']
     assert [stage['name'] for stage in auto['stages']] == [
         name for name, _ in AUTO_STAGES][:len(auto['stages'])]
+    # the pool's stages are all tried and the chosen one has the lowest score among them
+    scores = {stage['name']: stage['reproduction_score'] for stage in auto['stages']
+              if stage.get('reproduction_score') is not None}
+    assert len(auto['stages']) >= AUTO_POOL and auto['chosen'] == min(scores, key=scores.get)
     held_out = [p for p, _ in bended_line((4, 5, 6))]
     paths = euler_reproduction(model.velocity, np.stack([demo[19] for demo in held_out]))
     dtwd = np.mean([fidelity(paths[k], demo)['dtwd'] for k, demo in enumerate(held_out)])
-    assert dtwd < 2500.0  # mm; the quadratic candidate gives ~ 5970 with this seed
+    assert dtwd < 1500.0  # mm; the quadratic candidate gives ~ 5970 with this seed, auto ~ 860
 
 
 def test_quadratic_default_is_unchanged_and_explicit_quadratic_is_the_default() -> None:

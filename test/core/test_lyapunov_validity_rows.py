@@ -8,7 +8,7 @@ import pytest
 
 from stable_vf_ros import FitOptions, TrainingError, Workspace
 from stable_vf_ros.core.lyapunov import NeuralLyapunov, fit_neural_lyapunov
-from stable_vf_ros.core.lyapunov.neural import envelope_radius
+from stable_vf_ros.core.lyapunov.neural import envelope_radius, reference_directions, remaining_arc
 from stable_vf_ros.core.training import _screen_candidate
 
 
@@ -70,3 +70,48 @@ def test_value_bounds_option_is_validated() -> None:
         FitOptions(lyapunov_value_bounds=(0.5, 0.9))
     with pytest.raises(TrainingError, match='border_alignment'):
         FitOptions(lyapunov_border_alignment=1.5)
+
+
+def test_reference_directions_descend_the_cost_to_go() -> None:
+    x, v = outward_demos()
+    speed = np.linalg.norm(v, axis=1)
+    u_demo, d_demo = x, v / speed[:, None]
+    arc = remaining_arc(x, v)
+    assert arc[0] > arc[60] > arc[119] == 0.0 and arc[120] > 0.0
+    rng = np.random.default_rng(3)
+    u = rng.uniform(-1.0, 1.0, (400, 2))
+    cost = 3.0
+
+    def to_go(points: np.ndarray) -> np.ndarray:
+        distance = np.linalg.norm(points[:, None, :] - u_demo[None, :, :], axis=2)
+        return np.minimum(cost * np.linalg.norm(points, axis=1),
+                          np.min(cost * distance + arc, axis=1))
+
+    exact = reference_directions(u, u_demo, d_demo, arc, cost, blend=0.0)
+    npt.assert_allclose(np.linalg.norm(exact, axis=1), 1.0, rtol=1e-12)
+    # without the blend a small step lowers T everywhere (a descent flow of one function) ...
+    assert np.all(to_go(u + 1e-3 * exact) < to_go(u) - 0.9e-3 * cost)
+    # ... and with it (along the demonstration near it) almost everywhere on sampled data
+    flow = reference_directions(u, u_demo, d_demo, arc, cost)
+    assert np.mean(to_go(u + 1e-3 * flow) < to_go(u)) > 0.95
+
+
+def test_reference_rows_give_a_valid_candidate_that_follows_outward_data() -> None:
+    x, v = outward_demos()
+    space = Workspace.around(x, np.zeros(2), 0.1)
+    candidate, info = fit_neural_lyapunov(x, v, np.zeros(2), space.low, space.high, seed=0,
+                                          reference_cost=3.0, positivity=0.1,
+                                          soft_fallback=False)
+    assert info['shape_rows_hard'] and not info['fallback_to_radial']
+    assert _screen_candidate(candidate, space) == ''
+    radial = np.sum(x * v, axis=1)
+    assert np.mean(radial > 0) > 0.3  # the data do move away from the goal
+    assert info['violating_fraction'] < 0.2
+    assert info['violation_fitted'] < 0.5 * info['violation_identity']
+
+
+def test_reference_options_are_validated() -> None:
+    with pytest.raises(TrainingError, match='lyapunov_reference_cost'):
+        FitOptions(lyapunov_reference_cost=-1.0)
+    with pytest.raises(TrainingError, match='lyapunov_refinements'):
+        FitOptions(lyapunov_refinements=-1)

@@ -209,3 +209,19 @@ def test_workspace_around_data_and_border_sampling() -> None:
     assert np.all(space.contains(inside))
     with pytest.raises(ValueError, match='low < high'):
         Workspace([0.0, 1.0], [1.0, 1.0])
+
+
+def test_reproduction_score_prefers_the_field_that_follows_the_demonstrations() -> None:
+    from stable_vf_ros.core.training import reproduction_score
+
+    t = np.linspace(0.0, 1.0, 100)[:, None]
+    runs = [np.hstack([(1.0 - t) * 2.0, (1.0 - t) * offset]) for offset in (0.5, 1.0)]
+    x = np.vstack(runs)
+    v = np.vstack([np.gradient(run, t[:, 0], axis=0) for run in runs])
+    straight = reproduction_score(lambda p: -2.0 * p, x, v)
+    rotation = np.array([[0.0, -1.0], [1.0, 0.0]])
+    spiral = reproduction_score(lambda p: -2.0 * p + 4.0 * p @ rotation.T, x, v)
+    assert 3.0 * straight < spiral
+    # in other units the score scales with them
+    npt.assert_allclose(reproduction_score(lambda p: -2.0 * p, x * 1000.0, v * 1000.0),
+                        straight * 1000.0, rtol=1e-6, atol=1e-9)

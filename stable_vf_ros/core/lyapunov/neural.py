@@ -70,6 +70,31 @@ def _hessian_rows(a_u: NDArray[np.float64], curvature_at_goal: NDArray[np.float6
     return np.array(rows), np.array(bounds)
 
 
+def demonstration_runs(positions: NDArray[np.float64], velocities: NDArray[np.float64]
+                        ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Run boundaries of the stacked demonstrations and the step lengths between samples.
+
+    A run ends at a step longer than five times the median step, or against the velocity.
+    """
+    steps = np.diff(positions, axis=0)
+    lengths = np.linalg.norm(steps, axis=1)
+    median = float(np.median(lengths)) if lengths.size else 0.0
+    jump = (lengths > 5.0 * max(median, 1e-300)) | (np.sum(steps * velocities[:-1], axis=1) < 0)
+    starts = np.concatenate([[0], np.flatnonzero(jump) + 1, [positions.shape[0]]])
+    return starts, lengths
+
+
+def remaining_arc(x: ArrayLike, v: ArrayLike) -> NDArray[np.float64]:
+    """Arc length from each sample to the end of its demonstration, shape (n,)."""
+    positions, velocities = np.asarray(x, dtype=float), np.asarray(v, dtype=float)
+    starts, lengths = demonstration_runs(positions, velocities)
+    result = np.zeros(positions.shape[0])
+    for begin, end in itertools.pairwise(starts):
+        result[begin:end] = np.concatenate([np.cumsum(lengths[begin:end - 1][::-1])[::-1],
+                                            [0.0]])
+    return result
+
+
 def envelope_radius(x: ArrayLike, v: ArrayLike, goal: ArrayLike,
                     arc_weight: float = 0.1) -> NDArray[np.float64]:
     """Envelope radius rho per sample (a target shape for L, non-increasing in time).
@@ -83,18 +108,46 @@ def envelope_radius(x: ArrayLike, v: ArrayLike, goal: ArrayLike,
     """
     positions, velocities = np.asarray(x, dtype=float), np.asarray(v, dtype=float)
     radius = np.linalg.norm(positions - np.asarray(goal, dtype=float), axis=1)
-    steps = np.diff(positions, axis=0)
-    lengths = np.linalg.norm(steps, axis=1)
-    median = float(np.median(lengths)) if lengths.size else 0.0
-    jump = (lengths > 5.0 * max(median, 1e-300)) | (np.sum(steps * velocities[:-1], axis=1) < 0)
-    starts = np.concatenate([[0], np.flatnonzero(jump) + 1, [positions.shape[0]]])
+    starts, _ = demonstration_runs(positions, velocities)
+    arc_all = remaining_arc(positions, velocities)
     result = np.empty_like(radius)
     for begin, end in itertools.pairwise(starts):
         r = radius[begin:end]
         future_max = np.maximum.accumulate(r[::-1])[::-1]
-        arc = np.concatenate([np.cumsum(lengths[begin:end - 1][::-1])[::-1], [0.0]])
-        result[begin:end] = future_max + arc_weight * np.maximum(arc - r, 0.0)
+        result[begin:end] = future_max + arc_weight * np.maximum(arc_all[begin:end] - r, 0.0)
     return result
+
+
+def reference_directions(u: NDArray[np.float64], u_demo: NDArray[np.float64],
+                         d_demo: NDArray[np.float64], arc: NDArray[np.float64], cost: float,
+                         blend: float = 0.05) -> NDArray[np.float64]:
+    """Descent directions of the cost-to-go ``T(u) = min_p cost |u - p| + arc_p`` (unit).
+
+    p runs over the demonstrated points (arc_p: their remaining arc length) and x* (u = 0,
+    arc 0). T is zero only at x* and falls along ``p* - u`` towards its minimiser p*, or along
+    the demonstration at p*, so the returned field ``unit(p* - u + blend d_p*)`` is a descent
+    flow of one function: rows asking L to fall along it cannot demand a cycle.
+
+    Parameters
+    ----------
+    u : ndarray, shape (n, d)
+    u_demo, d_demo : ndarray, shape (m, d)
+        Demonstrated points and unit directions.
+    arc : ndarray, shape (m,)
+    cost : float
+        Access cost per unit length (> 1: reaching a demonstration costs more than following
+        it).
+
+    Returns
+    -------
+    ndarray, shape (n, d)
+    """
+    points = np.vstack([u_demo, np.zeros((1, u.shape[1]))])
+    directions = np.vstack([d_demo, np.zeros((1, u.shape[1]))])
+    to_go = cost * np.sqrt(((u[:, None, :] - points[None, :, :]) ** 2).sum(-1))
+    best = np.argmin(to_go + np.concatenate([arc, [0.0]]), axis=1)
+    flow = points[best] - u + blend * directions[best]
+    return flow / np.maximum(np.linalg.norm(flow, axis=1, keepdims=True), 1e-12)
 
 
 def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayLike,
@@ -105,7 +158,8 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
                         check_grid: int = 61, refinements: int = 3,
                         border_points: int = 80, value_bounds: tuple[float, float] | None = None,
                         border_alignment: float = 0.0, envelope_weight: float = 0.0,
-                        soft_fallback: bool = True) -> tuple[NeuralLyapunov, dict[str, Any]]:
+                        reference_cost: float = 0.0, soft_fallback: bool = True
+                        ) -> tuple[NeuralLyapunov, dict[str, Any]]:
     """Fit the read-out w of the neural candidate (see the module docstring).
 
     Parameters
@@ -131,6 +185,10 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
         beta > 0: hard rows ``grad L_u . n >= 2 beta u . n`` on the faces.
     envelope_weight : float
         Weight of the soft regression ``L_u(u_i) ~ rho_i^2`` (:func:`envelope_radius` / l).
+    reference_cost : float
+        > 0: replace the radial and tube rows on the grid, faces and corners by descent along
+        :func:`reference_directions` with this access cost (radial rows stay on the rings
+        around x*); 0: the radial rows with the tube.
     soft_fallback : bool
         If the LP is infeasible with the shape rows hard (and, with value bounds or border
         alignment, with the radial rows hard), solve it with every shape row soft; with False,
@@ -217,6 +275,11 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
     n_faces = np.repeat(np.vstack([sign * np.eye(d)[k] for k in range(d) for sign in (-1.0, 1.0)]),
                         border_points, axis=0)
     u_pos = np.vstack([u_pos, (np.vstack(faces + near_corners) - target) / scale])
+    if reference_cost > 0:
+        arc = remaining_arc(positions, velocities)[moving] / scale
+        u_tube = np.vstack([u_pos, u_tube])
+        d_tube = reference_directions(u_tube, u_all, d_all, arc, reference_cost)
+        u_pos = np.zeros((0, d))
     if d == 2:
         angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
         ring = np.stack([np.cos(angles), np.sin(angles)], 1)
