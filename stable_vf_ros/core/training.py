@@ -62,7 +62,7 @@ LYAPUNOV_CHOICES = ('quadratic', 'neural', 'auto')
 AUTO_STAGES: tuple[tuple[str, dict[str, Any]], ...] = (
     ('neural', {'lyapunov': 'neural', 'lyapunov_neurons': 80, 'lyapunov_gain': 6.0,
                 'lyapunov_positivity': 0.2, 'lyapunov_tube': 0.1}),
-    ('neural_reference', {'lyapunov': 'neural', 'lyapunov_neurons': 150, 'lyapunov_gain': 10.0,
+    ('neural_reference', {'lyapunov': 'neural', 'lyapunov_neurons': 100, 'lyapunov_gain': 10.0,
                           'lyapunov_positivity': 0.1, 'lyapunov_reference_cost': 3.0,
                           'lyapunov_refinements': 0}),
     ('neural_high_capacity', {'lyapunov': 'neural', 'lyapunov_neurons': 150,
