@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import sparse
 from scipy.optimize import linprog
 from scipy.special import expit
 
@@ -319,12 +320,16 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
                 (extra_rows, extra_bounds, shape_weight / max(len(extra_bounds), 1))]
         n_soft = sum(len(bound) for _, bound, _ in soft)
         rows_soft = np.vstack([rows for rows, _, _ in soft])
-        a_ub = np.vstack([
-            np.hstack([rows_soft, np.zeros((n_soft, n_r)), -np.eye(n_soft)]),
-            np.hstack([r_valid, np.zeros((len(b_valid), n_r + n_soft))]),
-            np.hstack([np.eye(n_r), -np.eye(n_r), np.zeros((n_r, n_soft))]),
-            np.hstack([-np.eye(n_r), -np.eye(n_r), np.zeros((n_r, n_soft))]),
-        ])
+        # Sparse: the slack and |w| blocks are identities (a dense copy was half the fit).
+        eye_r = sparse.eye_array(n_r, format='csr')
+        blocks: list[list[Any]] = [
+            [sparse.csr_array(rows_soft), None, -sparse.eye_array(n_soft, format='csr')],
+            [sparse.csr_array(r_valid), sparse.csr_array((len(b_valid), n_r)),
+             sparse.csr_array((len(b_valid), n_soft))],
+            [eye_r, -eye_r, None],
+            [-eye_r, -eye_r, None],
+        ]
+        a_ub: Any = sparse.bmat(blocks, format='csc')  # linprog's stubs omit sparse input
         b_ub = np.concatenate([np.concatenate([bound for _, bound, _ in soft]), b_valid,
                                np.zeros(2 * n_r)])
         cost = np.concatenate([np.zeros(n_r), np.full(n_r, weight_decay)]
