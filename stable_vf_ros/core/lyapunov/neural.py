@@ -278,8 +278,10 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
     u_pos = np.vstack([u_pos, (np.vstack(faces + near_corners) - target) / scale])
     if reference_cost > 0:
         arc = remaining_arc(positions, velocities)[moving] / scale
+        stride = max(1, -(-len(u_all) // max_samples))  # every k-th demonstrated point
         u_tube = np.vstack([u_pos, u_tube])
-        d_tube = reference_directions(u_tube, u_all, d_all, arc, reference_cost)
+        d_tube = reference_directions(u_tube, u_all[::stride], d_all[::stride],
+                                      arc[::stride], reference_cost)
         u_pos = np.zeros((0, d))
     if d == 2:
         angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
