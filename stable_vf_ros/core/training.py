@@ -65,17 +65,13 @@ AUTO_STAGES: tuple[tuple[str, dict[str, Any]], ...] = (
     ('neural_reference', {'lyapunov': 'neural', 'lyapunov_neurons': 100, 'lyapunov_gain': 10.0,
                           'lyapunov_positivity': 0.1, 'lyapunov_reference_cost': 3.0,
                           'lyapunov_refinements': 0}),
-    ('neural_high_capacity', {'lyapunov': 'neural', 'lyapunov_neurons': 150,
-                              'lyapunov_gain': 10.0, 'lyapunov_positivity': 0.1,
-                              'lyapunov_tube': 0.06}),
-    ('neural_validated', {'lyapunov': 'neural', 'lyapunov_neurons': 80, 'lyapunov_gain': 6.0,
-                          'lyapunov_positivity': 0.2, 'lyapunov_tube': 0.1,
-                          'lyapunov_value_bounds': (0.05, 8.0),
-                          'lyapunov_border_alignment': 0.25}),
 )
 """Stages of ``lyapunov='auto'`` (name, option overrides): the first ``AUTO_POOL`` are all
 tried and the certified one that reproduces the training data best wins; else the later ones in
-order, the first certified winning; else the quadratic candidate with the caller's options."""
+order, the first certified winning; else the quadratic candidate with the caller's options.
+(Two tube stages with more neurons or value bounds and border alignment were dropped: with the
+reference stage in the pool neither was chosen on 26 LASA shapes x 3 seeds, and they cost up to
+6 s each when they stall.)"""
 AUTO_POOL = 2
 """Stages of ``AUTO_STAGES`` always tried and compared by :func:`reproduction_score`."""
 AUTO_STAGE_LIMITS = {'max_iterations': 25, 'certificate_rounds': 2, 'stall_iterations': 8,
@@ -99,8 +95,9 @@ class FitOptions:
     """Scale of the U[-1, 1] input weights and biases on the normalised inputs."""
     lyapunov: str = 'quadratic'
     """Lyapunov candidate: 'quadratic' (L_P, Eq. 11/12: the paper's), 'neural' (Neumann et al.
-    2013: follows demonstrations that first move away from the goal) or 'auto' (neural
-    stages first, the first certified model wins, else quadratic; see ``AUTO_STAGES``)."""
+    2013: follows demonstrations that first move away from the goal) or 'auto' (two neural
+    stages, the certified one reproducing the training data best wins; else further neural
+    stages, else quadratic; see ``AUTO_STAGES``)."""
     lyapunov_alpha: float = 0.1
     """Lower bound of P's eigenvalues (the largest is 1)."""
     lyapunov_restarts: int = 2

@@ -29,7 +29,8 @@ from stable_vf_ros.core.training import AUTO_POOL, AUTO_STAGES
 
 GOAL = np.array([0.3, -0.2])
 LOW, HIGH = np.array([-1.0, -1.0]), np.array([1.0, 1.5])
-HIGH_CAPACITY = dict(AUTO_STAGES)['neural_high_capacity']
+HIGH_CAPACITY = {'lyapunov': 'neural', 'lyapunov_neurons': 150, 'lyapunov_gain': 10.0,
+                 'lyapunov_positivity': 0.1, 'lyapunov_tube': 0.06}
 
 
 def bended_line(demos: Sequence[int] = (0, 1, 2, 3)) -> list[tuple[np.ndarray, np.ndarray]]:

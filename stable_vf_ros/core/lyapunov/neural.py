@@ -14,6 +14,14 @@ with random fixed (a_j, b_j) ~ gain U[-1, 1] and w linear in every condition:
   on the grid), except in a tube around demonstration parts that move away from x*, where
   ``grad L(u) . d <= -gamma |u|`` along the nearest demonstration direction d replaces it
   (no radially increasing L lets such a demonstration be followed);
+* or, with ``reference_cost`` k > 0, instead of the radial and tube rows on the grid, faces
+  and corners: ``grad L(u) . f(u) <= -gamma |u|`` along the descent flow f of the cost-to-go
+  ``T(u) = min_p k |u - p| + arc_p`` over the demonstrated points p (arc_p: arc length left
+  to x*) and x* itself (:func:`reference_directions`). T has no minimum but x*, so these rows
+  never ask L to fall around a cycle, which the radial-plus-tube rows do inside a loop of
+  the demonstrations (radially in, out along the tube): that is where the tube fits of the
+  spiral shapes (DoubleBendedLine, Leaf_1) kept a second minimum. The rings around x* keep
+  the radial rows;
 * Hessian at x* ``>= 2 gamma I`` by Gershgorin rows over all sign patterns (hard);
 * ``|grad L(u)| >= gamma |u|`` on a finer check grid, by a few rounds of sequential
   linearisation along the current gradient direction;
