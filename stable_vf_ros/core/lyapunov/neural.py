@@ -153,7 +153,10 @@ def reference_directions(u: NDArray[np.float64], u_demo: NDArray[np.float64],
     """
     points = np.vstack([u_demo, np.zeros((1, u.shape[1]))])
     directions = np.vstack([d_demo, np.zeros((1, u.shape[1]))])
-    to_go = cost * np.sqrt(((u[:, None, :] - points[None, :, :]) ** 2).sum(-1))
+    squared = np.zeros((u.shape[0], points.shape[0]))
+    for k in range(u.shape[1]):  # per axis: an (n, m) array, never (n, m, d)
+        squared += (u[:, k, None] - points[None, :, k]) ** 2
+    to_go = cost * np.sqrt(squared)
     best = np.argmin(to_go + np.concatenate([arc, [0.0]]), axis=1)
     flow = points[best] - u + blend * directions[best]
     return flow / np.maximum(np.linalg.norm(flow, axis=1, keepdims=True), 1e-12)
