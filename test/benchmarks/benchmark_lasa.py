@@ -147,8 +147,9 @@ def train(x: np.ndarray, v: np.ndarray, goal: np.ndarray, seed: int,
           regularization: float) -> Trained:
     """Constrained fit (certify=False, no evaluation) and the ridge fit of the same ELM."""
     tick = time.perf_counter()
+    # The paper's candidate (L_P): these protocols reproduce the paper and certify with P.
     model = stable_vf_ros.fit(x, v, goal, seed=seed, certify=False, evaluation_starts=0,
-                              regularization=regularization)
+                              regularization=regularization, lyapunov='quadratic')
     fit_seconds = time.perf_counter() - tick
     elm = model.elm
     speed = elm.output_scale
@@ -192,7 +193,7 @@ def refine_if_uncertified(record: dict[str, Any], x: np.ndarray, v: np.ndarray, 
     if record['certified']:
         return
     refit = stable_vf_ros.fit(x, v, np.zeros(2), seed=seed, certify=True, evaluation_starts=0,
-                              regularization=regularization)
+                              regularization=regularization, lyapunov='quadratic')
     record['certified_by_fit'] = refit.certified
     record['certificate_rounds'] = refit.report['certificate_rounds']
     record['refit_seconds'] = refit.report['timings']['total']

@@ -14,6 +14,14 @@ with random fixed (a_j, b_j) ~ gain U[-1, 1] and w linear in every condition:
   on the grid), except in a tube around demonstration parts that move away from x*, where
   ``grad L(u) . d <= -gamma |u|`` along the nearest demonstration direction d replaces it
   (no radially increasing L lets such a demonstration be followed);
+* or, with ``reference_cost`` k > 0, instead of the radial and tube rows on the grid, faces
+  and corners: ``grad L(u) . f(u) <= -gamma |u|`` along the descent flow f of the cost-to-go
+  ``T(u) = min_p k |u - p| + arc_p`` over the demonstrated points p (arc_p: arc length left
+  to x*) and x* itself (:func:`reference_directions`). T has no minimum but x*, so these rows
+  never ask L to fall around a cycle, which the radial-plus-tube rows do inside a loop of
+  the demonstrations (radially in, out along the tube): that is where the tube fits of the
+  spiral shapes (DoubleBendedLine, Leaf_1) kept a second minimum. The rings around x* keep
+  the radial rows;
 * Hessian at x* ``>= 2 gamma I`` by Gershgorin rows over all sign patterns (hard);
 * ``|grad L(u)| >= gamma |u|`` on a finer check grid, by a few rounds of sequential
   linearisation along the current gradient direction;
@@ -30,6 +38,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import sparse
 from scipy.optimize import linprog
 from scipy.special import expit
 
@@ -70,6 +79,31 @@ def _hessian_rows(a_u: NDArray[np.float64], curvature_at_goal: NDArray[np.float6
     return np.array(rows), np.array(bounds)
 
 
+def demonstration_runs(positions: NDArray[np.float64], velocities: NDArray[np.float64]
+                        ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Run boundaries of the stacked demonstrations and the step lengths between samples.
+
+    A run ends at a step longer than five times the median step, or against the velocity.
+    """
+    steps = np.diff(positions, axis=0)
+    lengths = np.linalg.norm(steps, axis=1)
+    median = float(np.median(lengths)) if lengths.size else 0.0
+    jump = (lengths > 5.0 * max(median, 1e-300)) | (np.sum(steps * velocities[:-1], axis=1) < 0)
+    starts = np.concatenate([[0], np.flatnonzero(jump) + 1, [positions.shape[0]]])
+    return starts, lengths
+
+
+def remaining_arc(x: ArrayLike, v: ArrayLike) -> NDArray[np.float64]:
+    """Arc length from each sample to the end of its demonstration, shape (n,)."""
+    positions, velocities = np.asarray(x, dtype=float), np.asarray(v, dtype=float)
+    starts, lengths = demonstration_runs(positions, velocities)
+    result = np.zeros(positions.shape[0])
+    for begin, end in itertools.pairwise(starts):
+        result[begin:end] = np.concatenate([np.cumsum(lengths[begin:end - 1][::-1])[::-1],
+                                            [0.0]])
+    return result
+
+
 def envelope_radius(x: ArrayLike, v: ArrayLike, goal: ArrayLike,
                     arc_weight: float = 0.1) -> NDArray[np.float64]:
     """Envelope radius rho per sample (a target shape for L, non-increasing in time).
@@ -83,18 +117,49 @@ def envelope_radius(x: ArrayLike, v: ArrayLike, goal: ArrayLike,
     """
     positions, velocities = np.asarray(x, dtype=float), np.asarray(v, dtype=float)
     radius = np.linalg.norm(positions - np.asarray(goal, dtype=float), axis=1)
-    steps = np.diff(positions, axis=0)
-    lengths = np.linalg.norm(steps, axis=1)
-    median = float(np.median(lengths)) if lengths.size else 0.0
-    jump = (lengths > 5.0 * max(median, 1e-300)) | (np.sum(steps * velocities[:-1], axis=1) < 0)
-    starts = np.concatenate([[0], np.flatnonzero(jump) + 1, [positions.shape[0]]])
+    starts, _ = demonstration_runs(positions, velocities)
+    arc_all = remaining_arc(positions, velocities)
     result = np.empty_like(radius)
     for begin, end in itertools.pairwise(starts):
         r = radius[begin:end]
         future_max = np.maximum.accumulate(r[::-1])[::-1]
-        arc = np.concatenate([np.cumsum(lengths[begin:end - 1][::-1])[::-1], [0.0]])
-        result[begin:end] = future_max + arc_weight * np.maximum(arc - r, 0.0)
+        result[begin:end] = future_max + arc_weight * np.maximum(arc_all[begin:end] - r, 0.0)
     return result
+
+
+def reference_directions(u: NDArray[np.float64], u_demo: NDArray[np.float64],
+                         d_demo: NDArray[np.float64], arc: NDArray[np.float64], cost: float,
+                         blend: float = 0.05) -> NDArray[np.float64]:
+    """Descent directions of the cost-to-go ``T(u) = min_p cost |u - p| + arc_p`` (unit).
+
+    p runs over the demonstrated points (arc_p: their remaining arc length) and x* (u = 0,
+    arc 0). T is zero only at x* and falls along ``p* - u`` towards its minimiser p*, or along
+    the demonstration at p*, so the returned field ``unit(p* - u + blend d_p*)`` is a descent
+    flow of one function: rows asking L to fall along it cannot demand a cycle.
+
+    Parameters
+    ----------
+    u : ndarray, shape (n, d)
+    u_demo, d_demo : ndarray, shape (m, d)
+        Demonstrated points and unit directions.
+    arc : ndarray, shape (m,)
+    cost : float
+        Access cost per unit length (> 1: reaching a demonstration costs more than following
+        it).
+
+    Returns
+    -------
+    ndarray, shape (n, d)
+    """
+    points = np.vstack([u_demo, np.zeros((1, u.shape[1]))])
+    directions = np.vstack([d_demo, np.zeros((1, u.shape[1]))])
+    squared = np.zeros((u.shape[0], points.shape[0]))
+    for k in range(u.shape[1]):  # per axis: an (n, m) array, never (n, m, d)
+        squared += (u[:, k, None] - points[None, :, k]) ** 2
+    to_go = cost * np.sqrt(squared)
+    best = np.argmin(to_go + np.concatenate([arc, [0.0]]), axis=1)
+    flow = points[best] - u + blend * directions[best]
+    return flow / np.maximum(np.linalg.norm(flow, axis=1, keepdims=True), 1e-12)
 
 
 def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayLike,
@@ -105,7 +170,8 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
                         check_grid: int = 61, refinements: int = 3,
                         border_points: int = 80, value_bounds: tuple[float, float] | None = None,
                         border_alignment: float = 0.0, envelope_weight: float = 0.0,
-                        soft_fallback: bool = True) -> tuple[NeuralLyapunov, dict[str, Any]]:
+                        reference_cost: float = 0.0, soft_fallback: bool = True
+                        ) -> tuple[NeuralLyapunov, dict[str, Any]]:
     """Fit the read-out w of the neural candidate (see the module docstring).
 
     Parameters
@@ -131,6 +197,10 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
         beta > 0: hard rows ``grad L_u . n >= 2 beta u . n`` on the faces.
     envelope_weight : float
         Weight of the soft regression ``L_u(u_i) ~ rho_i^2`` (:func:`envelope_radius` / l).
+    reference_cost : float
+        > 0: replace the radial and tube rows on the grid, faces and corners by descent along
+        :func:`reference_directions` with this access cost (radial rows stay on the rings
+        around x*); 0: the radial rows with the tube.
     soft_fallback : bool
         If the LP is infeasible with the shape rows hard (and, with value bounds or border
         alignment, with the radial rows hard), solve it with every shape row soft; with False,
@@ -217,6 +287,13 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
     n_faces = np.repeat(np.vstack([sign * np.eye(d)[k] for k in range(d) for sign in (-1.0, 1.0)]),
                         border_points, axis=0)
     u_pos = np.vstack([u_pos, (np.vstack(faces + near_corners) - target) / scale])
+    if reference_cost > 0:
+        arc = remaining_arc(positions, velocities)[moving] / scale
+        stride = max(1, -(-len(u_all) // max_samples))  # every k-th demonstrated point
+        u_tube = np.vstack([u_pos, u_tube])
+        d_tube = reference_directions(u_tube, u_all[::stride], d_all[::stride],
+                                      arc[::stride], reference_cost)
+        u_pos = np.zeros((0, d))
     if d == 2:
         angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
         ring = np.stack([np.cos(angles), np.sin(angles)], 1)
@@ -256,12 +333,16 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
                 (extra_rows, extra_bounds, shape_weight / max(len(extra_bounds), 1))]
         n_soft = sum(len(bound) for _, bound, _ in soft)
         rows_soft = np.vstack([rows for rows, _, _ in soft])
-        a_ub = np.vstack([
-            np.hstack([rows_soft, np.zeros((n_soft, n_r)), -np.eye(n_soft)]),
-            np.hstack([r_valid, np.zeros((len(b_valid), n_r + n_soft))]),
-            np.hstack([np.eye(n_r), -np.eye(n_r), np.zeros((n_r, n_soft))]),
-            np.hstack([-np.eye(n_r), -np.eye(n_r), np.zeros((n_r, n_soft))]),
-        ])
+        # Sparse: the slack and |w| blocks are identities (a dense copy was half the fit).
+        eye_r = sparse.eye_array(n_r, format='csr')
+        blocks: list[list[Any]] = [
+            [sparse.csr_array(rows_soft), None, -sparse.eye_array(n_soft, format='csr')],
+            [sparse.csr_array(r_valid), sparse.csr_array((len(b_valid), n_r)),
+             sparse.csr_array((len(b_valid), n_soft))],
+            [eye_r, -eye_r, None],
+            [-eye_r, -eye_r, None],
+        ]
+        a_ub: Any = sparse.bmat(blocks, format='csc')  # linprog's stubs omit sparse input
         b_ub = np.concatenate([np.concatenate([bound for _, bound, _ in soft]), b_valid,
                                np.zeros(2 * n_r)])
         cost = np.concatenate([np.zeros(n_r), np.full(n_r, weight_decay)]
