@@ -21,6 +21,7 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
@@ -30,7 +31,7 @@
   <!-- for launch/train_and_run.launch.py -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
-  <!-- daqp, osqp, mcap and mcap-ros2-support have no rosdep key: see README, "With a ROS 2 install". -->
+  <!-- daqp, osqp, mcap, mcap-ros2-support and mujoco have no rosdep key: see README, "With a ROS 2 install". -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -31,6 +31,8 @@ setup(
             'generator = stable_vf_ros.ros.entry_points:generator',
             'replay = stable_vf_ros.ros.entry_points:replay',
             'make_example_bag = stable_vf_ros.recordings.example_bag:main',
+            'sim_arm = stable_vf_ros.ros.entry_points:sim_arm',
+            'record_sim_demos = stable_vf_ros.ros.sim_demos:main',
         ],
     },
 )

@@ -44,6 +44,16 @@ def generator() -> int:
     return main()
 
 
+def sim_arm() -> int:
+    """``ros2 run stable_vf_ros sim_arm``."""
+    install_interrupt_handlers()
+    try:
+        from stable_vf_ros.ros.sim_arm_node import main
+    except KeyboardInterrupt:
+        return _interrupted_while_starting('stable_vf_sim_arm')
+    return main()
+
+
 def replay() -> int:
     """``ros2 run stable_vf_ros replay``."""
     install_interrupt_handlers()
@@ -54,4 +64,4 @@ def replay() -> int:
     return main()
 
 
-__all__ = ['generator', 'install_interrupt_handlers', 'replay', 'trainer']
+__all__ = ['generator', 'install_interrupt_handlers', 'replay', 'sim_arm', 'trainer']

@@ -13,6 +13,7 @@ from conftest import REPO_ROOT
 
 from stable_vf_ros.core.settings import defaults, params_file_text
 from stable_vf_ros.runtime.config import GeneratorConfig
+from stable_vf_ros.sim.config import SimArmConfig
 from stable_vf_ros.trainer.config import TrainerConfig
 
 FILES = {
@@ -26,6 +27,10 @@ FILES = {
         '  ros2 run stable_vf_ros generator --ros-args --params-file generator.yaml '
         '-p model_path:=model.json',
         'Rendered from stable_vf_ros/runtime/config.py (test/package/test_config_files.py).']),
+    'sim_arm.yaml': (SimArmConfig, 'stable_vf_sim_arm', [
+        'Parameters of the simulated arm node, every one with its default:',
+        '  ros2 run stable_vf_ros sim_arm --ros-args --params-file sim_arm.yaml',
+        'Rendered from stable_vf_ros/sim/config.py (test/package/test_config_files.py).']),
 }
 
 

@@ -12,7 +12,8 @@ PACKAGE = 'stable_vf_ros'
 
 def test_install_tree_has_executables_index_and_share() -> None:
     prefix = install_prefix() / PACKAGE
-    for executable in ('trainer', 'generator', 'replay', 'make_example_bag'):
+    for executable in ('trainer', 'generator', 'replay', 'make_example_bag', 'sim_arm',
+                       'record_sim_demos'):
         path = prefix / 'lib' / PACKAGE / executable
         assert path.is_file(), f'{path} missing'
         assert path.stat().st_mode & 0o111, f'{path} is not executable'

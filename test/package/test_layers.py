@@ -1,8 +1,9 @@
 """The layer rule, read from the imports (ast): only ``ros`` imports rclpy; lower layers never
 import higher ones.
 
-Layers, lowest first: ``core``; ``recordings``; ``trainer`` and ``runtime`` (side by side:
-neither imports the other); ``ros``. The package top level re-exports ``core`` only.
+Layers, lowest first: ``core``; ``recordings`` and ``sim`` (the simulated arm; side by side);
+``trainer`` and ``runtime`` (side by side: neither imports the other); ``ros``. The package top
+level re-exports ``core`` only.
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ ALLOWED = {
     'recordings': {'core', 'recordings'},
     'trainer': {'core', 'recordings', 'trainer'},
     'runtime': {'core', 'recordings', 'runtime'},
-    'ros': {'core', 'recordings', 'trainer', 'runtime', 'ros'},
+    'sim': {'core', 'sim'},
+    'ros': {'core', 'recordings', 'trainer', 'runtime', 'sim', 'ros'},
     '': {'core', ''},  # stable_vf_ros/__init__.py
 }
 # Top-level modules of ROS 2 itself (rclpy, message packages, launch): only ros/ may use them.
