@@ -1,14 +1,19 @@
 """The main loop of a long-running node: start, spin until interrupted, shut down.
 
 Shared by the nodes that run until Ctrl-C / SIGTERM (``sim_arm``; the generator has the same
-loop plus its stop command). rclpy's own signal handlers are off: the interrupt handlers of
-:mod:`~stable_vf_ros.ros.entry_points` raise KeyboardInterrupt in this thread instead, so that
-the node is destroyed in order.
+loop plus its stop command). rclpy's own signal handlers are off. Until the node spins, the
+interrupt handlers of :mod:`~stable_vf_ros.ros.entry_points` raise KeyboardInterrupt; while it
+spins, a signal only sets a flag that the loop reads between waits: a KeyboardInterrupt raised
+inside rclpy's C++ calls (taking a message at 500 Hz) comes out as a RuntimeError from pybind11
+and a traceback instead of a clean stop.
 """
 
 from __future__ import annotations
 
+import signal
+import threading
 from collections.abc import Callable, Sequence
+from types import FrameType
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -51,12 +56,21 @@ def spin_until_interrupted(node_name: str, make_node: Callable[[], Node],
                signal_handler_options=SignalHandlerOptions.NO)
     node: Node | None = None
     exit_code = 0
+    stop = threading.Event()
+
+    def request_stop(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
     try:
         node = make_node()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while node.context.ok():
+        signal.signal(signal.SIGINT, request_stop)
+        signal.signal(signal.SIGTERM, request_stop)
+        while node.context.ok() and not stop.is_set():
             executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+        if stop.is_set():
+            raise KeyboardInterrupt
     except startup_error as error:
         rclpy.logging.get_logger(node_name).error(str(error))
         exit_code = 1
@@ -64,6 +78,7 @@ def spin_until_interrupted(node_name: str, make_node: Callable[[], Node],
         if node is not None and on_interrupt is not None:
             on_interrupt(node)
     finally:
+        install_interrupt_handlers()
         if node is not None:
             node.destroy_node()
         try_shutdown()

@@ -55,7 +55,7 @@ READY: FloatArray = np.array([0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, mat
 """The Panda's usual start configuration (hand down, in front of the base)."""
 
 LINK_RADIUS = 0.06
-ACTUATOR_GAIN = 400.0
+ACTUATOR_GAIN = 1500.0
 """Velocity actuator gain kv, N m s/rad: tracking time constant of a few ms (see tests)."""
 ARMATURE = 0.1
 """Rotor inertia per joint, kg m^2: keeps the joint space inertia well conditioned."""
