@@ -1,0 +1,81 @@
+"""Closed loop in task space: demonstrations recorded with the simulated arm, a model trained
+by the installed trainer, the installed generator driving the installed sim_arm over DDS."""
+
+from __future__ import annotations
+
+import pathlib
+from typing import Any
+
+import numpy as np
+import pytest
+from sim_loop import (
+    NEW_STARTS,
+    closed_loop,
+    distance_to_goal,
+    inside_omega,
+    omega_diagonal,
+    record_and_train,
+)
+
+from stable_vf_ros.core.quaternion import world_error
+from stable_vf_ros.sim import SimulatedArm
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture(scope='module')
+def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[pathlib.Path, Any]:
+    model_path, model, log = record_and_train(tmp_path_factory.mktemp('sim_loop'), '-p',
+                                              'plot:=false')
+    assert model.certified, log
+    assert tuple(model.axes) == ('x', 'y', 'z') and model.frame_id == 'base'
+    return model_path, model
+
+
+def test_the_arm_reaches_the_goal_from_a_new_start_inside_omega(
+        trained: tuple[pathlib.Path, Any], ros: Any, tmp_path: pathlib.Path) -> None:
+    model_path, model = trained
+    start = NEW_STARTS[0]
+    start_position, _ = SimulatedArm(start).ee_pose()
+    assert inside_omega(start_position[None], model).all()
+    tolerance = 0.01 * omega_diagonal(model)
+    assert np.linalg.norm(start_position - model.goal) > 10 * tolerance  # a real reach
+    with closed_loop(ros, model_path, start, tmp_path) as run:
+        reached = ros.spin_until(lambda: distance_to_goal(run, model) < tolerance, 30.0)
+        positions = run.positions()
+        assert reached, f'ended {distance_to_goal(run, model):.4f} m from the goal'
+        ros.spin_for(0.5)  # it stays there
+        assert distance_to_goal(run, model) < tolerance
+        orientation = run.watcher.poses[-1][2]
+    assert inside_omega(positions, model).all(), 'the end effector left Omega'
+    assert True not in run.omega_exit
+    assert np.linalg.norm(positions[0] - start_position) < 0.01  # the run started at the start
+    # The generator's orientation law turned the hand to the demonstrations' goal orientation.
+    assert np.degrees(np.linalg.norm(world_error(orientation, model.goal_orientation))) < 3.0
+
+
+def test_the_arm_stops_when_omega_exit_fires(trained: tuple[pathlib.Path, Any], ros: Any,
+                                             tmp_path: pathlib.Path) -> None:
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Bool
+
+    model_path, model = trained
+    with closed_loop(ros, model_path, NEW_STARTS[1], tmp_path) as run:
+        start = run.watcher.latest_position()
+        assert ros.spin_until(
+            lambda: np.linalg.norm(run.watcher.latest_position() - start) > 0.02, 20.0), (
+            f'the arm did not move: {len(run.watcher.poses)} poses, {len(run.commands)} '
+            f'commands, at {run.watcher.latest_position().tolist()} from {start.tolist()}')
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        supervisor = run.watcher.node.create_publisher(Bool, 'omega_exit', latched)
+        supervisor.publish(Bool(data=True))
+        # Stopped: zero twist from the generator, the arm at rest, short of the goal.
+        assert ros.spin_until(lambda: len(run.watcher.joints) > 5 and all(
+            np.abs(qd).max() < 1e-3 for _, _, qd in run.watcher.joints[-5:]), 5.0)
+        held = run.watcher.latest_position()
+        ros.spin_for(1.0)
+        assert np.linalg.norm(run.watcher.latest_position() - held) < 1e-4
+        assert distance_to_goal(run, model) > 0.02
+    log = (tmp_path / 'generator.log').read_text()
+    assert 'omega_exit' in log or 'Omega' in log, log

@@ -1,0 +1,98 @@
+"""The task-space closed loop with the simulated arm, from the installed executables.
+
+record_sim_demos writes demonstrations, the trainer learns a certified model from their
+``/ee_pose``, and the generator runs it against sim_arm over DDS (``-r current_pose:=ee_pose``;
+the generator's ``cmd_twist`` is the arm's). Used by ``test/ros/test_sim_closed_loop.py`` and
+``test/benchmarks/benchmark_sim_loop.py``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import pathlib
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from conftest import run_installed
+from sim_processes import ArmWatcher, installed_process, stamp_seconds
+
+import stable_vf_ros
+from stable_vf_ros.sim.arm import READY
+
+#: New starts (not the demonstrations'), as offsets from READY; their ee lies inside Omega.
+NEW_START_OFFSETS = np.array([
+    [0.3, 0.1, 0.0, 0.1, 0.0, 0.05, 0.0],
+    [-0.35, -0.1, 0.0, -0.2, 0.0, 0.0, 0.0],
+    [0.0, 0.3, 0.0, 0.45, 0.0, 0.1, 0.0],
+    [0.4, -0.1, 0.0, 0.0, 0.0, 0.0, 0.0],
+])
+NEW_STARTS = READY + NEW_START_OFFSETS
+GENERATOR_PARAMETERS = {'pose_timeout': 1.0, 'goal_tolerance': 0.002}
+
+
+def record_and_train(directory: pathlib.Path, *extra: str) -> tuple[pathlib.Path, Any, str]:
+    """Record the example demonstrations and train on them; return (model path, model, log)."""
+    bag = directory / 'sim_demos.mcap'
+    result = run_installed('record_sim_demos', str(bag), timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
+    model_path = directory / 'sim_model.json'
+    result = run_installed('trainer', '--ros-args', '-p', f'bags:=[{bag}]', '-p',
+                           'topic:=/ee_pose', '-p', f'output:={model_path}', *extra, timeout=180)
+    log = result.stdout + result.stderr
+    assert result.returncode == 0, log
+    return model_path, stable_vf_ros.load_model(model_path), log
+
+
+@dataclass
+class Run:
+    """What the test node saw of one closed-loop run."""
+
+    watcher: ArmWatcher
+    omega_exit: list[bool] = field(default_factory=list)
+    commands: list[float] = field(default_factory=list)  # header stamps, s
+
+    def positions(self) -> np.ndarray:
+        return np.array([p for _, p, _ in self.watcher.poses])
+
+
+@contextlib.contextmanager
+def closed_loop(ros: Any, model_path: pathlib.Path, start: np.ndarray, log_dir: pathlib.Path,
+                **generator_parameters: object) -> Iterator[Run]:
+    """sim_arm at ``start`` and the generator on the model, both installed; yield a Run."""
+    from geometry_msgs.msg import TwistStamped
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Bool
+
+    with installed_process('sim_arm', log_dir / 'sim_arm.log',
+                           {'initial_positions': start}) as arm:
+        watcher = ArmWatcher(ros, name=f'loop_watcher_{time.monotonic_ns()}')
+        run = Run(watcher)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        watcher.node.create_subscription(Bool, 'omega_exit',
+                                         lambda m: run.omega_exit.append(bool(m.data)), latched)
+        watcher.node.create_subscription(
+            TwistStamped, 'cmd_twist', lambda m: run.commands.append(stamp_seconds(m.header)), 100)
+        watcher.wait_ready(arm)
+        parameters = {'model_path': model_path, **GENERATOR_PARAMETERS, **generator_parameters}
+        with installed_process('generator', log_dir / 'generator.log', parameters,
+                               remaps=['current_pose:=ee_pose']) as generator:
+            assert ros.spin_until(lambda: generator.poll() is not None or len(run.commands) > 3,
+                                  30.0), 'no commands from the generator'
+            assert generator.poll() is None, (log_dir / 'generator.log').read_text()
+            yield run
+
+
+def distance_to_goal(run: Run, model: Any) -> float:
+    return float(np.linalg.norm(run.watcher.latest_position() - model.goal))
+
+
+def inside_omega(positions: np.ndarray, model: Any) -> np.ndarray:
+    return np.all((positions >= model.workspace_low) & (positions <= model.workspace_high), axis=1)
+
+
+def omega_diagonal(model: Any) -> float:
+    return float(np.linalg.norm(np.asarray(model.workspace_high) - model.workspace_low))
