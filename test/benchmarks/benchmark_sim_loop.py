@@ -16,8 +16,8 @@ rates of ee_pose and cmd_twist from their stamps (against the configured 500 Hz 
 from __future__ import annotations
 
 import argparse
-import pathlib
 import itertools
+import pathlib
 import sys
 import tempfile
 
