@@ -36,9 +36,12 @@ from sim_loop import (  # noqa: E402
 )
 
 
-def rate(stamps: list[float] | np.ndarray) -> float:
+def rate(stamps: list[float] | np.ndarray) -> str:
+    """Mean rate first to last stamp, and 1 / median period (robust to an observer's drops)."""
     t = np.array(stamps)
-    return (len(t) - 1) / (t[-1] - t[0]) if len(t) > 1 else 0.0
+    if len(t) < 2:
+        return '-'
+    return f'{(len(t) - 1) / (t[-1] - t[0]):.0f} / {1 / np.median(np.diff(t)):.0f}'
 
 
 def draw(figure_path: pathlib.Path, model: object, paths: list[np.ndarray]) -> None:
@@ -89,7 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f'model {model_path}: certified {model.certified}, Ω {np.round(model.workspace_low, 3)}'
           f' .. {np.round(model.workspace_high, 3)}, reach tolerance {tolerance * 1000:.1f} mm')
     print('| start | reached | time to reach (s) | final error (mm) | outside Ω | omega_exit '
-          '| min border distance (mm) | ee_pose Hz | cmd_twist Hz |')
+          '| min border distance (mm) | ee_pose Hz (mean / median) '
+          '| cmd_twist Hz (mean / median) |')
     print('|---|---|---|---|---|---|---|---|---|')
     import rclpy
 
@@ -123,8 +127,8 @@ def main(argv: list[str] | None = None) -> int:
             outside = int((~inside_omega(positions, model)).sum())
             failures += not reached or outside > 0
             print(f'| {index} | {reached} | {reach_time:.2f} | {error * 1000:.2f} | {outside} | '
-                  f'{run.omega_exit.count(True)} | {border * 1000:.1f} | {pose_rate:.0f} | '
-                  f'{command_rate:.1f} |', flush=True)
+                  f'{run.omega_exit.count(True)} | {border * 1000:.1f} | {pose_rate} | '
+                  f'{command_rate} |', flush=True)
     finally:
         context.try_shutdown()
     if args.figure is not None:

@@ -156,3 +156,12 @@ def test_a_bad_parameter_stops_the_node_with_a_message() -> None:
     assert result.returncode == 1
     assert 'parameter initial_positions: panda_joint4 = 0 rad is outside its limits' in (
         result.stdout + result.stderr)
+
+
+def test_record_sim_demos_refuses_to_replace_a_file(tmp_path: pathlib.Path) -> None:
+    existing = tmp_path / 'demos.mcap'
+    existing.write_bytes(b'keep me')
+    result = run_installed('record_sim_demos', str(existing), timeout=120)
+    assert result.returncode == 1
+    assert str(existing) in result.stderr and 'record_sim_demos:' in result.stderr
+    assert existing.read_bytes() == b'keep me'
