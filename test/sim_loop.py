@@ -11,7 +11,7 @@ from __future__ import annotations
 import contextlib
 import pathlib
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -60,8 +60,18 @@ class Run:
 
 @contextlib.contextmanager
 def closed_loop(ros: Any, model_path: pathlib.Path, start: np.ndarray, log_dir: pathlib.Path,
+                ready: Callable[[Run], bool] | None = None,
                 **generator_parameters: object) -> Iterator[Run]:
-    """sim_arm at ``start`` and the generator on the model, both installed; yield a Run."""
+    """sim_arm at ``start`` and the generator on the model, both installed; yield a Run.
+
+    Yields once ``ready(run)`` holds (default: the test node has had 4 commands). The test
+    node may discover the generator seconds after the arm does on a loaded machine: a test
+    that must act while the arm moves should say so with ``ready``.
+    """
+    if ready is None:
+        def ready(run: Run) -> bool:
+            return len(run.commands) > 3
+
     from geometry_msgs.msg import TwistStamped
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Bool
@@ -80,8 +90,9 @@ def closed_loop(ros: Any, model_path: pathlib.Path, start: np.ndarray, log_dir: 
         parameters = {'model_path': model_path, **GENERATOR_PARAMETERS, **generator_parameters}
         with installed_process('generator', log_dir / 'generator.log', parameters,
                                remaps=['current_pose:=ee_pose']) as generator:
-            assert ros.spin_until(lambda: generator.poll() is not None or len(run.commands) > 3,
-                                  30.0), 'no commands from the generator'
+            assert ros.spin_until(lambda: generator.poll() is not None or ready(run), 30.0), (
+                'the generator did not take over: '
+                + (log_dir / 'generator.log').read_text()[-2000:])
             assert generator.poll() is None, (log_dir / 'generator.log').read_text()
             yield run
 

@@ -80,8 +80,8 @@ class SimArmNode(Node):
             'without one')
 
     def _log(self, level: str, message: str) -> None:
-        if level == 'warn':
-            self.get_logger().warning(message, throttle_duration_sec=1.0)
+        if level == 'warn':  # the runner rate-limits refusals per kind
+            self.get_logger().warning(message)
         else:
             self.get_logger().info(message)
 

@@ -14,9 +14,10 @@ from collections.abc import Sequence
 
 from stable_vf_ros.recordings.arm_recording import write_arm_mcap
 from stable_vf_ros.sim.arm import JOINT_NAMES
+from stable_vf_ros.sim.config import SimArmConfig
 from stable_vf_ros.sim.demonstrations import teach_reaches
 
-FRAME_ID = 'base'
+FRAME_ID = SimArmConfig().frame_id  # the frame sim_arm publishes ee_pose in
 
 
 def record(path: pathlib.Path, *, seed: int = 0, overwrite: bool = False) -> pathlib.Path:

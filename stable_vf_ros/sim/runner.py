@@ -15,6 +15,8 @@ import numpy as np
 from stable_vf_ros.sim.arm import FloatArray, SimulatedArm
 from stable_vf_ros.sim.config import SimArmConfig
 
+REFUSAL_LOG_PERIOD = 1.0
+"""Refusals of one kind are logged at most once per this, s (with the count since the last)."""
 #: Most physics steps one :meth:`ArmRunner.advance` takes: after a longer stall (a suspended
 #: process) the simulation skips time rather than running a burst.
 MAX_CATCH_UP_STEPS = 50
@@ -30,7 +32,8 @@ class ArmRunner:
     clock : callable
         Monotonic time, s.
     log : callable
-        ``log(level, message)`` for time-outs and refused commands (level 'info' or 'warn').
+        ``log(level, message)`` for time-outs and refused commands (level 'info' or 'warn');
+        refusals of one kind at most once per :data:`REFUSAL_LOG_PERIOD`.
     """
 
     def __init__(self, config: SimArmConfig, clock: Callable[[], float],
@@ -47,6 +50,7 @@ class ArmRunner:
         self._twist_command = np.zeros(6)
         self._commanded_at = -math.inf
         self.refused = 0
+        self._refusals: dict[str, tuple[float, int]] = {}  # kind -> (last logged, unlogged)
 
     @property
     def mode(self) -> str:
@@ -68,9 +72,9 @@ class ArmRunner:
         """
         v = np.asarray(values, dtype=float)
         if v.shape != (self.arm.dof,) or not np.all(np.isfinite(v)):
-            return self._refuse(f'joint velocity command refused: expected {self.arm.dof} '
-                                f'finite values ({", ".join(self.arm.joint_names)}), got '
-                                f'{len(values)}: {list(values)}')
+            return self._refuse(
+                'joints', f'joint velocity command refused: expected {self.arm.dof} finite '
+                f'values ({", ".join(self.arm.joint_names)}), got {len(values)}: {list(values)}')
         self._joint_command = v
         self._take('joints')
         return True
@@ -93,10 +97,11 @@ class ArmRunner:
         """
         twist = np.array([*linear, *angular], dtype=float)
         if frame_id not in ('', self.config.frame_id):
-            return self._refuse(f'twist command refused: frame {frame_id!r}, expected '
-                                f'{self.config.frame_id!r}')
+            return self._refuse('frame', f'twist command refused: frame {frame_id!r}, '
+                                f'expected {self.config.frame_id!r}')
         if not np.all(np.isfinite(twist)):
-            return self._refuse(f'twist command refused: non-finite values {twist.tolist()}')
+            return self._refuse('twist',
+                                f'twist command refused: non-finite values {twist.tolist()}')
         self._twist_command = twist
         self._take('twist')
         return True
@@ -107,8 +112,17 @@ class ArmRunner:
         self._mode = mode
         self._commanded_at = self._clock()
 
-    def _refuse(self, message: str) -> bool:
+    def _refuse(self, kind: str, message: str) -> bool:
+        """Count a refused command; log it unless one of its kind was logged just before."""
         self.refused += 1
+        now = self._clock()
+        last, unlogged = self._refusals.get(kind, (-math.inf, 0))
+        if now - last < REFUSAL_LOG_PERIOD:
+            self._refusals[kind] = (last, unlogged + 1)
+            return False
+        if unlogged:
+            message += f' ({unlogged} more like it refused in the last {now - last:.1f} s)'
+        self._refusals[kind] = (now, 0)
         self._log('warn', message)
         return False
 
@@ -143,4 +157,4 @@ class ArmRunner:
         return self.arm.joint_positions(), self.arm.joint_velocities(), position, orientation
 
 
-__all__ = ['MAX_CATCH_UP_STEPS', 'ArmRunner']
+__all__ = ['MAX_CATCH_UP_STEPS', 'REFUSAL_LOG_PERIOD', 'ArmRunner']

@@ -60,15 +60,22 @@ def test_the_arm_stops_when_omega_exit_fires(trained: tuple[pathlib.Path, Any], 
     from std_msgs.msg import Bool
 
     model_path, model = trained
-    with closed_loop(ros, model_path, NEW_STARTS[1], tmp_path) as run:
-        start = run.watcher.latest_position()
-        assert ros.spin_until(
-            lambda: np.linalg.norm(run.watcher.latest_position() - start) > 0.02, 20.0), (
-            f'the arm did not move: {len(run.watcher.poses)} poses, {len(run.commands)} '
-            f'commands, at {run.watcher.latest_position().tolist()} from {start.tolist()}')
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        supervisor = run.watcher.node.create_publisher(Bool, 'omega_exit', latched)
+    start, _ = SimulatedArm(NEW_STARTS[1]).ee_pose()
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    supervisor = ros.create_node('omega_supervisor').create_publisher(Bool, 'omega_exit',
+                                                                      latched)
+
+    def moving_and_heard(run: Any) -> bool:
+        # The generator drives the arm (2 cm on its way) and will hear the supervisor (its
+        # two omega_exit subscriptions and the test node's are matched).
+        return (np.linalg.norm(run.watcher.latest_position() - start) > 0.02
+                and supervisor.get_subscription_count() >= 3)
+
+    # Slowed down so that the stop lands mid-way even when discovery takes seconds.
+    with closed_loop(ros, model_path, NEW_STARTS[1], tmp_path, ready=moving_and_heard,
+                     speed_scale=0.3) as run:
+        assert distance_to_goal(run, model) > 0.1
         supervisor.publish(Bool(data=True))
         # Stopped: zero twist from the generator, the arm at rest, short of the goal.
         assert ros.spin_until(lambda: len(run.watcher.joints) > 5 and all(
@@ -78,4 +85,4 @@ def test_the_arm_stops_when_omega_exit_fires(trained: tuple[pathlib.Path, Any], 
         assert np.linalg.norm(run.watcher.latest_position() - held) < 1e-4
         assert distance_to_goal(run, model) > 0.02
     log = (tmp_path / 'generator.log').read_text()
-    assert 'omega_exit' in log or 'Omega' in log, log
+    assert 'a true arrived on omega_exit' in log, log

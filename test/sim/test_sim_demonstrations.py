@@ -127,7 +127,8 @@ def test_runner_refuses_bad_commands_with_a_log() -> None:
     assert not arm_runner.on_twist('world', (0.1, 0, 0), (0, 0, 0))
     assert arm_runner.refused == 3 and arm_runner.mode == 'none'
     assert 'expected 7 finite values' in logs[0][1] and 'got 3' in logs[0][1]
-    assert "frame 'world', expected 'base'" in logs[2][1]
+    assert len(logs) == 2  # the NaN one is of the same kind as the first: counted, not logged
+    assert "frame 'world', expected 'base'" in logs[1][1]
     assert arm_runner.on_twist('', (0.01, 0, 0), (0, 0, 0))  # '' is the base frame
 
 
@@ -148,3 +149,17 @@ def test_bad_settings_name_the_parameter() -> None:
         SimArmConfig(rate_hz=1000.0, timestep=0.002)
     with pytest.raises(SimArmConfigError, match='rate_hz'):
         SimArmConfig(rate_hz=0.0)
+
+
+def test_refusals_are_logged_once_per_kind_and_period() -> None:
+    arm_runner, clock, logs = runner()
+    for _ in range(5):
+        arm_runner.on_joint_velocities([0.1])
+        arm_runner.on_twist('world', (0, 0, 0), (0, 0, 0))
+        clock.now += 0.1
+    assert [text.split(':')[0] for _, text in logs] == [
+        'joint velocity command refused', 'twist command refused']  # one of each kind
+    clock.now += 1.0
+    arm_runner.on_joint_velocities([0.1])
+    assert arm_runner.refused == 11
+    assert logs[-1][1].endswith('(4 more like it refused in the last 1.5 s)')
