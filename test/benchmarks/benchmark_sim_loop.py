@@ -4,6 +4,7 @@ Run from the repository root (after ``bash .ci/bootstrap``, in ``source .ci/ros_
 
     python test/benchmarks/benchmark_sim_loop.py                       # 4 new starts
     python test/benchmarks/benchmark_sim_loop.py --figure doc/sim_arm_run.png
+    python test/benchmarks/benchmark_sim_loop.py --random 20       # 20 seeded random starts
 
 Records the example demonstrations with the installed ``record_sim_demos``, trains with the
 installed trainer on ``/ee_pose``, then for each new start runs the installed ``sim_arm`` and
@@ -34,6 +35,27 @@ from sim_loop import (  # noqa: E402
     omega_diagonal,
     record_and_train,
 )
+
+
+def random_starts(model: object, count: int, seed: int) -> np.ndarray:
+    """Joint positions near READY (seeded) whose end effector lies inside Ω, 2 cm from its
+    border, and at least 5 cm from the goal."""
+    from stable_vf_ros.sim import SimulatedArm
+    from stable_vf_ros.sim.arm import LOWER_LIMITS, READY, UPPER_LIMITS
+
+    rng = np.random.default_rng(seed)
+    arm = SimulatedArm()
+    low, high = np.asarray(model.workspace_low) + 0.02, np.asarray(model.workspace_high) - 0.02
+    starts = []
+    while len(starts) < count:
+        q = np.clip(READY + rng.uniform(-0.6, 0.6, size=7) * [1, 1, 0.5, 1, 0.5, 1, 0.5],
+                    LOWER_LIMITS + 0.05, UPPER_LIMITS - 0.05)
+        arm.reset(q)
+        position, _ = arm.ee_pose()
+        if np.all((position > low) & (position < high)) and np.linalg.norm(
+                position - model.goal) > 0.05:
+            starts.append(q)
+    return np.array(starts)
 
 
 def rate(stamps: list[float] | np.ndarray) -> str:
@@ -82,7 +104,11 @@ def draw(figure_path: pathlib.Path, model: object, paths: list[np.ndarray]) -> N
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark; return the exit code (1 when a start failed to reach the goal)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--starts', type=int, default=len(NEW_STARTS))
+    parser.add_argument('--starts', type=int, default=len(NEW_STARTS),
+                        help='how many of the fixed new starts of test/sim_loop.py')
+    parser.add_argument('--random', type=int, default=0,
+                        help='instead: this many seeded random starts with the ee inside Ω')
+    parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--timeout', type=float, default=30.0)
     parser.add_argument('--figure', type=pathlib.Path, default=None)
     args = parser.parse_args(argv)
@@ -101,7 +127,9 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init(context=context)
     paths, failures = [], 0
     try:
-        for index, start in enumerate(NEW_STARTS[:args.starts]):
+        starts = (random_starts(model, args.random, args.seed) if args.random
+                  else NEW_STARTS[:args.starts])
+        for index, start in enumerate(starts):
             harness = conftest.RosHarness(context)
             run_dir = directory / f'run{index}'
             run_dir.mkdir()
@@ -134,6 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.figure is not None:
         draw(args.figure, model, paths)
         print(f'wrote {args.figure} ({args.figure.stat().st_size // 1024} KB)')
+    print(f'{len(paths) - failures} of {len(paths)} starts reached the goal without leaving Ω')
     return 1 if failures else 0
 
 
