@@ -1,0 +1,36 @@
+"""The closed-loop benchmark's own parts (random starts, figure) so the script cannot rot; its
+DDS part is test/sim_loop.py, which test/ros/test_sim_closed_loop.py runs."""
+
+from __future__ import annotations
+
+import types
+
+import benchmark_sim_loop
+import numpy as np
+
+from stable_vf_ros.sim import SimulatedArm
+
+MODEL = types.SimpleNamespace(workspace_low=np.array([0.185, -0.24, 0.26]),
+                              workspace_high=np.array([0.57, 0.239, 0.692]),
+                              goal=np.array([0.5, 0.05, 0.3]))
+
+
+def test_random_starts_are_seeded_and_inside_omega():
+    starts = benchmark_sim_loop.random_starts(MODEL, 5, seed=1)
+    np.testing.assert_array_equal(starts, benchmark_sim_loop.random_starts(MODEL, 5, seed=1))
+    arm = SimulatedArm()
+    for q in starts:
+        arm.reset(q)
+        position, _ = arm.ee_pose()
+        assert np.all(position > MODEL.workspace_low + 0.02)
+        assert np.all(position < MODEL.workspace_high - 0.02)
+        assert np.linalg.norm(position - MODEL.goal) > 0.05
+
+
+def test_the_figure_is_small(tmp_path):
+    path = np.linspace([0.3, 0.1, 0.5], MODEL.goal, 50)
+    figure = tmp_path / 'run.png'
+    benchmark_sim_loop.draw(figure, MODEL, [path, path[::-1]])
+    assert figure.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    assert figure.stat().st_size < 150_000
+    assert benchmark_sim_loop.rate([0.0, 0.002, 0.004, 0.010]) == '300 / 500'
