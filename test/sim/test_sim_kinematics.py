@@ -77,7 +77,6 @@ def test_jacobian_matches_finite_differences() -> None:
     for q in random_configurations(10):
         arm.reset(q)
         jacobian = arm.jacobian()
-        _, orientation = arm.ee_pose()
         numeric = np.zeros((6, 7))
         for joint in range(7):
             ahead = q.copy()
@@ -93,7 +92,6 @@ def test_jacobian_matches_finite_differences() -> None:
             numeric[3:, joint] = log_map(multiply(q_ahead, conjugate(q_behind))) / (2 * step)
         assert_allclose(jacobian, numeric, atol=1e-6)
         assert not np.allclose(jacobian, 0)
-        del orientation
 
 
 def test_commanded_joint_velocities_are_tracked() -> None:
