@@ -32,7 +32,7 @@
   <!-- for launch/train_and_run.launch.py -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
-  <!-- daqp, osqp, mcap and mcap-ros2-support have no rosdep key: see README, "With a ROS 2 install". -->
+  <!-- daqp, osqp, mcap, mcap-ros2-support and mujoco have no rosdep key: see README, "With a ROS 2 install". -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -24,7 +24,8 @@ def _section(heading: str) -> str:
 
 
 @pytest.mark.parametrize(('config_name', 'heading'),
-                         [('trainer.yaml', 'Trainer'), ('generator.yaml', 'Generator')])
+                         [('trainer.yaml', 'Trainer'), ('generator.yaml', 'Generator'),
+                          ('sim_arm.yaml', 'Simulated arm')])
 def test_every_parameter_is_in_the_readme_with_its_default(config_name: str,
                                                            heading: str) -> None:
     config = yaml.safe_load((REPO_ROOT / 'config' / config_name).read_text())
