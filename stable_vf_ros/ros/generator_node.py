@@ -24,12 +24,10 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Path
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -48,7 +46,7 @@ from stable_vf_ros.core.settings import SettingError, from_values
 from stable_vf_ros.core.signing import SigningKeyError, load_key
 from stable_vf_ros.ros import pose_intake
 from stable_vf_ros.ros.parameters import ParameterError, declare_settings, live_update_callback
-from stable_vf_ros.ros.process import RosStartError, ros_process
+from stable_vf_ros.ros.process import spin_until_interrupted
 from stable_vf_ros.runtime.config import GeneratorConfig, GeneratorConfigError
 from stable_vf_ros.runtime.supervisor import (
     Command,
@@ -57,11 +55,10 @@ from stable_vf_ros.runtime.supervisor import (
     StopReason,
 )
 
+STOP_ACK_TIMEOUT_S = 2.0
 NODE_NAME = 'stable_vf_generator'
 OWN_TRUE_WINDOWS_KEPT = 8
 OWN_STAMP_SLACK_NS = 1_000_000
-SPIN_TIMEOUT_S = 0.1
-STOP_ACK_TIMEOUT_S = 2.0
 #: Where ros2_control's forward velocity and joint trajectory controllers listen.
 JOINT_VELOCITY_TOPIC = '/forward_velocity_controller/commands'
 JOINT_TRAJECTORY_TOPIC = '/joint_trajectory_controller/joint_trajectory'
@@ -494,34 +491,11 @@ def main(args: Sequence[str] | None = None) -> int:
     int
         0 after a clean shutdown, 1 when the node could not start.
     """
-    # Ctrl-C / SIGTERM raise KeyboardInterrupt here (ros_process), not a context shutdown,
-    # so that the stop command still goes out before the node is destroyed.
-    node: GeneratorNode | None = None
-    exit_code = 0
-    try:
-        with ros_process(args):
-            try:
-                node = GeneratorNode()
-                executor = SingleThreadedExecutor()
-                executor.add_node(node)
-                # Short waits: with rclpy's signal handlers off, Ctrl-C is seen between waits.
-                while node.context.ok():
-                    executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
-            except GeneratorStartupError as error:
-                rclpy.logging.get_logger(NODE_NAME).error(str(error))
-                exit_code = 1
-            except (KeyboardInterrupt, ExternalShutdownException):
-                if node is not None:
-                    node.publish_stop(StopReason.SHUTDOWN, 'the node is shutting down')
-            finally:
-                if node is not None:
-                    if node.fault:
-                        exit_code = 1
-                    node.destroy_node()
-    except RosStartError as error:
-        print(f'[{NODE_NAME}] cannot start: {error}', file=sys.stderr)
-        exit_code = 1
-    return exit_code
+    return spin_until_interrupted(
+        NODE_NAME, GeneratorNode, GeneratorStartupError, args,
+        on_interrupt=lambda node: node.publish_stop(StopReason.SHUTDOWN,
+                                                    'the node is shutting down'),
+        failed=lambda node: bool(node.fault))
 
 
 if __name__ == '__main__':

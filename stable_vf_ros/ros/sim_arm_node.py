@@ -28,7 +28,7 @@ from std_msgs.msg import Float64MultiArray
 
 from stable_vf_ros.core.settings import SettingError, from_values
 from stable_vf_ros.ros.parameters import ParameterError, declare_settings
-from stable_vf_ros.ros.spin import spin_until_interrupted
+from stable_vf_ros.ros.process import spin_until_interrupted
 from stable_vf_ros.sim.config import SimArmConfig
 from stable_vf_ros.sim.runner import ArmRunner
 
