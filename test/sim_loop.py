@@ -1,9 +1,11 @@
-"""The task-space closed loop with the simulated arm, from the installed executables.
+"""The closed loop with the simulated arm, from the installed executables.
 
 record_sim_demos writes demonstrations, the trainer learns a certified model from their
-``/ee_pose``, and the generator runs it against sim_arm over DDS (``-r current_pose:=ee_pose``;
-the generator's ``cmd_twist`` is the arm's). Used by ``test/ros/test_sim_closed_loop.py`` and
-``test/benchmarks/benchmark_sim_loop.py``.
+``/ee_pose`` (task space) or their ``/joint_states`` (joint space, ``space:=joint``), and the
+generator runs it against sim_arm over DDS: in task space with ``-r current_pose:=ee_pose``
+(the generator's ``cmd_twist`` is the arm's), in joint space with ``output:=joint_velocity``
+(the arm listens where ros2_control's forward velocity controller does). Used by
+``test/ros/test_sim_closed_loop.py`` and ``test/benchmarks/benchmark_sim_loop.py``.
 """
 
 from __future__ import annotations
@@ -33,14 +35,17 @@ NEW_STARTS = READY + NEW_START_OFFSETS
 GENERATOR_PARAMETERS = {'pose_timeout': 1.0, 'goal_tolerance': 0.002}
 
 
-def record_and_train(directory: pathlib.Path, *extra: str) -> tuple[pathlib.Path, Any, str]:
+def record_and_train(directory: pathlib.Path, *extra: str, topic: str = '/ee_pose'
+                     ) -> tuple[pathlib.Path, Any, str]:
     """Record the example demonstrations and train on them; return (model path, model, log)."""
-    bag = directory / 'sim_demos.mcap'
-    result = run_installed('record_sim_demos', str(bag), timeout=120)
-    assert result.returncode == 0, result.stdout + result.stderr
-    model_path = directory / 'sim_model.json'
+    space = 'joint' if topic == '/joint_states' else 'task'
+    bag = directory / f'sim_demos_{space}.mcap'
+    if not bag.exists():
+        result = run_installed('record_sim_demos', str(bag), '--space', space, timeout=120)
+        assert result.returncode == 0, result.stdout + result.stderr
+    model_path = directory / f'sim_model{topic.replace("/", "_")}.json'
     result = run_installed('trainer', '--ros-args', '-p', f'bags:=[{bag}]', '-p',
-                           'topic:=/ee_pose', '-p', f'output:={model_path}', *extra, timeout=180)
+                           f'topic:={topic}', '-p', f'output:={model_path}', *extra, timeout=180)
     log = result.stdout + result.stderr
     assert result.returncode == 0, log
     return model_path, stable_vf_ros.load_model(model_path), log
@@ -74,7 +79,9 @@ def closed_loop(ros: Any, model_path: pathlib.Path, start: np.ndarray, log_dir: 
 
     from geometry_msgs.msg import TwistStamped
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from std_msgs.msg import Bool
+    from std_msgs.msg import Bool, Float64MultiArray
+
+    joint_output = str(generator_parameters.get('output', 'twist')).startswith('joint')
 
     with installed_process('sim_arm', log_dir / 'sim_arm.log',
                            {'initial_positions': start}) as arm:
@@ -84,8 +91,15 @@ def closed_loop(ros: Any, model_path: pathlib.Path, start: np.ndarray, log_dir: 
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         watcher.node.create_subscription(Bool, 'omega_exit',
                                          lambda m: run.omega_exit.append(bool(m.data)), latched)
-        watcher.node.create_subscription(
-            TwistStamped, 'cmd_twist', lambda m: run.commands.append(stamp_seconds(m.header)), 100)
+        if joint_output:  # Float64MultiArray has no stamp: the arrival time on the arm's clock
+            watcher.node.create_subscription(
+                Float64MultiArray, '/forward_velocity_controller/commands',
+                lambda m: run.commands.append(watcher.joints[-1][0] if watcher.joints else 0.0),
+                100)
+        else:
+            watcher.node.create_subscription(
+                TwistStamped, 'cmd_twist', lambda m: run.commands.append(stamp_seconds(m.header)),
+                100)
         watcher.wait_ready(arm)
         parameters = {'model_path': model_path, **GENERATOR_PARAMETERS, **generator_parameters}
         with installed_process('generator', log_dir / 'generator.log', parameters,
@@ -98,7 +112,13 @@ def closed_loop(ros: Any, model_path: pathlib.Path, start: np.ndarray, log_dir: 
 
 
 def distance_to_goal(run: Run, model: Any) -> float:
+    if model.space == 'joint':
+        return float(np.linalg.norm(run.watcher.joints[-1][1] - model.goal))
     return float(np.linalg.norm(run.watcher.latest_position() - model.goal))
+
+
+def joint_positions(run: Run) -> np.ndarray:
+    return np.array([q for _, q, _ in run.watcher.joints])
 
 
 def inside_omega(positions: np.ndarray, model: Any) -> np.ndarray:

@@ -13,6 +13,7 @@ from sim_loop import (
     closed_loop,
     distance_to_goal,
     inside_omega,
+    joint_positions,
     omega_diagonal,
     record_and_train,
 )
@@ -24,9 +25,13 @@ pytestmark = pytest.mark.ros
 
 
 @pytest.fixture(scope='module')
-def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[pathlib.Path, Any]:
-    model_path, model, log = record_and_train(tmp_path_factory.mktemp('sim_loop'), '-p',
-                                              'plot:=false')
+def recordings(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
+    return tmp_path_factory.mktemp('sim_loop')
+
+
+@pytest.fixture(scope='module')
+def trained(recordings: pathlib.Path) -> tuple[pathlib.Path, Any]:
+    model_path, model, log = record_and_train(recordings, '-p', 'plot:=false')
     assert model.certified, log
     assert tuple(model.axes) == ('x', 'y', 'z') and model.frame_id == 'base'
     return model_path, model
@@ -86,3 +91,24 @@ def test_the_arm_stops_when_omega_exit_fires(trained: tuple[pathlib.Path, Any], 
         assert distance_to_goal(run, model) > 0.02
     log = (tmp_path / 'generator.log').read_text()
     assert 'a true arrived on omega_exit' in log, log
+
+
+def test_the_arm_reaches_the_joint_goal_in_joint_space(recordings: pathlib.Path, ros: Any,
+                                                      tmp_path: pathlib.Path) -> None:
+    """Joint space: a 7-joint model (certified by the run-time filter) drives the arm's joints
+    through the forward velocity controller's topic from a new start."""
+    model_path, model, log = record_and_train(recordings, '-p', 'plot:=false', '-p',
+                                              'space:=joint', topic='/joint_states')
+    assert model.space == 'joint' and len(model.axes) == 7, log
+    assert model.certified and model.certificate.proof == 'filter', log
+    start = NEW_STARTS[2]
+    assert inside_omega(start[None], model).all()
+    tolerance = 0.01 * omega_diagonal(model)
+    assert np.linalg.norm(start - model.goal) > 10 * tolerance  # a real reach
+    with closed_loop(ros, model_path, start, tmp_path, output='joint_velocity') as run:
+        reached = ros.spin_until(lambda: distance_to_goal(run, model) < tolerance, 40.0)
+        assert reached, f'ended {distance_to_goal(run, model):.4f} rad from the goal'
+        positions = joint_positions(run)
+    assert inside_omega(positions, model).all(), 'the joints left Omega'
+    assert True not in run.omega_exit
+    assert np.linalg.norm(positions[0] - start) < 0.02  # the run started at the start
