@@ -29,7 +29,7 @@ stable_vf_generator:
     substeps: 4
     # Expected frame of poses and goals; '' uses the model frame.
     frame_id: ''
-    # k in omega = -k log(q q_goal^-1), 1/s (0: orientation free). Allowed: >= 0.
+    # k in omega = -k log(q q_goal^-1), 1/s (0: orientation free); unused by pose-space models (learned orientation), whose angular velocity comes from the field. Allowed: >= 0.
     orientation_gain: 1.0
     # First-order gain on position axes outside the model, 1/s. Allowed: >= 0.
     off_axis_gain: 1.0

@@ -13,6 +13,10 @@ stable_vf_trainer:
     tf_child: ''
     # What the model learns: 'task' (positions of a pose topic or TF chain, metres) or 'joint' (positions of a sensor_msgs/JointState topic, the joints' units, normally rad; topic empty: the only JointState topic). In joint space the speed and distance parameters are in those units. Allowed: 'task' or 'joint'.
     space: 'task'
+    # Task space: 'learned' (one coupled field of the position and the rotation vector r = log(q_goal^-1 q): the model space is 'pose' and the generator commands the learned angular velocity), 'goal_law' (position only; the generator turns to the goal orientation by its fixed law) or 'auto' (learned when the demonstrations turn by more than 5 deg from the goal orientation; the trainer logs which and why). Allowed: 'auto' or 'learned' or 'goal_law'.
+    orientation: 'auto'
+    # Learned orientation: largest allowed angle (deg) of a demonstration end orientation from the mean goal orientation (align_goals measures each demonstration from its own end orientation instead). Allowed: >= 0.
+    goal_angle_tolerance: 10.0
     # Joint space: the joints the model uses, in order (empty: every joint that moves in the recordings, in message order; the trainer logs which).
     joints: []
     # Joint space: lower joint limits, one per model joint (empty: none). Omega is clipped to the limits; demonstrations outside them are an error.

@@ -219,6 +219,37 @@ def frechet_distance(a: ArrayLike, b: ArrayLike) -> float:
     return _anti_diagonals(_pairwise(first, second), 'max')
 
 
+def orientation_fidelity(reproduction: ArrayLike, demonstration: ArrayLike,
+                         n_points: int = 100) -> dict[str, float]:
+    """DTW and Frechet distance of two orientation profiles in angle (degrees).
+
+    The cost of pairing two samples is their geodesic angle ``2 acos |<q_a, q_b>|`` (q and -q
+    alike). Both profiles are first taken at ``n_points`` indices evenly spaced in time, so the
+    figures do not depend on the sampling rates.
+
+    Parameters
+    ----------
+    reproduction, demonstration : array_like, shape (n, 4) and (m, 4)
+        Unit quaternions ``(x, y, z, w)`` in time order.
+    n_points : int
+        Samples kept of each profile.
+
+    Returns
+    -------
+    dict
+        ``dtw_per_point_deg`` (the DTW sum over the warping path divided by ``n_points``: a
+        mean angle) and ``frechet_deg`` (the largest angle of the best monotone pairing: the
+        reproduction stays within it of the demonstrated profile).
+    """
+    first, second = (np.asarray(q, dtype=float) for q in (reproduction, demonstration))
+    picked = [q[np.round(np.linspace(0, len(q) - 1, n_points)).astype(int)]
+              for q in (first, second)]
+    picked = [q / np.linalg.norm(q, axis=1, keepdims=True) for q in picked]
+    cost = np.degrees(2.0 * np.arccos(np.clip(np.abs(picked[0] @ picked[1].T), 0.0, 1.0)))
+    return {'dtw_per_point_deg': _anti_diagonals(cost, 'sum') / n_points,
+            'frechet_deg': _anti_diagonals(cost, 'max')}
+
+
 def resample_path(path: ArrayLike, n_points: int = 100) -> NDArray[np.float64]:
     """``n_points`` points evenly spaced in arc length along a polyline, shape (n_points, d)."""
     points = np.asarray(path, dtype=float)

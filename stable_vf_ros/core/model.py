@@ -10,7 +10,9 @@ goal orientation, workspace), the normalisation, the ELM weights, the Lyapunov c
 certificate. Version 2 files have no filter and read as such. Version 1 (before candidates
 had types other than quadratic) has the same layout with a quadratic candidate and is read as
 such. ``content.space`` is ``"task"`` (positions, the default when absent: files written
-before it existed) or ``"joint"`` (the axes are joint names, positions joint angles).
+before it existed), ``"joint"`` (the axes are joint names, positions joint angles) or
+``"pose"`` (position axes then ``rx, ry, rz``: the rotation vector ``log(q_goal^-1 q)`` of the
+orientation relative to ``goal_orientation``, radians).
 ``sha256`` is the hex digest of the canonical JSON
 (sorted keys, no whitespace) of ``{"format", "version", "content"}``, so any corruption or
 truncation is detected on load. No pickle anywhere.
@@ -56,7 +58,7 @@ from stable_vf_ros.core.workspace import Workspace
 FORMAT_TAG = 'stable_vf_ros/model'
 FORMAT_VERSION = 3
 #: What a model's axes can be (``content.space``).
-SPACES = ('task', 'joint')
+SPACES = ('task', 'joint', 'pose')
 READABLE_VERSIONS = (1, 2, 3)
 """Versions :func:`load_model` reads (1: quadratic candidate only; 2: no safety filter)."""
 DEFAULT_AXES = ('x', 'y', 'z')
@@ -100,8 +102,9 @@ class StableVectorField:
         Name of each dimension; default :func:`default_axes`.
     goal_orientation : array_like, shape (4,), optional
         Quaternion (x, y, z, w) to hold at the goal; stored normalised.
-    space : {'task', 'joint'}
-        What the axes are: task-space positions or joints (``axes`` are the joint names).
+    space : {'task', 'joint', 'pose'}
+        What the axes are: task-space positions, joints (``axes`` are the joint names) or
+        positions and the rotation vector relative to ``goal_orientation``.
     report : dict, optional
         Training report.
     certificate : Certificate, optional

@@ -240,6 +240,78 @@ def exp_map(rotation_vector: ArrayLike) -> FloatArray:
                      math.cos(0.5 * angle)])
 
 
+def rotation_vectors(quaternions: ArrayLike) -> FloatArray:
+    """:func:`log_map` of many unit quaternions.
+
+    Parameters
+    ----------
+    quaternions : array, shape (n, 4)
+        Unit quaternions ``(x, y, z, w)``; q and -q give the same (shortest) rotation vector.
+
+    Returns
+    -------
+    array, shape (n, 3)
+        Axis times angle, angles in [0, pi].
+    """
+    q = normalized(np.asarray(quaternions, dtype=float).reshape(-1, 4))
+    sin_half = np.linalg.norm(q[:, :3], axis=1)
+    angle = 2.0 * np.arctan2(sin_half, q[:, 3])
+    small = sin_half < _SMALL_ANGLE
+    scale = np.where(small, 2.0, angle / np.where(small, 1.0, sin_half))
+    return q[:, :3] * scale[:, None]
+
+
+def hemisphere_continuous(quaternions: ArrayLike) -> FloatArray:
+    """Flip signs along a sequence so that consecutive quaternions have a non-negative dot.
+
+    Recorders may publish q or -q (the same rotation) at will; interpolating between such
+    neighbours component-wise would pass through zero. This picks one continuous sign.
+
+    Parameters
+    ----------
+    quaternions : array, shape (n, 4)
+        Quaternions ``(x, y, z, w)`` in time order.
+
+    Returns
+    -------
+    array, shape (n, 4)
+        The same rotations, signs continuous from the first one.
+    """
+    q = np.array(quaternions, dtype=float).reshape(-1, 4)
+    if q.shape[0] < 2:
+        return q
+    flips = np.cumsum(np.sum(q[1:] * q[:-1], axis=1) < 0.0) % 2
+    q[1:][flips == 1] *= -1.0
+    return q
+
+
+def right_jacobian(rotation_vector: ArrayLike) -> FloatArray:
+    """Return the SO(3) right Jacobian J_r(r) (body angular velocity = J_r(r) r_dot).
+
+    For ``q(t) = q_0 * exp(r(t))`` the angular velocity in the body frame of q is
+    ``J_r(r) dr/dt`` and in the world frame ``R(q) J_r(r) dr/dt``, with
+    ``J_r(r) = I - (1 - cos t) / t^2 [r]x + (t - sin t) / t^3 [r]x^2`` and ``t = |r|``.
+
+    Parameters
+    ----------
+    rotation_vector : array, shape (3,)
+        Axis times angle (radians).
+
+    Returns
+    -------
+    array, shape (3, 3)
+    """
+    r = np.asarray(rotation_vector, dtype=float).reshape(3)
+    angle = float(np.linalg.norm(r))
+    skew = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+    if angle < 1e-4:  # series: the closed form loses digits near 0
+        a, b = 0.5 - angle * angle / 24.0, 1.0 / 6.0 - angle * angle / 120.0
+    else:
+        a = (1.0 - math.cos(angle)) / (angle * angle)
+        b = (angle - math.sin(angle)) / angle**3
+    return np.eye(3) - a * skew + b * (skew @ skew)
+
+
 def world_error(current: ArrayLike, goal: ArrayLike) -> FloatArray:
     """Return the rotation vector that takes ``goal`` to ``current``, in the world frame.
 

@@ -73,7 +73,10 @@ class GeneratorConfig:
         '', "Expected frame of poses and goals; '' uses the model frame.", read_only=True
     )
     orientation_gain: float = setting(
-        1.0, 'k in omega = -k log(q q_goal^-1), 1/s (0: orientation free).', low=0.0
+        1.0,
+        'k in omega = -k log(q q_goal^-1), 1/s (0: orientation free); unused by pose-space '
+        'models (learned orientation), whose angular velocity comes from the field.',
+        low=0.0,
     )
     off_axis_gain: float = setting(
         1.0, 'First-order gain on position axes outside the model, 1/s.', low=0.0

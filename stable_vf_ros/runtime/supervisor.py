@@ -48,6 +48,18 @@ the last safe joint positions with zero velocities. :meth:`GeneratorLogic.on_joi
 moves the attractor and Omega as a goal pose does, and refuses a goal that would move Omega
 beyond the joint limits the trainer stored (``model.report['joint_limits']``).
 
+Pose space (learned orientation)
+--------------------------------
+A model whose ``space`` is ``'pose'`` has the position axes then ``rx, ry, rz``: the state is
+``(p, r)`` with ``r = log(q_goal^-1 q)`` of each pose (``q_goal``: the model's goal
+orientation, or a goal message's). Omega is the 6-D box: the orientation leaving its box
+stops with ``omega_exit`` as the position does. Twist: linear = the position part of
+``speed_scale * f``, angular = ``R(q) J_r(r) r_dot`` (world frame, ``J_r`` the SO(3) right
+Jacobian), both scaled by one common factor so that neither exceeds its limit (a positive
+scalar keeps the field's direction, hence its stability). Pose: RK4 of that field over the
+look-ahead, ``q = q_goal exp(r)``. ``orientation_gain`` is unused. A goal message moves the
+position part of the attractor and Omega and replaces ``q_goal`` (r is measured from it).
+
 The command depends on the latest pose and goal only, so it is computed once per new pose or
 goal (in the first tick after it) and re-published unchanged by the ticks in between.
 """
@@ -315,6 +327,8 @@ class GeneratorLogic:
                 'allow_uncertified:=true to run it anyway, without the stability guarantee)')
         self.frame_id = self._resolve_frame(str(model.frame_id or ''), config.frame_id)
         self.joint_space = _joint_space(model, config)
+        #: Whether the model learned the orientation (state (p, r), see the module docstring).
+        self.pose_space = getattr(model, 'space', 'task') == 'pose'
         #: The model's joints in its order (joint space), else ().
         self.joint_names: tuple[str, ...] = tuple(model.axes) if self.joint_space else ()
         self._joint_columns: dict[tuple[str, ...], list[int] | list[str]] = {}
@@ -322,10 +336,21 @@ class GeneratorLogic:
             self._model_idx = np.arange(len(self.joint_names))
             self._off_idx = np.zeros(0, dtype=int)
         else:
-            self._model_idx = np.array(model_axis_indices(tuple(model.axes)), dtype=int)
+            position_axes = tuple(model.axes)[:-3] if self.pose_space else tuple(model.axes)
+            self._model_idx = np.array(model_axis_indices(position_axes), dtype=int)
             self._off_idx = np.array(
                 [i for i in range(3) if i not in set(self._model_idx.tolist())], dtype=int)
-        state_dims = self._model_idx.size if self.joint_space else 3
+        #: Pose-position indices of the model's position axes.
+        self._pos_idx = self._model_idx.copy()
+        if self.pose_space:
+            if tuple(model.axes)[-3:] != ('rx', 'ry', 'rz'):
+                raise GeneratorConfigError(f'a pose-space model ends with the axes rx, ry, rz; '
+                                           f'got {list(model.axes)}')
+            if getattr(model, 'goal_orientation', None) is None:
+                raise GeneratorConfigError('a pose-space model needs a goal orientation')
+            # The state holds the pose position then r: model axes index into it.
+            self._model_idx = np.concatenate([self._pos_idx, [3, 4, 5]])
+        state_dims = self._model_idx.size if self.joint_space else 6 if self.pose_space else 3
         self._model_goal = np.asarray(model.goal, dtype=float).copy()
         n_dims = self._model_idx.size
         try:
@@ -376,6 +401,11 @@ class GeneratorLogic:
         if self.joint_space:
             self._command.joint_positions = np.zeros(n_dims)
             self._command.joint_velocities = np.zeros(n_dims)
+        if self.pose_space:
+            self._events.append(Event('info', (
+                'pose-space model: the orientation follows the learned field (rx, ry, rz '
+                f'relative to the goal orientation); orientation_gain {config.orientation_gain:g} '
+                'is unused')))
         if not config.start_enabled:
             self.enabled = False
             self._stop(StopReason.DISABLED, 'start_enabled is false')
@@ -453,7 +483,8 @@ class GeneratorLogic:
         qx, qy, qz, qw = (float(value) for value in orientation)
         p = self._position
         p[0], p[1], p[2] = px, py, pz
-        if qx == qy == qz == qw == 0.0 and self.config.orientation_gain == 0.0:
+        if qx == qy == qz == qw == 0.0 and self.config.orientation_gain == 0.0 \
+                and not self.pose_space:
             # Position-only publishers leave the quaternion zero: with orientation free
             # it is not used, so read it as the identity instead of an invalid pose.
             qw = 1.0
@@ -473,6 +504,8 @@ class GeneratorLogic:
         if self._off_goal is None:
             self._off_goal = p[self._off_idx].copy()
             self._refresh_axis_tables()
+        if self.pose_space:
+            p[3:] = _relative_rotation(self._goal_q, q)
         if not self._inside_omega(p):
             if self.state is not GeneratorState.STOPPED:
                 self._stop(StopReason.OMEGA_EXIT, (
@@ -581,8 +614,9 @@ class GeneratorLogic:
                 if not quat.is_valid_quaternion(q):
                     return False, f'goal refused: orientation {q.tolist()} is not a unit quaternion'
                 q_new = quat.normalized(q)
-        return self._move_goal(p[self._model_idx], p[self._off_idx].copy(), q_new,
-                               p.tolist())
+        goal = (np.concatenate([p[self._pos_idx], np.zeros(3)]) if self.pose_space
+                else p[self._model_idx])
+        return self._move_goal(goal, p[self._off_idx].copy(), q_new, p.tolist())
 
     def on_joint_goal(self, names: Iterable[str], positions: Iterable[float]) -> tuple[bool, str]:
         """Move the attractor (and Omega with it) to new goal joint positions (joint space).
@@ -621,8 +655,11 @@ class GeneratorLogic:
                                f'[{moved.low[k]:.6g}, {moved.high[k]:.6g}] of joint '
                                f'{self.joint_names[k]!r} would exceed its limits '
                                f'[{self._limits[0][k]:.6g}, {self._limits[1][k]:.6g}]')
+        state = self._position.copy()
+        if self.pose_space and q_new is not None:
+            state[3:] = _relative_rotation(q_new, self._orientation)
         if self._have_pose and self._pose_valid:
-            x = self._position[self._model_idx]
+            x = state[self._model_idx]
             if not moved.contains(x):
                 return False, (f'goal {goal.tolist()} refused: the current state {x.tolist()} '
                                f'would be outside the moved workspace [{moved.low.tolist()}, '
@@ -635,6 +672,9 @@ class GeneratorLogic:
         self._refresh_axis_tables()
         if q_new is not None:
             self._goal_q = q_new
+            if self.pose_space:  # r is measured from the new goal orientation
+                self._position[3:] = state[3:]
+                self._safe_position[3:] = _relative_rotation(q_new, self._safe_orientation)
         return True, f'goal moved to {shown}'
 
     def on_omega_exit(self, value: bool, sent_at: float | None = None) -> None:
@@ -823,7 +863,7 @@ class GeneratorLogic:
         model_path = np.asarray(rollout(self.model, x0, dt * cfg.speed_scale, cfg.path_points),
                                 dtype=float) + snapshot.offset
         path = np.empty((cfg.path_points + 1, 3))
-        path[:, self._model_idx] = model_path
+        path[:, self._pos_idx] = model_path[:, :self._pos_idx.size]
         if self._off_idx.size:
             start = snapshot.position[self._off_idx]
             decay = np.exp(-cfg.off_axis_gain * dt * np.arange(cfg.path_points + 1))[:, None]
@@ -941,7 +981,7 @@ class GeneratorLogic:
             return command
         if not self._have_safe_pose:
             return None
-        command.position[:] = self._safe_position
+        command.position[:] = self._safe_position[:3]
         command.orientation[:] = self._safe_orientation
         return command
 
@@ -962,6 +1002,10 @@ class GeneratorLogic:
             if self.joint_space:
                 command = self._joint_command()
                 values = (*command.joint_positions, *command.joint_velocities)
+            elif self.pose_space:
+                command = self._pose_space_command()
+                values = (*command.linear, *command.angular, *command.position,
+                          *command.orientation)
             elif self.config.output == 'twist':
                 command = self._twist_command()
                 values = (*command.linear, *command.angular)
@@ -1078,10 +1122,74 @@ class GeneratorLogic:
             command.orientation[:] = self._orientation
         return command
 
-    def _integrate(self, x: FloatArray) -> FloatArray:
+    def _pose_space_field(self, x: FloatArray) -> FloatArray:
+        """``speed_scale * f(x - offset)`` of a pose model, scaled to the speed limits.
+
+        One positive factor for the whole 6-D vector: separate clipping of the linear and
+        the angular part would turn the field away from its (stable) direction.
+        """
+        cfg = self.config
+        v = self.model.velocity_at(x - self._offset if self._goal_moved else x)
+        v *= cfg.speed_scale
+        n_pos = self._pos_idx.size
+        linear = math.sqrt(float(v[:n_pos] @ v[:n_pos]))
+        angular_velocity = quat.right_jacobian(x[-3:]) @ v[-3:]
+        angular = math.sqrt(float(angular_velocity @ angular_velocity))
+        factor = 1.0
+        if self._max_v > 0.0 and linear > self._max_v:
+            factor = self._max_v / linear
+        if cfg.max_angular_speed > 0.0 and angular * factor > cfg.max_angular_speed:
+            factor = cfg.max_angular_speed / angular
+        if factor < 1.0:
+            v *= factor
+        return v
+
+    def _pose_space_command(self) -> Command:
+        """Twist or pose of a pose-space model (see the module docstring)."""
+        cfg = self.config
+        command = self._command
+        command.is_stop = False
+        p = self._position
+        x = p[self._model_idx]
+        distance = x - self._goal
+        self.reached = float(distance @ distance) <= self._goal_tolerance_sq
+        off_target = self._off_goal if self._off_goal is not None else p[self._off_idx]
+        q_goal = self._goal_q if self._goal_q is not None else self._orientation
+        if cfg.output == 'twist':
+            command.linear.fill(0.0)
+            command.angular.fill(0.0)
+            if not self.reached:
+                v = self._pose_space_field(x)
+                command.linear[self._pos_idx] = v[:self._pos_idx.size]
+                # omega_world = R(q) J_r(r) r_dot for q = q_goal exp(r).
+                command.angular[:] = quat.rotate(self._orientation,
+                                                 quat.right_jacobian(x[-3:]) @ v[-3:])
+            if self._off_idx.size:
+                command.linear[self._off_idx] = -cfg.off_axis_gain * (p[self._off_idx]
+                                                                      - off_target)
+            return command
+        target = x if self.reached else self._integrate(x, self._pose_space_field)
+        command.position[self._pos_idx] = target[:self._pos_idx.size]
+        if self._off_idx.size:
+            decay = math.exp(-cfg.off_axis_gain * cfg.lookahead)
+            command.position[self._off_idx] = off_target + (p[self._off_idx] - off_target) * decay
+        command.orientation[:] = (self._orientation if self.reached else quat.normalized(
+            quat.multiply(q_goal, quat.exp_map(target[-3:]))))
+        return command
+
+    def _integrate(self, x: FloatArray,
+                   field: Callable[[FloatArray], FloatArray] | None = None) -> FloatArray:
         """RK4 over the look-ahead on the clipped field, kept inside Omega."""
         state = x.copy()
+        velocity = self._clipped_field if field is None else field
         for _ in range(self.config.substeps):
-            state = step(self._clipped_field, state, self._dt_sub)
+            state = step(velocity, state, self._dt_sub)
         # n.v <= 0 on the border keeps the exact flow inside; clipping removes RK4's overshoot.
         return np.clip(state, self._low, self._high, out=state)
+
+
+def _relative_rotation(goal: FloatArray | None, orientation: FloatArray) -> FloatArray:
+    """``log(goal^-1 q)``, shape (3,): the pose-space coordinates of an orientation."""
+    if goal is None:
+        return np.zeros(3)
+    return quat.log_map(quat.multiply(quat.conjugate(goal), orientation))

@@ -60,6 +60,24 @@ class TrainerConfig:
         choices=('task', 'joint'),
         read_only=True,
     )
+    orientation: str = setting(
+        'auto',
+        "Task space: 'learned' (one coupled field of the position and the rotation vector "
+        "r = log(q_goal^-1 q): the model space is 'pose' and the generator commands the "
+        "learned angular velocity), 'goal_law' (position only; the generator turns to the "
+        "goal orientation by its fixed law) or 'auto' (learned when the demonstrations turn "
+        'by more than 5 deg from the goal orientation; the trainer logs which and why).',
+        choices=('auto', 'learned', 'goal_law'),
+        read_only=True,
+    )
+    goal_angle_tolerance: float = setting(
+        10.0,
+        'Learned orientation: largest allowed angle (deg) of a demonstration end orientation '
+        'from the mean goal orientation (align_goals measures each demonstration from its own '
+        'end orientation instead).',
+        low=0.0,
+        read_only=True,
+    )
     joints: tuple[str, ...] = setting(
         (),
         'Joint space: the joints the model uses, in order (empty: every joint that moves in '

@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from stable_vf_ros.core.quaternion import normalized
+from stable_vf_ros.core.quaternion import hemisphere_continuous, normalized
 
 if TYPE_CHECKING:
     from stable_vf_ros.recordings.reader import PoseTrack
@@ -130,6 +130,9 @@ class Demonstration:
         Where the motion settled (median of the following rest, else the last sample).
     end_orientation : ndarray or None, shape (4,)
         Recorded orientation (x, y, z, w) nearest to the end, None when the recording has none.
+    orientations : ndarray or None, shape (n_samples, 4)
+        Recorded orientations on the grid (signs made continuous, interpolated, normalised),
+        None when the recording has none.
     """
 
     source: str
@@ -139,6 +142,7 @@ class Demonstration:
     velocities: np.ndarray
     end_point: np.ndarray
     end_orientation: np.ndarray | None
+    orientations: np.ndarray | None = None
 
     @property
     def n_samples(self) -> int:
@@ -397,6 +401,8 @@ def segment_track(track: PoseTrack, axes: Sequence[int], segmentation: Segmentat
         bad = int(np.count_nonzero(~np.isfinite(positions).all(axis=1)))
         raise DemonstrationError(f'{source}: {bad} pose(s) with NaN or infinite positions')
     orientations = _valid_orientations(np.asarray(track.orientations, dtype=np.float64))
+    # q and -q are one rotation: one continuous sign before interpolating between samples.
+    continuous = None if orientations is None else hemisphere_continuous(orientations)
     columns = list(axes)
     result = SegmentationResult()
     pieces = split_indices(stamps, segmentation)
@@ -414,6 +420,10 @@ def segment_track(track: PoseTrack, axes: Sequence[int], segmentation: Segmentat
                 'samples on the grid; dropped')
             continue
         dt = float(times[1] - times[0])
+        grid_q = None
+        if continuous is not None:
+            grid_q = normalized(resample_uniform(piece_stamps, continuous[piece_start:piece_stop],
+                                                 differentiation.resample_rate)[1])
         velocities = savgol_velocity(grid, dt, differentiation)
         speed = np.linalg.norm(velocities, axis=1)
         for start, stop, rest_stop in motion_ranges(speed, dt, segmentation):
@@ -432,7 +442,8 @@ def segment_track(track: PoseTrack, axes: Sequence[int], segmentation: Segmentat
                 source=source, start_time=relative_start, dt=dt,
                 positions=grid[start:stop].copy(), velocities=velocities[start:stop].copy(),
                 end_point=np.median(grid[stop - 1:max(rest_stop, stop)], axis=0),
-                end_orientation=end_orientation))
+                end_orientation=end_orientation,
+                orientations=None if grid_q is None else grid_q[start:stop].copy()))
     if not result.demonstrations:
         raise DemonstrationError(
             f'{source}: no motion found: the speed never stays above pause_speed '

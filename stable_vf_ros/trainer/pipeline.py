@@ -48,6 +48,13 @@ from stable_vf_ros.trainer.demonstrations import (
     time_windows_from_flat,
 )
 from stable_vf_ros.trainer.omega import choose_omega
+from stable_vf_ros.trainer.orientation import (
+    ROTATION_AXES,
+    choose_orientation,
+    goal_orientation_checked,
+    pose_demonstrations,
+    pose_omega,
+)
 
 LogFunction = Callable[[str], None]
 
@@ -159,19 +166,38 @@ def load_training_data(config: TrainerConfig, log: LogFunction | None = None) ->
         raise ConfigError(f'the recordings are in different frames ({listing}); '
                           'record all demonstrations in one frame')
     goal = estimate_goal(demonstrations, config.goal_tolerance, config.align_goals)
-    omega = choose_omega(goal.demonstrations, goal.goal, axes, margin=config.workspace_margin,
-                         workspace_low=config.workspace_low, workspace_high=config.workspace_high,
-                         joint_lower=config.joint_lower, joint_upper=config.joint_upper)
-    log(f'workspace Omega from {omega.source}: [{np.round(omega.workspace.low, 4).tolist()}, '
-        f'{np.round(omega.workspace.high, 4).tolist()}]')
     orientations = [demo.end_orientation for demo in demonstrations
                     if demo.end_orientation is not None]
     goal_orientation = average_quaternion(np.stack(orientations)) if orientations else None
+    space = config.space
+    if space == 'task':
+        choice = choose_orientation(config.orientation, goal.demonstrations, goal_orientation)
+        log(f'orientation: {choice.mode} ({choice.reason})')
+        if choice.mode == 'learned':
+            assert goal_orientation is not None  # choose_orientation needs it for 'learned'
+            goal_orientation = goal_orientation_checked(
+                goal.demonstrations, config.goal_angle_tolerance, config.align_goals)
+            goal = pose_demonstrations(goal, goal_orientation, differentiation)
+            axes, space = (*axes, *ROTATION_AXES), 'pose'
+    elif config.orientation == 'learned':
+        raise ConfigError('orientation:=learned applies to task space (poses), not to '
+                          f'space:={config.space}')
+    if space == 'pose':
+        omega = pose_omega(goal.demonstrations, goal.goal, axes, margin=config.workspace_margin,
+                           workspace_low=config.workspace_low,
+                           workspace_high=config.workspace_high)
+    else:
+        omega = choose_omega(goal.demonstrations, goal.goal, axes,
+                             margin=config.workspace_margin, workspace_low=config.workspace_low,
+                             workspace_high=config.workspace_high,
+                             joint_lower=config.joint_lower, joint_upper=config.joint_upper)
+    log(f'workspace Omega from {omega.source}: [{np.round(omega.workspace.low, 4).tolist()}, '
+        f'{np.round(omega.workspace.high, 4).tolist()}]')
     if goal_orientation is None and config.space == 'task':
         notes.append('no usable orientations recorded: the model has no goal orientation')
     return TrainingData(recordings=tuple(recordings), goal=goal,
                         goal_orientation=goal_orientation, frame_id=next(iter(frames)),
-                        axes=axes, notes=tuple(notes), omega=omega, space=config.space,
+                        axes=axes, notes=tuple(notes), omega=omega, space=space,
                         units='rad' if config.space == 'joint' else 'm')
 
 

@@ -6,7 +6,9 @@ reproductions from the demonstration starts and the goal. The YAML reports, per
 demonstration, how faithfully the reproduction follows it (DTW distance and largest
 deviation, in the model's units). A 2-D
 model gets one panel; a 3-D model gets the three projections xy, xz and yz, with the field drawn
-on the plane through the goal (the third coordinate held at the goal's).
+on the plane through the goal (the third coordinate held at the goal's). A pose-space model
+(learned orientation) gets a second row: the three components of the rotation vector r
+(relative to the goal orientation, degrees) against time, demonstrations and reproductions.
 """
 
 from __future__ import annotations
@@ -226,11 +228,12 @@ def plot_report(path: str | pathlib.Path, model: Any, data: TrainingData,
 
     n_dims = model.n_dims
     planes = [(0, 1)] if n_dims == 2 else [(0, 1), (0, 2), (1, 2)]
-    figure = Figure(figsize=(5.2 * len(planes), 5.0), dpi=100, layout='constrained')
+    rows = 2 if data.space == 'pose' else 1
+    figure = Figure(figsize=(5.2 * len(planes), 5.0 * rows), dpi=100, layout='constrained')
     FigureCanvasAgg(figure)
     low, high, goal = model.workspace_low, model.workspace_high, model.goal
     for index, (i, j) in enumerate(planes):
-        axes = figure.add_subplot(1, len(planes), index + 1)
+        axes = figure.add_subplot(rows, len(planes), index + 1)
         grid_i = np.linspace(low[i], high[i], STREAMLINE_GRID)
         grid_j = np.linspace(low[j], high[j], STREAMLINE_GRID)
         mesh_i, mesh_j = np.meshgrid(grid_i, grid_j)
@@ -289,9 +292,34 @@ def plot_report(path: str | pathlib.Path, model: Any, data: TrainingData,
             axes.set_title(f'{model.axes[i]} / {model.axes[j]} (others at the goal)')
         if index == 0:
             axes.legend(loc='best', fontsize='small')
+    if rows == 2:
+        _plot_rotation_rows(figure, len(planes), model, data, reproductions)
     verdict = 'certified' if model.certified else 'NOT certified'
     where = 'joint space' if data.space == 'joint' else (model.frame_id or '?')
     figure.suptitle(f'stable_vf_ros: {len(data.demonstrations)} demonstration(s) in '
                     f'{where}, {verdict}')
     figure.savefig(path, format='png')
 
+
+def _plot_rotation_rows(figure: Any, columns: int, model: Any, data: TrainingData,
+                        reproductions: Sequence[Reproduction]) -> None:
+    """Second row of a pose-space report: rx, ry, rz (degrees) against time."""
+    low, high = model.workspace_low, model.workspace_high
+    dt = min(demo.dt for demo in data.demonstrations) if data.demonstrations else 1.0
+    for component in range(3):
+        axis = model.n_dims - 3 + component
+        axes = figure.add_subplot(2, columns, columns + 1 + component)
+        for number, demo in enumerate(data.demonstrations):
+            axes.plot(demo.dt * np.arange(demo.n_samples), np.degrees(demo.positions[:, axis]),
+                      color='black', linewidth=2.0, label='demonstrations' if number == 0 else None)
+        for number, item in enumerate(reproductions):
+            axes.plot(dt * np.arange(item.path.shape[0]), np.degrees(item.path[:, axis]),
+                      color='tab:red', linestyle='--', linewidth=1.5,
+                      label='reproductions' if number == 0 else None)
+        for bound in (low[axis], high[axis]):
+            axes.axhline(np.degrees(bound), color='0.3', linestyle='--', linewidth=1.0)
+        axes.set_xlabel('time [s]')
+        axes.set_ylabel(f'{model.axes[axis]} [deg]')
+        axes.set_title(f'{model.axes[axis]}: rotation vector relative to the goal orientation')
+        if component == 0:
+            axes.legend(loc='best', fontsize='small')
