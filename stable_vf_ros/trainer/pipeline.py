@@ -137,6 +137,9 @@ def load_training_data(config: TrainerConfig, log: LogFunction | None = None) ->
     differentiation = DifferentiationOptions(
         savgol_window=config.savgol_window, savgol_order=config.savgol_order,
         resample_rate=config.resample_rate)
+    if config.space == 'joint' and config.orientation == 'learned':
+        raise ConfigError('orientation:=learned applies to task space (poses), not to '
+                          f'space:={config.space}')
     if config.space == 'joint':
         tracks, axes, axis_columns = _read_joint_tracks(config, log)
     else:
@@ -179,9 +182,6 @@ def load_training_data(config: TrainerConfig, log: LogFunction | None = None) ->
                 goal.demonstrations, config.goal_angle_tolerance, config.align_goals)
             goal = pose_demonstrations(goal, goal_orientation, differentiation)
             axes, space = (*axes, *ROTATION_AXES), 'pose'
-    elif config.orientation == 'learned':
-        raise ConfigError('orientation:=learned applies to task space (poses), not to '
-                          f'space:={config.space}')
     if space == 'pose':
         omega = pose_omega(goal.demonstrations, goal.goal, axes, margin=config.workspace_margin,
                            workspace_low=config.workspace_low,
