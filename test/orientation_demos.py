@@ -66,18 +66,15 @@ def orientation_profiles(model: object, data: object, *, gain: float = 2.0) -> l
         ``learned`` and ``goal_law`` fidelity dicts per demonstration.
     """
     from stable_vf_ros.core.evaluation import orientation_fidelity
+    from stable_vf_ros.trainer.report import orientation_profiles as profiles
     from stable_vf_ros.trainer.report import reproduce
 
     goal_q = model.goal_orientation  # type: ignore[attr-defined]
     rows = []
-    for demo, item in zip(data.demonstrations, reproduce(model, data.demonstrations),  # type: ignore[attr-defined]
-                          strict=True):
-        demonstrated = np.stack([quat.multiply(goal_q, quat.exp_map(r))
-                                 for r in demo.positions[:, 3:]])
-        moving = np.flatnonzero(np.linalg.norm(item.path - item.path[-1], axis=1) > 1e-4)
-        path = item.path[:moving[-1] + 2] if moving.size else item.path[:1]
-        learned = np.stack([quat.multiply(goal_q, quat.exp_map(r)) for r in path[:, 3:]])
-        times = demo.dt * np.arange(len(path))
+    demos = data.demonstrations  # type: ignore[attr-defined]
+    for demo, item in zip(demos, reproduce(model, demos), strict=True):
+        demonstrated, learned = profiles(model, demo, item)
+        times = demo.dt * np.arange(len(learned))
         law = np.stack([quat.converge(demonstrated[0], goal_q, float(np.exp(-gain * t)))
                         for t in times])
         rows.append({'learned': orientation_fidelity(learned, demonstrated),

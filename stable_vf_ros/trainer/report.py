@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from stable_vf_ros.core.evaluation import dtw_distance
+from stable_vf_ros.core import quaternion as quat
+from stable_vf_ros.core.evaluation import dtw_distance, orientation_fidelity
 from stable_vf_ros.core.files import to_plain
 from stable_vf_ros.core.integrate import rollout
 from stable_vf_ros.trainer.config import TrainerConfig
@@ -103,6 +104,24 @@ def reproduce(model: Any, demonstrations: Sequence[Demonstration]) -> list[Repro
             mean_deviation=float(nearest.mean()), max_deviation=float(nearest.max()),
             dtwd=dtw_distance(arrived, demo.positions)))
     return reproductions
+
+
+def orientation_profiles(model: Any, demo: Demonstration,
+                         item: Reproduction) -> tuple[np.ndarray, np.ndarray]:
+    """Demonstrated and reproduced orientations of a pose-space model, ``q_goal exp(r)``.
+
+    Returns
+    -------
+    demonstrated : ndarray, shape (n_samples, 4)
+    reproduced : ndarray, shape (n_arrived, 4)
+        The rollout up to its arrival (``STILL_FRACTION``).
+    """
+    still = STILL_FRACTION * model.workspace.diagonal
+    moving = np.flatnonzero(np.linalg.norm(item.path - item.path[-1], axis=1) > still)
+    path = item.path[:moving[-1] + 2] if moving.size else item.path[:1]
+    goal_q = model.goal_orientation
+    return tuple(np.stack([quat.multiply(goal_q, quat.exp_map(r)) for r in part[:, -3:]])
+                 for part in (demo.positions, path))  # type: ignore[return-value]
 
 
 def build_report(config: TrainerConfig, data: TrainingData, model: Any,
@@ -192,6 +211,15 @@ def build_report(config: TrainerConfig, data: TrainingData, model: Any,
             'note': 'per demonstration: the model integrated from its start vs the '
                     'demonstration; DTW distance summed over the warping path, largest '
                     'distance of a demonstration sample from the reproduction',
+        },
+        'orientation': {
+            'mode': 'learned' if data.space == 'pose' else 'goal_law',
+            'per_demonstration': [
+                orientation_fidelity(*orientation_profiles(model, demo, item)[::-1])
+                for item, demo in zip(reproductions, demos, strict=True)]
+            if data.space == 'pose' else None,
+            'note': 'learned: the reproduction vs the demonstrated orientation profile, '
+                    'geodesic angle in degrees (DTW per point and discrete Frechet)',
         },
         'parameters': dataclasses.asdict(config),
         'timings': dict(timings),

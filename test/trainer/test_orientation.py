@@ -156,3 +156,14 @@ def test_workspace_low_high_take_six_values_and_are_checked(orientation_bag) -> 
         load_training_data(TrainerConfig(bags=(str(orientation_bag),), output='unused',
                                          workspace_low=low,
                                          workspace_high=[*high[:3], 2.0, 2.0, 2.0]))
+
+
+def test_the_report_gives_the_orientation_fidelity(trained) -> None:
+    import yaml
+
+    outcome, _ = trained
+    report = yaml.safe_load(outcome.paths.report.read_text())
+    assert report['data']['space'] == 'pose' and report['orientation']['mode'] == 'learned'
+    rows = report['orientation']['per_demonstration']
+    assert len(rows) == 3 and all(row['frechet_deg'] < 5.0 for row in rows), rows
+    assert outcome.paths.plot is not None and outcome.paths.plot.stat().st_size > 50_000
