@@ -14,6 +14,10 @@ Joint-space models (outputs ``joint_velocity`` / ``joint_trajectory``): subscrib
 ``goal``; publish std_msgs/Float64MultiArray on ``/forward_velocity_controller/commands`` or
 trajectory_msgs/JointTrajectory on ``/joint_trajectory_controller/joint_trajectory`` (the
 model's joints, in its order); no ``~/planned_path``.
+
+Pose-space models (learned orientation) use the task-space interface; the logic turns each
+pose's orientation into the model's rotation-vector axes and the command's angular part comes
+from the field.
 """
 
 from __future__ import annotations

@@ -153,3 +153,33 @@ def test_pose_model_without_goal_orientation_or_rotation_axes_is_refused() -> No
     with pytest.raises(GeneratorConfigError, match='rx, ry, rz'):
         GeneratorLogic(pose_model(axes=('x', 'y', 'z', 'a', 'b', 'c')), config,
                        clock=FakeClock())
+
+
+def test_planned_path_is_the_position_part_of_the_6d_rollout() -> None:
+    generator = logic(path_points=10, path_horizon=1.0)
+    r = np.array([0.5, -0.3, 0.6])
+    p = np.array([0.4, 0.1, 0.0])
+    generator.on_pose('world', p, quat.multiply(GOAL_Q, quat.exp_map(r)))
+    path = generator.planned_path()
+    assert path is not None and path.shape == (11, 3)
+    assert_allclose(path[0], p)
+    values, vectors = np.linalg.eig(-GAIN * 1.0)
+    flow = (vectors @ np.diag(np.exp(values)) @ np.linalg.inv(vectors)).real
+    assert_allclose(path[-1], (GOAL + flow @ (np.concatenate([p, r]) - GOAL))[:3], atol=1e-4)
+
+
+def test_a_planar_pose_model_drives_the_third_axis_by_the_off_axis_law() -> None:
+    model = pose_model(goal=np.array([0.1, -0.2, 0.0, 0.0, 0.0]), gain_matrix=np.eye(5),
+                       workspace_low=-np.ones(5), workspace_high=np.ones(5),
+                       axes=('x', 'y', 'rx', 'ry', 'rz'))
+    generator = GeneratorLogic(model, GeneratorConfig(
+        model_path='m.json', output='twist', max_linear_speed=0.0, max_angular_speed=0.0,
+        off_axis_gain=2.0), clock=FakeClock())
+    r = np.array([0.0, 0.3, 0.0])
+    generator.on_goal('world', [0.1, -0.2, 0.5])
+    generator.on_pose('world', [0.3, 0.0, 0.2], quat.multiply(GOAL_Q, quat.exp_map(r)))
+    command = generator.tick()
+    assert command is not None
+    assert_allclose(command.linear, [-0.2, -0.2, -2.0 * (0.2 - 0.5)])
+    # Turning about the goal frame's y axis at 0.3 rad/s (r_dot parallel to r: J_r r = r).
+    assert_allclose(command.angular, quat.rotate(GOAL_Q, -r), atol=1e-12)

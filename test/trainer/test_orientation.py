@@ -167,3 +167,11 @@ def test_the_report_gives_the_orientation_fidelity(trained) -> None:
     rows = report['orientation']['per_demonstration']
     assert len(rows) == 3 and all(row['frechet_deg'] < 5.0 for row in rows), rows
     assert outcome.paths.plot is not None and outcome.paths.plot.stat().st_size > 50_000
+
+
+def test_two_position_axes_and_the_orientation_make_a_5d_model(orientation_bag) -> None:
+    data = load_training_data(TrainerConfig(bags=(str(orientation_bag),), output='unused',
+                                            axes=('x', 'z')))
+    assert data.space == 'pose' and data.axes == ('x', 'z', 'rx', 'ry', 'rz')
+    assert data.omega is not None and data.omega.workspace.n_dims == 5
+    assert all(demo.positions.shape[1] == 5 for demo in data.demonstrations)
