@@ -37,6 +37,8 @@ stable_vf_trainer:
     split_gap: 0.5
     # Speed (m/s) below which the end effector is at rest. Allowed: >= 0.
     pause_speed: 0.01
+    # Angular speed (rad/s) below which the end effector is at rest as well (recordings with orientations; a turn in place is motion). 0: only the speed counts. Allowed: >= 0.
+    pause_angular_speed: 0.05
     # A rest at least this long (s) separates demonstrations; rest at the start and end of each one is trimmed. Allowed: > 0.
     pause_duration: 0.5
     # Explicit demonstrations as [start, end, start, end, ...] in seconds from each recording's first pose (empty: split by gaps and pauses).

@@ -133,6 +133,13 @@ class TrainerConfig:
     pause_speed: float = setting(
         0.01, 'Speed (m/s) below which the end effector is at rest.', low=0.0, read_only=True
     )
+    pause_angular_speed: float = setting(
+        0.05,
+        'Angular speed (rad/s) below which the end effector is at rest as well (recordings '
+        'with orientations; a turn in place is motion). 0: only the speed counts.',
+        low=0.0,
+        read_only=True,
+    )
     pause_duration: float = setting(
         0.5,
         'A rest at least this long (s) separates demonstrations; rest at the start and '

@@ -10,7 +10,9 @@ The steps, in order, for every recording:
    Savitzky-Golay differentiator assumes uniform spacing).
 3. **Velocities** by a Savitzky-Golay filter (``scipy.signal.savgol_filter``, ``deriv=1``) with a
    window of ``savgol_window`` seconds and polynomial order ``savgol_order``.
-4. **Pauses.** A sample is at rest when its speed is below ``pause_speed``. A rest lasting at least
+4. **Pauses.** A sample is at rest when its speed is below ``pause_speed`` and, when the
+   recording has orientations and ``pause_angular_speed`` > 0, its angular speed is below
+   ``pause_angular_speed`` (a turn in place is motion, not rest). A rest lasting at least
    ``pause_duration`` seconds separates two demonstrations; rest at the start and at the end of
    every demonstration is trimmed (the end keeps its first rest sample, the point where the
    motion stopped). Demonstrations shorter than ``min_duration`` seconds are dropped (noted).
@@ -60,6 +62,9 @@ class SegmentationOptions:
         they replace the gap rule (pauses inside a window still split it).
     min_duration : float
         Demonstrations shorter than this (s) after trimming are dropped.
+    pause_angular_speed : float
+        Angular speed (rad/s) below which a sample with an orientation counts as at rest
+        (0: the orientation is not looked at).
     """
 
     split_gap: float = 0.5
@@ -67,6 +72,7 @@ class SegmentationOptions:
     pause_duration: float = 0.5
     time_windows: tuple[tuple[float, float], ...] = ()
     min_duration: float = 0.2
+    pause_angular_speed: float = 0.0
 
     def __post_init__(self) -> None:
         """Reject values that would make the rules meaningless."""
@@ -75,6 +81,9 @@ class SegmentationOptions:
                 raise DemonstrationError(f'{name} must be > 0 s, got {getattr(self, name)}')
         if not self.pause_speed >= 0.0:
             raise DemonstrationError(f'pause_speed must be >= 0 m/s, got {self.pause_speed}')
+        if not self.pause_angular_speed >= 0.0:
+            raise DemonstrationError(
+                f'pause_angular_speed must be >= 0 rad/s, got {self.pause_angular_speed}')
         for start, end in self.time_windows:
             if not (np.isfinite(start) and np.isfinite(end) and start < end):
                 raise DemonstrationError(
@@ -421,11 +430,20 @@ def segment_track(track: PoseTrack, axes: Sequence[int], segmentation: Segmentat
             continue
         dt = float(times[1] - times[0])
         grid_q = None
-        if continuous is not None:
-            grid_q = normalized(resample_uniform(piece_stamps, continuous[piece_start:piece_stop],
-                                                 differentiation.resample_rate)[1])
         velocities = savgol_velocity(grid, dt, differentiation)
         speed = np.linalg.norm(velocities, axis=1)
+        if continuous is not None:
+            smooth_q = resample_uniform(piece_stamps, continuous[piece_start:piece_stop],
+                                        differentiation.resample_rate)[1]
+            smooth_q /= np.linalg.norm(smooth_q, axis=1, keepdims=True)
+            grid_q = normalized(smooth_q)
+            if segmentation.pause_angular_speed > 0.0:
+                # |omega| = 2 |dq/dt| for unit q (sign-continuous, so differentiable); scaled
+                # so that pause_angular_speed maps onto pause_speed.
+                angular = 2.0 * np.linalg.norm(savgol_velocity(smooth_q, dt, differentiation),
+                                               axis=1)
+                speed = np.maximum(speed, angular * (segmentation.pause_speed
+                                                     / segmentation.pause_angular_speed))
         for start, stop, rest_stop in motion_ranges(speed, dt, segmentation):
             relative_start = float(times[start] - stamps[0])
             duration = (stop - start - 1) * dt

@@ -133,7 +133,7 @@ def load_training_data(config: TrainerConfig, log: LogFunction | None = None) ->
         split_gap=config.split_gap, pause_speed=config.pause_speed,
         pause_duration=config.pause_duration,
         time_windows=time_windows_from_flat(config.time_windows),
-        min_duration=config.min_duration)
+        min_duration=config.min_duration, pause_angular_speed=config.pause_angular_speed)
     differentiation = DifferentiationOptions(
         savgol_window=config.savgol_window, savgol_order=config.savgol_order,
         resample_rate=config.resample_rate)

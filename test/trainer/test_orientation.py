@@ -175,3 +175,29 @@ def test_two_position_axes_and_the_orientation_make_a_5d_model(orientation_bag) 
     assert data.space == 'pose' and data.axes == ('x', 'z', 'rx', 'ry', 'rz')
     assert data.omega is not None and data.omega.workspace.n_dims == 5
     assert all(demo.positions.shape[1] == 5 for demo in data.demonstrations)
+
+
+def test_a_turn_in_place_after_the_reach_is_motion_not_rest(tmp_path: pathlib.Path) -> None:
+    from demo_bags import BENDS, GOAL, RATE, STARTS, min_jerk_reaches
+
+    stamps, positions, _ = min_jerk_reaches(STARTS, np.tile(GOAL, (3, 1)), BENDS, rest=1.5)
+    per_demo = len(stamps) // 3
+    local = np.tile(np.arange(per_demo) / RATE, 3)
+    # Reach in 2 s (after 1.5 s of rest), then turn 40 deg about z in place over 1 s, then hold.
+    s = np.clip(local - 3.5, 0.0, 1.0)
+    s = 10 * s**3 - 15 * s**4 + 6 * s**5
+    r = np.column_stack([np.zeros_like(s), np.zeros_like(s), np.radians(40.0) * (s - 1.0)])
+    orientations = np.stack([quat.multiply(GOAL_Q, quat.exp_map(v)) for v in r])
+    bag = write_pose_bag(tmp_path / 'turn', positions, stamps=stamps, orientations=orientations,
+                         topic='/ee_pose', frame_id='base_link')
+    data = load_training_data(TrainerConfig(bags=(str(bag),), output='unused'))
+    assert data.space == 'pose' and len(data.demonstrations) == 3
+    for demo in data.demonstrations:
+        assert 2.8 < demo.duration < 3.3, demo.duration  # reach and turn
+        assert np.degrees(np.abs(demo.positions[0, 5])) > 39.0
+        assert np.degrees(np.abs(demo.positions[-1, 5])) < 1.0
+    # Looking at the speed only, the demonstrations end when the position stops.
+    positional = load_training_data(TrainerConfig(bags=(str(bag),), output='unused',
+                                                  pause_angular_speed=0.0,
+                                                  goal_angle_tolerance=50.0))
+    assert all(demo.duration < 2.3 for demo in positional.demonstrations)
