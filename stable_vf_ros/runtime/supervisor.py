@@ -1165,8 +1165,13 @@ class GeneratorLogic:
                 command.angular[:] = quat.rotate(self._orientation,
                                                  quat.right_jacobian(x[-3:]) @ v[-3:])
             if self._off_idx.size:
-                command.linear[self._off_idx] = -cfg.off_axis_gain * (p[self._off_idx]
-                                                                      - off_target)
+                # The first-order law of the axes outside the model, clipped on its own (the
+                # field's part keeps its direction).
+                off = -cfg.off_axis_gain * (p[self._off_idx] - off_target)
+                speed = float(np.linalg.norm(off))
+                if self._max_v > 0.0 and speed > self._max_v:
+                    off *= self._max_v / speed
+                command.linear[self._off_idx] = off
             return command
         target = x if self.reached else self._integrate(x, self._pose_space_field)
         command.position[self._pos_idx] = target[:self._pos_idx.size]
