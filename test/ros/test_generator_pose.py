@@ -17,11 +17,12 @@ import numpy as np
 import pytest
 from conftest import installed_executable, ros_env
 from numpy.testing import assert_allclose
-from orientation_demos import GOAL_Q, START_R, write_orientation_bag
-from test_generator_node import Robot, generator_process
+from orientation_demos import GOAL_Q, START_R, orientation_demonstrations, write_orientation_bag
+from test_generator_node import Robot, generator_process, stamp_seconds
 
 import stable_vf_ros
 from stable_vf_ros.core import quaternion as quat
+from stable_vf_ros.core.evaluation import orientation_fidelity
 
 pytestmark = pytest.mark.ros
 
@@ -123,3 +124,48 @@ def test_pose_mode_target_orientation_is_the_rk4_state_on_so3(
         assert turned > 1e-3
         angle_to_goal = 2 * np.arccos(min(1.0, abs(float(published @ GOAL_Q))))
         assert angle_to_goal < 2 * np.arccos(min(1.0, abs(float(q @ GOAL_Q))))
+
+
+def test_closed_loop_twist_reaches_the_goal_pose_along_the_demonstrated_profile(
+        ros: Any, pose_model: dict[str, Any], tmp_path: pathlib.Path) -> None:
+    """A kinematic robot integrates the twists (time from the command stamps) from a start."""
+    model = pose_model['model']
+    stamps, positions, orientations, _ = orientation_demonstrations()
+    per_demo = len(stamps) // 3
+    demo = slice(0, per_demo)  # demonstration #0 from its start
+    moving = np.flatnonzero(np.linalg.norm(np.diff(positions[demo], axis=0), axis=1) > 1e-6)
+    first, last = int(moving[0]), int(moving[-1]) + 1
+    demonstrated = quat.hemisphere_continuous(orientations[demo][first:last + 1])
+    robot = Robot(ros, output='twist')
+    with generator_process(pose_model['path'], tmp_path / 'generator.log', output='twist',
+                           speed_scale=2.0, max_linear_speed=1.0, max_angular_speed=3.0,
+                           goal_tolerance=0.005) as process:
+        robot.wait_ready(process)
+        p, q = positions[demo][first].copy(), quat.normalized(demonstrated[0])
+        travelled = [q]
+        robot.publish_pose(tuple(p), FRAME, tuple(q))
+        robot.ros.spin_for(0.05)
+        handled, last_stamp = len(robot.commands), None
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline:
+            robot.ros.spin_once(0.005)
+            for _, msg in robot.commands[handled:]:
+                stamp = stamp_seconds(msg)
+                if last_stamp is not None:
+                    dt = stamp - last_stamp
+                    t = msg.twist
+                    p = p + dt * np.array([t.linear.x, t.linear.y, t.linear.z])
+                    omega = np.array([t.angular.x, t.angular.y, t.angular.z])
+                    q = quat.normalized(quat.multiply(quat.exp_map(dt * omega), q))
+                    travelled.append(q)
+                last_stamp = stamp
+            handled = len(robot.commands)
+            robot.publish_pose(tuple(p), FRAME, tuple(q))
+            if robot.commands and robot.commands[-1][1].twist.angular.x == 0.0 and \
+                    robot.commands[-1][1].twist.linear.x == 0.0:
+                break
+        assert process.poll() is None
+    angle_to_goal = np.degrees(2 * np.arccos(min(1.0, abs(float(q @ model.goal_orientation)))))
+    assert np.linalg.norm(p - model.goal[:3]) < 0.01 and angle_to_goal < 1.0, (p, angle_to_goal)
+    fidelity = orientation_fidelity(np.stack(travelled), demonstrated)
+    assert fidelity['frechet_deg'] < 5.0, fidelity
