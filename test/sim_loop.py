@@ -111,10 +111,19 @@ def closed_loop(ros: Any, model_path: pathlib.Path, start: np.ndarray, log_dir: 
             yield run
 
 
+def position_part(model: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Goal and Omega of the model's position axes (all of them but a pose model's r axes)."""
+    n = 3 if model.space == 'pose' else len(model.axes)
+    return (np.asarray(model.goal)[:n], np.asarray(model.workspace_low)[:n],
+            np.asarray(model.workspace_high)[:n])
+
+
 def distance_to_goal(run: Run, model: Any) -> float:
+    """Distance of the joints (joint space) or of the end effector from the goal position."""
+    goal = position_part(model)[0]
     if model.space == 'joint':
-        return float(np.linalg.norm(run.watcher.joints[-1][1] - model.goal))
-    return float(np.linalg.norm(run.watcher.latest_position() - model.goal))
+        return float(np.linalg.norm(run.watcher.joints[-1][1] - goal))
+    return float(np.linalg.norm(run.watcher.latest_position() - goal))
 
 
 def joint_positions(run: Run) -> np.ndarray:
@@ -122,8 +131,10 @@ def joint_positions(run: Run) -> np.ndarray:
 
 
 def inside_omega(positions: np.ndarray, model: Any) -> np.ndarray:
-    return np.all((positions >= model.workspace_low) & (positions <= model.workspace_high), axis=1)
+    _, low, high = position_part(model)
+    return np.all((positions >= low) & (positions <= high), axis=1)
 
 
 def omega_diagonal(model: Any) -> float:
-    return float(np.linalg.norm(np.asarray(model.workspace_high) - model.workspace_low))
+    _, low, high = position_part(model)
+    return float(np.linalg.norm(high - low))

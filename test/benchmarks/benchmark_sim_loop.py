@@ -33,6 +33,7 @@ from sim_loop import (  # noqa: E402
     distance_to_goal,
     inside_omega,
     omega_diagonal,
+    position_part,
     record_and_train,
 )
 
@@ -45,7 +46,8 @@ def random_starts(model: object, count: int, seed: int) -> np.ndarray:
 
     rng = np.random.default_rng(seed)
     arm = SimulatedArm()
-    low, high = np.asarray(model.workspace_low) + 0.02, np.asarray(model.workspace_high) - 0.02
+    goal, low, high = position_part(model)
+    low, high = low + 0.02, high - 0.02
     starts = []
     while len(starts) < count:
         q = np.clip(READY + rng.uniform(-0.6, 0.6, size=7) * [1, 1, 0.5, 1, 0.5, 1, 0.5],
@@ -53,7 +55,7 @@ def random_starts(model: object, count: int, seed: int) -> np.ndarray:
         arm.reset(q)
         position, _ = arm.ee_pose()
         if np.all((position > low) & (position < high)) and np.linalg.norm(
-                position - model.goal) > 0.05:
+                position - goal) > 0.05:
             starts.append(q)
     return np.array(starts)
 
@@ -77,7 +79,7 @@ def draw(figure_path: pathlib.Path, model: object, paths: list[np.ndarray]) -> N
 
     demos = teach_reaches(seed=0)
     cuts = [0, *(np.flatnonzero(np.diff(demos.stamps) > 0.5) + 1), len(demos.stamps)]
-    low, high = np.asarray(model.workspace_low), np.asarray(model.workspace_high)
+    goal, low, high = position_part(model)
     figure, axes = plt.subplots(1, 2, figsize=(9, 4.2))
     for axis, (i, j), title in zip(axes, [(0, 1), (0, 2)], ['top view', 'side view'],
                                    strict=True):
@@ -90,7 +92,7 @@ def draw(figure_path: pathlib.Path, model: object, paths: list[np.ndarray]) -> N
             axis.plot(path[:, i], path[:, j], linewidth=1.2,
                       label='sim_arm + generator' if k == 0 else None, color=f'C{k}')
             axis.plot(path[0, i], path[0, j], 'o', color=f'C{k}', markersize=4)
-        axis.plot(model.goal[i], model.goal[j], '*', color='k', markersize=12, label='goal')
+        axis.plot(goal[i], goal[j], '*', color='k', markersize=12, label='goal')
         axis.set_xlabel('xyz'[i] + ' (m)')
         axis.set_ylabel('xyz'[j] + ' (m)')
         axis.set_title(title)
@@ -115,8 +117,9 @@ def main(argv: list[str] | None = None) -> int:
     directory = pathlib.Path(tempfile.mkdtemp(prefix='sim_loop_'))
     model_path, model, _ = record_and_train(directory, '-p', 'plot:=false')
     tolerance = 0.01 * omega_diagonal(model)
-    print(f'model {model_path}: certified {model.certified}, Ω {np.round(model.workspace_low, 3)}'
-          f' .. {np.round(model.workspace_high, 3)}, reach tolerance {tolerance * 1000:.1f} mm')
+    goal, low, high = position_part(model)
+    print(f'model {model_path}: space {model.space}, certified {model.certified}, position Ω '
+          f'{np.round(low, 3)} .. {np.round(high, 3)}, reach tolerance {tolerance * 1000:.1f} mm')
     print('| start | reached | time to reach (s) | final error (mm) | outside Ω | omega_exit '
           '| min border distance (mm) | ee_pose Hz (mean / median) '
           '| cmd_twist Hz (mean / median) |')
@@ -147,11 +150,10 @@ def main(argv: list[str] | None = None) -> int:
             paths.append(positions)
             # From the first pose that moved 1 mm to the first within the tolerance (stamps).
             moved = np.linalg.norm(positions - positions[0], axis=1) > 0.001
-            near = np.linalg.norm(positions - model.goal, axis=1) < tolerance
+            near = np.linalg.norm(positions - goal, axis=1) < tolerance
             reach_time = (stamps[np.argmax(near)] - stamps[np.argmax(moved)] if near.any()
                           else float('nan'))
-            border = np.minimum(positions - model.workspace_low,
-                                model.workspace_high - positions).min()
+            border = np.minimum(positions - low, high - positions).min()
             outside = int((~inside_omega(positions, model)).sum())
             failures += not reached or outside > 0
             print(f'| {index} | {reached} | {reach_time:.2f} | {error * 1000:.2f} | {outside} | '

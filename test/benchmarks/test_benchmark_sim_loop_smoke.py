@@ -10,9 +10,10 @@ import numpy as np
 
 from stable_vf_ros.sim import SimulatedArm
 
-MODEL = types.SimpleNamespace(workspace_low=np.array([0.185, -0.24, 0.26]),
-                              workspace_high=np.array([0.57, 0.239, 0.692]),
-                              goal=np.array([0.5, 0.05, 0.3]))
+MODEL = types.SimpleNamespace(workspace_low=np.array([0.185, -0.24, 0.26, -0.5, -0.5, -0.5]),
+                              workspace_high=np.array([0.57, 0.239, 0.692, 0.5, 0.5, 0.5]),
+                              goal=np.array([0.5, 0.05, 0.3, 0.0, 0.0, 0.0]), space='pose',
+                              axes=('x', 'y', 'z', 'rx', 'ry', 'rz'))
 
 
 def test_random_starts_are_seeded_and_inside_omega():
@@ -22,13 +23,13 @@ def test_random_starts_are_seeded_and_inside_omega():
     for q in starts:
         arm.reset(q)
         position, _ = arm.ee_pose()
-        assert np.all(position > MODEL.workspace_low + 0.02)
-        assert np.all(position < MODEL.workspace_high - 0.02)
-        assert np.linalg.norm(position - MODEL.goal) > 0.05
+        assert np.all(position > MODEL.workspace_low[:3] + 0.02)
+        assert np.all(position < MODEL.workspace_high[:3] - 0.02)
+        assert np.linalg.norm(position - MODEL.goal[:3]) > 0.05
 
 
 def test_the_figure_is_small(tmp_path):
-    path = np.linspace([0.3, 0.1, 0.5], MODEL.goal, 50)
+    path = np.linspace([0.3, 0.1, 0.5], MODEL.goal[:3], 50)
     figure = tmp_path / 'run.png'
     benchmark_sim_loop.draw(figure, MODEL, [path, path[::-1]])
     assert figure.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'

@@ -15,6 +15,7 @@ from sim_loop import (
     inside_omega,
     joint_positions,
     omega_diagonal,
+    position_part,
     record_and_train,
 )
 
@@ -33,7 +34,9 @@ def recordings(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
 def trained(recordings: pathlib.Path) -> tuple[pathlib.Path, Any]:
     model_path, model, log = record_and_train(recordings, '-p', 'plot:=false')
     assert model.certified, log
-    assert tuple(model.axes) == ('x', 'y', 'z') and model.frame_id == 'base'
+    # The taught reaches turn the hand: position and orientation are learned as one field.
+    assert model.space == 'pose' and model.frame_id == 'base', log
+    assert tuple(model.axes) == ('x', 'y', 'z', 'rx', 'ry', 'rz')
     return model_path, model
 
 
@@ -44,7 +47,7 @@ def test_the_arm_reaches_the_goal_from_a_new_start_inside_omega(
     start_position, _ = SimulatedArm(start).ee_pose()
     assert inside_omega(start_position[None], model).all()
     tolerance = 0.01 * omega_diagonal(model)
-    assert np.linalg.norm(start_position - model.goal) > 10 * tolerance  # a real reach
+    assert np.linalg.norm(start_position - position_part(model)[0]) > 10 * tolerance  # a real reach
     with closed_loop(ros, model_path, start, tmp_path) as run:
         reached = ros.spin_until(lambda: distance_to_goal(run, model) < tolerance, 30.0)
         positions = run.positions()
@@ -55,7 +58,7 @@ def test_the_arm_reaches_the_goal_from_a_new_start_inside_omega(
     assert inside_omega(positions, model).all(), 'the end effector left Omega'
     assert True not in run.omega_exit
     assert np.linalg.norm(positions[0] - start_position) < 0.01  # the run started at the start
-    # The generator's orientation law turned the hand to the demonstrations' goal orientation.
+    # The learned field turned the hand to the demonstrations' goal orientation.
     assert np.degrees(np.linalg.norm(world_error(orientation, model.goal_orientation))) < 3.0
 
 
