@@ -91,11 +91,10 @@ def closed_loop(ros: Any, model_path: pathlib.Path, start: np.ndarray, log_dir: 
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         watcher.node.create_subscription(Bool, 'omega_exit',
                                          lambda m: run.omega_exit.append(bool(m.data)), latched)
-        if joint_output:  # Float64MultiArray has no stamp: the arrival time on the arm's clock
+        if joint_output:  # Float64MultiArray has no stamp: the arrival time
             watcher.node.create_subscription(
                 Float64MultiArray, '/forward_velocity_controller/commands',
-                lambda m: run.commands.append(watcher.joints[-1][0] if watcher.joints else 0.0),
-                100)
+                lambda m: run.commands.append(time.monotonic()), 100)
         else:
             watcher.node.create_subscription(
                 TwistStamped, 'cmd_twist', lambda m: run.commands.append(stamp_seconds(m.header)),

@@ -5,13 +5,18 @@ Run from the repository root (after ``bash .ci/bootstrap``, in ``source .ci/ros_
     python test/benchmarks/benchmark_sim_loop.py                       # 4 new starts
     python test/benchmarks/benchmark_sim_loop.py --figure doc/sim_arm_run.png
     python test/benchmarks/benchmark_sim_loop.py --random 20       # 20 seeded random starts
+    python test/benchmarks/benchmark_sim_loop.py --space joint --random 20 --rate-hz 500
 
 Records the example demonstrations with the installed ``record_sim_demos``, trains with the
 installed trainer on ``/ee_pose``, then for each new start runs the installed ``sim_arm`` and
 ``generator`` over loopback DDS until the end effector is within 1 % of Omega's diagonal of
 the goal (or ``--timeout``), and prints per start: time to reach (from pose stamps), final
 distance, samples outside Omega, omega_exit trues, smallest distance to Omega's border, and the
-rates of ee_pose and cmd_twist from their stamps (against the configured 500 Hz and 100 Hz).
+rates of ee_pose and of the commands (against the configured 500 Hz and ``--rate-hz``).
+``--space joint`` trains on ``/joint_states`` instead (demonstrations taught in joint space)
+and runs the generator with ``output:=joint_velocity``; distances are then in rad. Last, a bare
+rclpy timer at ``--rate-hz`` runs beside the arm for ``--baseline`` s, seen by the same observer:
+the command rate is reported as a ratio against it.
 """
 
 from __future__ import annotations
@@ -56,6 +61,64 @@ def random_starts(model: object, count: int, seed: int) -> np.ndarray:
         position, _ = arm.ee_pose()
         if np.all((position > low) & (position < high)) and np.linalg.norm(
                 position - goal) > 0.05:
+            starts.append(q)
+    return np.array(starts)
+
+
+BARE_TIMER = """
+import sys, time, rclpy
+from std_msgs.msg import Float64MultiArray
+rclpy.init()
+node = rclpy.create_node('bare_timer_baseline')
+publisher = node.create_publisher(Float64MultiArray, 'bare_timer', 10)
+message = Float64MultiArray(data=[0.0] * 7)
+node.create_timer(1.0 / float(sys.argv[1]), lambda: publisher.publish(message))
+end = time.monotonic() + float(sys.argv[2])
+while time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.1)
+"""
+"""A bare rclpy timer publishing what the joint-velocity generator publishes."""
+
+
+def bare_timer_arrivals(harness: object, model_path: pathlib.Path, rate_hz: float,
+                        seconds: float, log_dir: pathlib.Path) -> list[float]:
+    """Arrival times (monotonic) of a bare timer's messages, sim_arm running beside it."""
+    import subprocess
+    import time
+
+    from sim_processes import installed_process
+    from std_msgs.msg import Float64MultiArray
+
+    from stable_vf_ros.sim.arm import READY
+
+    arrivals: list[float] = []
+    node = harness.create_node('bare_timer_observer')  # type: ignore[attr-defined]
+    node.create_subscription(Float64MultiArray, 'bare_timer',
+                             lambda m: arrivals.append(time.monotonic()), 100)
+    with installed_process('sim_arm', log_dir / 'sim_arm_baseline.log',
+                           {'initial_positions': READY}):
+        process = subprocess.Popen([sys.executable, '-c', BARE_TIMER, str(rate_hz),
+                                    str(seconds + 2.0)], env=conftest.ros_env())
+        try:
+            harness.spin_until(  # type: ignore[attr-defined]
+                lambda: process.poll() is not None, seconds + 30.0)
+        finally:
+            if process.poll() is None:
+                process.kill()
+            process.wait()
+    return arrivals
+
+
+def random_joint_starts(model: object, count: int, seed: int) -> np.ndarray:
+    """Seeded joint positions inside the joint Ω (5 % of each side in from its faces), at least
+    10 % of Ω's diagonal from the goal."""
+    rng = np.random.default_rng(seed)
+    goal, low, high = position_part(model)
+    inset = 0.05 * (high - low)
+    starts: list[np.ndarray] = []
+    while len(starts) < count:
+        q = rng.uniform(low + inset, high - inset)
+        if np.linalg.norm(q - goal) > 0.1 * np.linalg.norm(high - low):
             starts.append(q)
     return np.array(starts)
 
@@ -113,36 +176,57 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--timeout', type=float, default=30.0)
     parser.add_argument('--figure', type=pathlib.Path, default=None)
+    parser.add_argument('--space', choices=('task', 'joint'), default='task')
+    parser.add_argument('--rate-hz', type=float, default=100.0, help="the generator's rate_hz")
+    parser.add_argument('--baseline', type=float, default=10.0,
+                        help='seconds of the bare-timer baseline (0: none)')
     args = parser.parse_args(argv)
     directory = pathlib.Path(tempfile.mkdtemp(prefix='sim_loop_'))
-    model_path, model, _ = record_and_train(directory, '-p', 'plot:=false')
+    joint = args.space == 'joint'
+    model_path, model, _ = record_and_train(
+        directory, '-p', 'plot:=false', *(('-p', 'space:=joint') if joint else ()),
+        topic='/joint_states' if joint else '/ee_pose')
+    generator = ({'output': 'joint_velocity'} if joint else {}) | {'rate_hz': args.rate_hz}
+    all_command_times: list[float] = []
     tolerance = 0.01 * omega_diagonal(model)
     goal, low, high = position_part(model)
-    print(f'model {model_path}: space {model.space}, certified {model.certified}, position Ω '
-          f'{np.round(low, 3)} .. {np.round(high, 3)}, reach tolerance {tolerance * 1000:.1f} mm')
-    print('| start | reached | time to reach (s) | final error (mm) | outside Ω | omega_exit '
-          '| min border distance (mm) | ee_pose Hz (mean / median) '
-          '| cmd_twist Hz (mean / median) |')
+    unit = 'mrad' if joint else 'mm'
+    print(f'model {model_path}: space {model.space}, certified {model.certified} '
+          f'({model.certificate.proof if model.certificate else "-"}), Ω {np.round(low, 3)} .. '
+          f'{np.round(high, 3)}, reach tolerance {tolerance * 1000:.1f} {unit}, generator '
+          f'{generator}')
+    print(f'| start | reached | time to reach (s) | final error ({unit}) | outside Ω | '
+          f'omega_exit | min border distance ({unit}) | '
+          f'{"joint_states" if joint else "ee_pose"} Hz (mean / median) | '
+          f'{"joint velocity commands" if joint else "cmd_twist"} Hz (mean / median) |')
     print('|---|---|---|---|---|---|---|---|---|')
     import rclpy
 
     context = rclpy.context.Context()
     rclpy.init(context=context)
     paths, failures = [], 0
+    command_rates: list[float] = []
     try:
-        starts = (random_starts(model, args.random, args.seed) if args.random
-                  else NEW_STARTS[:args.starts])
+        if joint:
+            starts = random_joint_starts(model, args.random or args.starts, args.seed)
+        else:
+            starts = (random_starts(model, args.random, args.seed) if args.random
+                      else NEW_STARTS[:args.starts])
         for index, start in enumerate(starts):
             harness = conftest.RosHarness(context)
             run_dir = directory / f'run{index}'
             run_dir.mkdir()
             try:
-                with closed_loop(harness, model_path, start, run_dir) as run:
+                with closed_loop(harness, model_path, start, run_dir, **generator) as run:
                     reached = harness.spin_until(
                         lambda run=run: distance_to_goal(run, model) < tolerance, args.timeout)
                     harness.spin_for(0.5)
                     stamps = np.array([s for s, _, _ in run.watcher.poses])
-                    positions = run.positions()
+                    positions = (np.array([q for _, q, _ in run.watcher.joints]) if joint
+                                 else run.positions())
+                    if joint:
+                        stamps = np.array([s for s, _, _ in run.watcher.joints])
+                    all_command_times.extend(run.commands)
                     error = distance_to_goal(run, model)
                     pose_rate, command_rate = rate(stamps), rate(run.commands)
             finally:
@@ -156,12 +240,27 @@ def main(argv: list[str] | None = None) -> int:
             border = np.minimum(positions - low, high - positions).min()
             outside = int((~inside_omega(positions, model)).sum())
             failures += not reached or outside > 0
+            command_rates.append(len(run.commands) / max(run.commands[-1] - run.commands[0],
+                                                          1e-9) if len(run.commands) > 1
+                                 else 0.0)
             print(f'| {index} | {reached} | {reach_time:.2f} | {error * 1000:.2f} | {outside} | '
                   f'{run.omega_exit.count(True)} | {border * 1000:.1f} | {pose_rate} | '
                   f'{command_rate} |', flush=True)
+        if args.baseline > 0:
+            harness = conftest.RosHarness(context)
+            try:
+                bare = bare_timer_arrivals(harness, model_path, args.rate_hz, args.baseline,
+                                           directory)
+            finally:
+                harness.close()
+            bare_rate = (len(bare) - 1) / max(bare[-1] - bare[0], 1e-9) if len(bare) > 1 else 0
+            commands = float(np.median(command_rates)) if command_rates else 0.0
+            print(f'commands at rate_hz {args.rate_hz:g}: median over runs {commands:.1f} Hz; '
+                  f'bare rclpy timer beside sim_arm, same observer: {bare_rate:.1f} Hz '
+                  f'(ratio {commands / max(bare_rate, 1e-9):.3f})')
     finally:
         context.try_shutdown()
-    if args.figure is not None:
+    if args.figure is not None and not joint:
         draw(args.figure, model, paths)
         print(f'wrote {args.figure} ({args.figure.stat().st_size // 1024} KB)')
     print(f'{len(paths) - failures} of {len(paths)} starts reached the goal without leaving Ω')
