@@ -58,9 +58,9 @@ def random_starts(model: object, count: int, seed: int) -> np.ndarray:
         q = np.clip(READY + rng.uniform(-0.6, 0.6, size=7) * [1, 1, 0.5, 1, 0.5, 1, 0.5],
                     LOWER_LIMITS + 0.05, UPPER_LIMITS - 0.05)
         arm.reset(q)
-        position, _ = arm.ee_pose()
+        position, orientation = arm.ee_pose()
         if np.all((position > low) & (position < high)) and np.linalg.norm(
-                position - goal) > 0.05:
+                position - goal) > 0.05 and orientation_inside(model, orientation):
             starts.append(q)
     return np.array(starts)
 
@@ -107,6 +107,19 @@ def bare_timer_arrivals(harness: object, model_path: pathlib.Path, rate_hz: floa
                 process.kill()
             process.wait()
     return arrivals
+
+
+def orientation_inside(model: object, orientation: np.ndarray) -> bool:
+    """For a pose model (learned orientation): r = log(q_goal^-1 q) lies inside Omega's r box,
+    5 % of each side in from its faces (always true for a position model)."""
+    if getattr(model, 'space', 'task') != 'pose':
+        return True
+    from stable_vf_ros.core.quaternion import conjugate, log_map, multiply
+
+    low, high = np.asarray(model.workspace_low)[3:], np.asarray(model.workspace_high)[3:]
+    inset = 0.05 * (high - low)
+    r = log_map(multiply(conjugate(model.goal_orientation), orientation))
+    return bool(np.all((r > low + inset) & (r < high - inset)))
 
 
 def random_joint_starts(model: object, count: int, seed: int) -> np.ndarray:

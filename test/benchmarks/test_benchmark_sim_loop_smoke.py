@@ -10,10 +10,11 @@ import numpy as np
 
 from stable_vf_ros.sim import SimulatedArm
 
-MODEL = types.SimpleNamespace(workspace_low=np.array([0.185, -0.24, 0.26, -0.5, -0.5, -0.5]),
-                              workspace_high=np.array([0.57, 0.239, 0.692, 0.5, 0.5, 0.5]),
+MODEL = types.SimpleNamespace(workspace_low=np.array([0.185, -0.24, 0.26, -1.0, -1.0, -1.0]),
+                              workspace_high=np.array([0.57, 0.239, 0.692, 1.0, 1.0, 1.0]),
                               goal=np.array([0.5, 0.05, 0.3, 0.0, 0.0, 0.0]), space='pose',
-                              axes=('x', 'y', 'z', 'rx', 'ry', 'rz'))
+                              axes=('x', 'y', 'z', 'rx', 'ry', 'rz'),
+                              goal_orientation=np.array([0.0, 0.0, 0.0, 1.0]))
 
 
 def test_random_starts_are_seeded_and_inside_omega():
@@ -22,7 +23,8 @@ def test_random_starts_are_seeded_and_inside_omega():
     arm = SimulatedArm()
     for q in starts:
         arm.reset(q)
-        position, _ = arm.ee_pose()
+        position, orientation = arm.ee_pose()
+        assert benchmark_sim_loop.orientation_inside(MODEL, orientation)
         assert np.all(position > MODEL.workspace_low[:3] + 0.02)
         assert np.all(position < MODEL.workspace_high[:3] - 0.02)
         assert np.linalg.norm(position - MODEL.goal[:3]) > 0.05
