@@ -670,7 +670,7 @@ def fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | N
     # BLAS threads only fight each other on these small matrices (measured: ~8x slower fits
     # with two OpenBLAS threads on two busy cores), so the whole fit runs on one.
     with threadpool_limits(limits=1, user_api='blas'):
-        if options.get('lyapunov') == 'auto':
+        if options.get('lyapunov', FitOptions.lyapunov) == 'auto':
             return _fit_auto(x, v, goal, workspace=workspace, seed=seed, certify=certify,
                              frame_id=frame_id, units=units, axes=axes,
                              goal_orientation=goal_orientation, progress=progress, **options)

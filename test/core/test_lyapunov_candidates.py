@@ -230,16 +230,24 @@ def test_bended_line_is_followed_and_certified_with_auto() -> None:
     assert dtwd < 1500.0  # mm; the quadratic candidate gives ~ 5970 with this seed, auto ~ 860
 
 
-def test_quadratic_default_is_unchanged_and_explicit_quadratic_is_the_default() -> None:
+QUADRATIC_DIGEST = '813d5521b4263cb3ab5ea04187d376acba72056ebfa189acce004857361234f4'
+"""Field digest of this fixed-seed quadratic fit, as computed before the candidates, the
+safety filter and auto became the default (commit 83d0742): the paper's candidate is kept
+bit-identical (with the pinned numpy / scipy / DAQP of .ci/requirements.txt)."""
+
+
+def test_the_quadratic_candidate_is_unchanged_and_auto_is_the_default() -> None:
     train = bended_line((0, 1))
     x = np.vstack([p for p, _ in train]) / 100.0
     v = np.vstack([q for _, q in train]) / 100.0
+    quadratic = fit(x, v, np.zeros(2), seed=3, evaluation_starts=0, lyapunov='quadratic')
+    assert quadratic.field_digest() == QUADRATIC_DIGEST and quadratic.certified
+    assert quadratic.to_content()['lyapunov'] == {'type': 'quadratic',
+                                                  'P': quadratic.lyapunov_matrix.tolist()}
     default = fit(x, v, np.zeros(2), seed=3, evaluation_starts=0)
-    explicit = fit(x, v, np.zeros(2), seed=3, evaluation_starts=0, lyapunov='quadratic')
+    explicit = fit(x, v, np.zeros(2), seed=3, evaluation_starts=0, lyapunov='auto')
     assert default.field_digest() == explicit.field_digest()
-    assert default.lyapunov.kind == 'quadratic' and default.certified == explicit.certified
-    assert default.to_content()['lyapunov'] == {'type': 'quadratic',
-                                                'P': default.lyapunov_matrix.tolist()}
+    assert default.report['auto']['chosen'] == explicit.report['auto']['chosen']
 
 
 def test_neural_model_file_round_trip_and_edits(tmp_path: pathlib.Path) -> None:

@@ -295,7 +295,7 @@ def test_a_version_2_file_cannot_carry_a_filter(five_d_model, tmp_path: pathlib.
 
 def test_the_proof_option_chooses_grid_or_filter_in_2d() -> None:
     x, v, goal = reaches(2)
-    grid = fit(x, v, goal, seed=0, proof='grid')
+    grid = fit(x, v, goal, seed=0, proof='grid', lyapunov='quadratic')
     assert grid.certified and grid.certificate.proof == 'grid' and grid.safety_filter is None
     forced = fit(x, v, goal, seed=0, proof='filter')
     assert forced.certified and forced.certificate.proof == 'filter'

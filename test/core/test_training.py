@@ -32,7 +32,9 @@ def sshape() -> tuple[np.ndarray, np.ndarray]:
 @pytest.fixture(scope='module')
 def sshape_model(sshape: tuple[np.ndarray, np.ndarray]) -> stable_vf_ros.StableVectorField:
     x, v = sshape
-    return fit(x, v, np.zeros(2), certify=False, seed=0, frame_id='paper', units='mm')
+    # The paper's method: the quadratic candidate (its M figures, the dense check with P).
+    return fit(x, v, np.zeros(2), certify=False, seed=0, frame_id='paper', units='mm',
+               lyapunov='quadratic')
 
 
 def spiral_3d(n: int = 300) -> tuple[np.ndarray, np.ndarray]:
@@ -81,7 +83,8 @@ def test_same_data_in_millimetres_and_metres_gives_the_same_field(
         sshape: tuple[np.ndarray, np.ndarray],
         sshape_model: stable_vf_ros.StableVectorField) -> None:
     x, v = sshape
-    in_metres = fit(x / 1000.0, v / 1000.0, np.zeros(2), certify=False, seed=0)
+    in_metres = fit(x / 1000.0, v / 1000.0, np.zeros(2), certify=False, seed=0,
+                    lyapunov='quadratic')
     probe = sshape_model.workspace.sample_interior(np.random.default_rng(4), 500)
     npt.assert_allclose(1000.0 * in_metres.velocity(probe / 1000.0),
                         sshape_model.velocity(probe),
@@ -97,9 +100,11 @@ def test_training_is_reproducible_from_the_seed(
         sshape: tuple[np.ndarray, np.ndarray],
         sshape_model: stable_vf_ros.StableVectorField) -> None:
     x, v = sshape
-    again = fit(x, v, np.zeros(2), certify=False, seed=0, evaluation_starts=0)
+    again = fit(x, v, np.zeros(2), certify=False, seed=0, evaluation_starts=0,
+                lyapunov='quadratic')
     npt.assert_array_equal(again.elm.output_weights, sshape_model.elm.output_weights)
-    other = fit(x, v, np.zeros(2), certify=False, seed=1, evaluation_starts=0)
+    other = fit(x, v, np.zeros(2), certify=False, seed=1, evaluation_starts=0,
+                lyapunov='quadratic')
     assert not np.array_equal(other.elm.input_weights, sshape_model.elm.input_weights)
 
 
@@ -178,7 +183,8 @@ def test_iteration_cap_names_the_failing_constraint(
         sshape: tuple[np.ndarray, np.ndarray]) -> None:
     x, v = sshape
     with pytest.raises(TrainingError, match=r'did not converge in 1 iterations: .*violate'):
-        fit(x, v, np.zeros(2), certify=False, max_iterations=1, violators_per_iteration=1)
+        fit(x, v, np.zeros(2), certify=False, max_iterations=1, violators_per_iteration=1,
+            lyapunov='quadratic')
 
 
 def test_fit_options_defaults_are_the_documented_ones() -> None:
