@@ -34,9 +34,16 @@ def ros_arguments(parameters: dict[str, object], remaps: Sequence[str] = ()) -> 
 
 @contextlib.contextmanager
 def installed_process(name: str, log_path: pathlib.Path, parameters: dict[str, object],
-                      remaps: Sequence[str] = ()) -> Iterator[subprocess.Popen[bytes]]:
-    """Run an installed executable; SIGINT (then kill) it on exit. Output goes to ``log_path``."""
-    command = [str(installed_executable(name)), *ros_arguments(parameters, remaps)]
+                      remaps: Sequence[str] = (), params_file: pathlib.Path | None = None
+                      ) -> Iterator[subprocess.Popen[bytes]]:
+    """Run an installed executable; SIGINT (then kill) it on exit. Output goes to ``log_path``.
+
+    ``params_file`` is passed before the ``-p`` overrides, as ``ros2 run`` users do.
+    """
+    arguments = ros_arguments(parameters, remaps)
+    if params_file is not None:
+        arguments[1:1] = ['--params-file', str(params_file)]
+    command = [str(installed_executable(name)), *arguments]
     with log_path.open('wb') as log:
         process = subprocess.Popen(command, env=ros_env(), stdout=log, stderr=subprocess.STDOUT)
         try:

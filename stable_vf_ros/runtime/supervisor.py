@@ -1099,15 +1099,20 @@ class GeneratorLogic:
         command.joint_velocities[:] = self._clipped_field(target)
         return command
 
-    def _pose_command(self) -> Command:
-        """Target pose: the state after ``lookahead`` s of the twist-mode laws."""
-        cfg = self.config
+    def _model_state(self) -> tuple[Command, FloatArray, FloatArray]:
+        """Return the command to fill, the pose state and its model axes; set ``reached``."""
         command = self._command
         command.is_stop = False
         p = self._position
         x = p[self._model_idx]
         distance = x - self._goal
         self.reached = float(distance @ distance) <= self._goal_tolerance_sq
+        return command, p, x
+
+    def _pose_command(self) -> Command:
+        """Target pose: the state after ``lookahead`` s of the twist-mode laws."""
+        cfg = self.config
+        command, p, x = self._model_state()
         position = command.position
         position[self._model_idx] = x if self.reached else self._integrate(x)
         if self._off_idx.size:
@@ -1147,12 +1152,7 @@ class GeneratorLogic:
     def _pose_space_command(self) -> Command:
         """Twist or pose of a pose-space model (see the module docstring)."""
         cfg = self.config
-        command = self._command
-        command.is_stop = False
-        p = self._position
-        x = p[self._model_idx]
-        distance = x - self._goal
-        self.reached = float(distance @ distance) <= self._goal_tolerance_sq
+        command, p, x = self._model_state()
         off_target = self._off_goal if self._off_goal is not None else p[self._off_idx]
         q_goal = self._goal_q if self._goal_q is not None else self._orientation
         if cfg.output == 'twist':

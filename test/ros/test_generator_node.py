@@ -20,6 +20,7 @@ import pytest
 import yaml
 from conftest import REPO_ROOT, install_prefix, installed_executable, ros_env, wait_for
 from numpy.testing import assert_allclose
+from sim_processes import installed_process
 from spiral_demos import spiral_demonstrations
 
 import stable_vf_ros
@@ -72,25 +73,11 @@ TEST_POSE_TIMEOUT = 1.0
 def generator_process(model_path: pathlib.Path, log_path: pathlib.Path,
                       **parameters: object) -> Iterator[subprocess.Popen[bytes]]:
     """Run the installed generator with the shipped params file plus ``-p`` overrides."""
-    command = [str(installed_executable('generator')), '--ros-args',
-               '--params-file', str(REPO_ROOT / 'config' / 'generator.yaml'),
-               '-p', f'model_path:={model_path}']
-    parameters = {'pose_timeout': TEST_POSE_TIMEOUT, **parameters}
-    for name, value in parameters.items():
-        text = str(value).lower() if isinstance(value, bool) else str(value)
-        command += ['-p', f'{name}:={text}']
-    with log_path.open('wb') as log:
-        process = subprocess.Popen(command, env=ros_env(), stdout=log, stderr=subprocess.STDOUT)
-        try:
-            yield process
-        finally:
-            if process.poll() is None:
-                process.send_signal(signal.SIGINT)
-                try:
-                    process.wait(timeout=5.0)
-                except subprocess.TimeoutExpired:
-                    process.kill()
-                    process.wait(timeout=5.0)
+    with installed_process('generator', log_path,
+                           {'model_path': model_path, 'pose_timeout': TEST_POSE_TIMEOUT,
+                            **parameters},
+                           params_file=REPO_ROOT / 'config' / 'generator.yaml') as process:
+        yield process
 
 
 class Robot:
