@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from stable_vf_ros.core.integrate import VelocityFunction, step
+from stable_vf_ros.core.tube import pairwise_distances
 from stable_vf_ros.core.workspace import Workspace
 
 CONVERGENCE_FRACTION = 0.01
@@ -179,10 +180,6 @@ def training_error(velocity: VelocityFunction, x: ArrayLike, v: ArrayLike) -> di
 # --- trajectory fidelity ------------------------------------------------------------------
 
 
-def _pairwise(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-    return np.sqrt(np.sum((a[:, None, :] - b[None, :, :]) ** 2, axis=2))
-
-
 def _anti_diagonals(cost: NDArray[np.float64], combine: str) -> float:
     """Dynamic programme over the cost matrix, one anti-diagonal (i + j = k) at a time.
 
@@ -210,13 +207,13 @@ def dtw_distance(a: ArrayLike, b: ArrayLike) -> float:
     b : array_like, shape (m, d)
     """
     first, second = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    return _anti_diagonals(_pairwise(first, second), 'sum')
+    return _anti_diagonals(pairwise_distances(first, second), 'sum')
 
 
 def frechet_distance(a: ArrayLike, b: ArrayLike) -> float:
     """Discrete Frechet distance of two polylines (Eiter & Mannila 1994)."""
     first, second = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    return _anti_diagonals(_pairwise(first, second), 'max')
+    return _anti_diagonals(pairwise_distances(first, second), 'max')
 
 
 def orientation_fidelity(reproduction: ArrayLike, demonstration: ArrayLike,
@@ -298,7 +295,7 @@ def fidelity(reproduction: ArrayLike, demonstration: ArrayLike) -> dict[str, flo
         and DTW / 100 on both paths resampled to 100 points evenly spaced in arc length).
     """
     path, demo = np.asarray(reproduction, dtype=float), np.asarray(demonstration, dtype=float)
-    nearest = np.min(_pairwise(demo, path), axis=1)
+    nearest = np.min(pairwise_distances(demo, path), axis=1)
     path_100, demo_100 = resample_path(path), resample_path(demo)
     return {'dtwd': dtw_distance(path, demo), 'max_deviation': float(nearest.max()),
             'frechet_100': frechet_distance(path_100, demo_100),

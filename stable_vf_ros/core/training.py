@@ -31,6 +31,7 @@ import dataclasses
 import itertools
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -54,12 +55,17 @@ from stable_vf_ros.core.lyapunov import (
 from stable_vf_ros.core.model import StableVectorField, validated_metadata
 from stable_vf_ros.core.readout import SOLVERS, ConstrainedReadout, ReadoutError
 from stable_vf_ros.core.safety import SafetyFilter, design_filter, filter_statement
+from stable_vf_ros.core.tube import tube_samples
 from stable_vf_ros.core.workspace import Workspace
 
 MIN_SAMPLES = 10
 """Fewest training samples accepted."""
 LYAPUNOV_CHOICES = ('quadratic', 'neural', 'auto')
 """Values of the ``lyapunov`` option."""
+AUTO_TUBE = {'tube_samples': 1000}
+"""Tube samples of the neural stages of ``auto`` (:mod:`~stable_vf_ros.core.tube`) unless the
+caller sets ``tube_samples``: on 26 LASA shapes (seed 0) the held-out DTWD fell from 1008 to
+869 mm, Snake from 3371 to 1980."""
 AUTO_STAGES: tuple[tuple[str, dict[str, Any]], ...] = (
     ('neural', {'lyapunov': 'neural', 'lyapunov_neurons': 80, 'lyapunov_gain': 6.0,
                 'lyapunov_positivity': 0.2, 'lyapunov_tube': 0.1}),
@@ -127,6 +133,17 @@ class FitOptions:
     lyapunov_tube: float = 0.1
     """Radius (fraction of l) around outward-moving data where the neural candidate trades
     radial positivity for descent along the demonstration."""
+    tube_samples: int = 0
+    """Regression samples of the read-out around the demonstrations (:mod:`~stable_vf_ros.
+    core.tube`: follow the nearest demonstrated point and drift back to it; 0: none, the
+    paper's regression; ``auto``'s neural stages use 1000)."""
+    tube_radius: float = 0.25
+    """Largest offset of a tube sample from its demonstrated point (fraction of half the
+    largest side of Omega)."""
+    tube_pull: float = 1.0
+    """Return speed of a tube sample at the full offset (fraction of the speed there)."""
+    tube_weight: float = 0.5
+    """Weight of a tube sample in the regression (a demonstrated sample's is 1)."""
     lyapunov_weight_decay: float = 1e-4
     """L1 weight on the neural candidate's read-out."""
     lyapunov_value_bounds: tuple[float, float] | None = None
@@ -239,6 +256,12 @@ class FitOptions:
         if not (0 <= self.lyapunov_border_alignment < 1 and self.lyapunov_envelope_weight >= 0):
             raise TrainingError('options lyapunov_border_alignment must be in [0, 1) and '
                                 'lyapunov_envelope_weight >= 0')
+        if not (isinstance(self.tube_samples, int) and self.tube_samples >= 0
+                and 0 < self.tube_radius <= 1 and self.tube_pull >= 0 and self.tube_weight > 0):
+            raise TrainingError('options tube_samples must be an integer >= 0, tube_radius in '
+                                '(0, 1], tube_pull >= 0 and tube_weight > 0, got '
+                                f'{self.tube_samples!r}, {self.tube_radius!r}, '
+                                f'{self.tube_pull!r}, {self.tube_weight!r}')
         if self.proof not in PROOF_CHOICES:
             raise TrainingError(f'option proof must be one of {PROOF_CHOICES}, got '
                                 f'{self.proof!r}')
@@ -686,8 +709,10 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
     The first ``AUTO_POOL`` stages are all tried; of those certified (with ``certify=False``:
     trained) the one whose reproductions of the training demonstrations follow them best
     (:func:`reproduction_score`, training data only) wins. If none is, the later stages are
-    tried in order and the first certified wins, else the quadratic candidate. The report's
-    ``auto`` entry lists every stage tried, its outcome, its score and its time.
+    tried in order and the first certified wins, else the quadratic candidate. The pool's
+    stages run on two threads; the neural stages read out with ``AUTO_TUBE`` unless the caller
+    sets ``tube_samples``; S/N_s is measured on the winner only. The report's ``auto`` entry
+    lists every stage tried, its outcome, its score and its time.
     """
     started = time.perf_counter()
     arguments_options = {key: value for key, value in arguments.items()
@@ -713,34 +738,46 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
             f'd = {positions.shape[1]} > {AUTO_NEURAL_MAX_DIMS}: the quadratic candidate (the '
             'neural LP grows as 41^d, and above 4-D only the quadratic one has the filter '
             'proof)'))
-    pool: list[tuple[float, str, StableVectorField]] = []
-    for index, (name, overrides) in enumerate(AUTO_STAGES):
-        if index == AUTO_POOL and pool:
-            break
+    evaluation_starts = FitOptions.from_options(arguments_options).evaluation_starts
+
+    def run_stage(index: int) -> tuple[dict[str, Any], StableVectorField | None]:
+        """Fit stage ``index`` (S/N_s deferred to the winner) and score it."""
+        name, overrides = AUTO_STAGES[index]
         tick = time.perf_counter()
-        trial = {**arguments_options, **AUTO_STAGE_LIMITS, **overrides}
+        trial = {**AUTO_TUBE, **arguments_options, **AUTO_STAGE_LIMITS, **overrides,
+                 'evaluation_starts': 0}
         try:
             model = _fit(x, v, goal, certify=certify, progress=progress, **base, **trial)
         except TrainingError as error:
-            stages.append({'name': name, 'outcome': f'training failed: {error}',
-                           'certified': False, 'seconds': time.perf_counter() - tick})
             if progress is not None:
                 progress(f'auto: stage {name} failed to train ({error}); next stage')
-            continue
+            return ({'name': name, 'outcome': f'training failed: {error}', 'certified': False,
+                     'seconds': time.perf_counter() - tick}, None)
         usable = model.certified or not certify
         score = reproduction_score(model.velocity, positions, velocities) if usable else None
-        stages.append({'name': name, 'outcome': 'certified' if model.certified else
-                       ('trained (certify=False)' if not certify else 'not certified'),
-                       'certified': model.certified, 'reproduction_score': score,
-                       'seconds': time.perf_counter() - tick})
-        if score is not None:
-            pool.append((score, name, model))
-            if index >= AUTO_POOL:
-                break
-        elif progress is not None:
+        if score is None and progress is not None:
             progress(f'auto: stage {name} not certified; next stage')
+        return ({'name': name, 'outcome': 'certified' if model.certified else
+                 ('trained (certify=False)' if not certify else 'not certified'),
+                 'certified': model.certified, 'reproduction_score': score,
+                 'seconds': time.perf_counter() - tick}, model if usable else None)
+
+    # The pool's stages are independent: on two threads they overlap where numpy, HiGHS and
+    # DAQP release the GIL (measured: 0.86 s -> 0.65 s for both on an idle 2-core machine).
+    with ThreadPoolExecutor(max_workers=AUTO_POOL) as executor:
+        outcomes = list(executor.map(run_stage, range(min(AUTO_POOL, len(AUTO_STAGES)))))
+    for index in range(AUTO_POOL, len(AUTO_STAGES)):
+        if any(model is not None for _, model in outcomes):
+            break
+        outcomes.append(run_stage(index))
+    stages.extend(stage for stage, _ in outcomes)
+    pool = [(stage['reproduction_score'], stage['name'], model)
+            for stage, model in outcomes if model is not None]
     if pool:
         score, name, model = min(pool, key=lambda item: item[0])
+        if evaluation_starts > 0:
+            _evaluate_convergence(model, evaluation_starts, arguments.get('seed', 0),
+                                  model.report, model.report['timings'])
         done = 'certified' if certify else 'trained (certify=False)'
         return finish(model, name, f'stage {name} was {done} and reproduces the training '
                       f'demonstrations best of {[item[1] for item in pool]} (score '
@@ -858,7 +895,16 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
     timings['ridge'] = time.perf_counter() - tick
 
     tick_constrained = time.perf_counter()
-    readout = ConstrainedReadout(hidden, velocities / speed_scale, settings.regularization,
+    regression_hidden, regression_targets = hidden, velocities / speed_scale
+    tube_x = np.zeros((0, n_dims))
+    if settings.tube_samples > 0:
+        tube_x, tube_v = tube_samples(positions, velocities, space,
+                                      settings.tube_samples, settings.tube_radius,
+                                      settings.tube_pull, np.random.default_rng([seed, 11]))
+        root = np.sqrt(settings.tube_weight)
+        regression_hidden = np.vstack([hidden, root * elm.hidden(tube_x)])
+        regression_targets = np.vstack([regression_targets, root * tube_v / speed_scale])
+    readout = ConstrainedReadout(regression_hidden, regression_targets, settings.regularization,
                                  eps=settings.solver_eps, solver=settings.solver)
     builder = ConstraintBuilder(elm, lyapunov, decay_margin=settings.decay_margin,
                                 border_margin=settings.border_margin)
@@ -913,6 +959,7 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
         'lyapunov_candidate': lyapunov.kind,
         'seed': int(seed), 'options': dataclasses.asdict(settings),
         'n_samples': int(positions.shape[0]), 'n_dims': int(n_dims),
+        'n_tube_samples': int(tube_x.shape[0]),
         'speed_scale': speed_scale, 'length_scale': elm.input_scale,
         'n_samples_outside_workspace': int(np.count_nonzero(~space.contains(positions))),
         'lyapunov': lyapunov_info, 'M_identity': lyapunov_info['violation_identity'],
@@ -936,12 +983,7 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
     model = StableVectorField(elm, lyapunov, target, space, report=report, **model_metadata,
                               safety_filter=safety)
     if settings.evaluation_starts > 0:
-        tick = time.perf_counter()
-        convergence = convergence_from_random_starts(
-            model.velocity, target, space, n_starts=settings.evaluation_starts, seed=seed)
-        timings['evaluation'] = time.perf_counter() - tick
-        report['convergence'] = convergence
-        report['S_over_Ns'] = convergence['success_ratio']
+        _evaluate_convergence(model, settings.evaluation_starts, seed, report, timings)
     if safety is not None:
         certificate = _filter_certificate(safety, elm, certificate)
     if certificate is not None:
@@ -968,6 +1010,17 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
     report['timings'] = timings
     model.report = report
     return model
+
+
+def _evaluate_convergence(model: StableVectorField, n_starts: int, seed: int,
+                          report: dict[str, Any], timings: dict[str, float]) -> None:
+    """S/N_s of the model from ``n_starts`` random starts into report (its time: timings)."""
+    tick = time.perf_counter()
+    convergence = convergence_from_random_starts(
+        model.velocity, model.goal, model.workspace, n_starts=n_starts, seed=seed)
+    timings['evaluation'] = time.perf_counter() - tick
+    report['convergence'] = convergence
+    report['S_over_Ns'] = convergence['success_ratio']
 
 
 SCREEN_GRID = 41

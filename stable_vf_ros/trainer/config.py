@@ -230,8 +230,9 @@ class TrainerConfig:
     lyapunov: str = setting(
         _LEARNER.lyapunov,
         'Lyapunov candidate: auto (2-D: two neural candidates, the tube one and the cost-to-go '
-        'one; the certified one whose reproductions of the training demonstrations follow them '
-        'best wins, else quadratic; 3-D and up: quadratic), quadratic (the paper\'s L_P) or '
+        'one, each read out with tube samples that lead back to the demonstrations; the '
+        'certified one whose reproductions of the training demonstrations follow them best '
+        'wins, else quadratic; 3-D and up: quadratic), quadratic (the paper\'s L_P) or '
         'neural (Neumann et al. 2013, follows demonstrations that first move away from the '
         'goal).',
         choices=('quadratic', 'neural', 'auto'),

@@ -43,6 +43,7 @@ from scipy.optimize import linprog
 from scipy.special import expit
 
 from stable_vf_ros.core.lyapunov.candidates import NeuralLyapunov
+from stable_vf_ros.core.tube import pairwise_distances
 
 
 def _slope(s: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -153,10 +154,7 @@ def reference_directions(u: NDArray[np.float64], u_demo: NDArray[np.float64],
     """
     points = np.vstack([u_demo, np.zeros((1, u.shape[1]))])
     directions = np.vstack([d_demo, np.zeros((1, u.shape[1]))])
-    squared = np.zeros((u.shape[0], points.shape[0]))
-    for k in range(u.shape[1]):  # per axis: an (n, m) array, never (n, m, d)
-        squared += (u[:, k, None] - points[None, :, k]) ** 2
-    to_go = cost * np.sqrt(squared)
+    to_go = cost * pairwise_distances(u, points)
     best = np.argmin(to_go + np.concatenate([arc, [0.0]]), axis=1)
     flow = points[best] - u + blend * directions[best]
     return flow / np.maximum(np.linalg.norm(flow, axis=1, keepdims=True), 1e-12)
@@ -354,19 +352,19 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
         hard = list(bounds)
         for k in range(2 * n_r + n_data, 2 * n_r + n_soft):
             hard[k] = (0.0, 0.0)
-        result = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=hard, method='highs')
+        result = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=hard, method='highs-ds')
         if result.x is not None:
             return result, True
         if value_bounds is not None or border_alignment > 0:
             radial_hard = list(bounds)
             for k in range(2 * n_r + n_data, 2 * n_r + n_data + len(u_pos)):
                 radial_hard[k] = (0.0, 0.0)
-            result = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=radial_hard, method='highs')
+            result = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=radial_hard, method='highs-ds')
             if result.x is not None:
                 return result, False
         if not soft_fallback:
             return result, False
-        return linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method='highs'), False
+        return linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method='highs-ds'), False
 
     extra_rows, extra_bounds = np.zeros((0, n_r)), np.zeros(0)
     u_check = (_grid_in_box(low_v, high_v, check_grid) - target) / scale
