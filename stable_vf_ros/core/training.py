@@ -72,13 +72,21 @@ AUTO_STAGES: tuple[tuple[str, dict[str, Any]], ...] = (
     ('neural_reference', {'lyapunov': 'neural', 'lyapunov_neurons': 100, 'lyapunov_gain': 10.0,
                           'lyapunov_positivity': 0.1, 'lyapunov_reference_cost': 3.0,
                           'lyapunov_refinements': 0}),
+    ('neural_reference_wide', {'lyapunov': 'neural', 'lyapunov_neurons': 120,
+                               'lyapunov_gain': 8.0, 'lyapunov_positivity': 0.1,
+                               'lyapunov_reference_cost': 3.0, 'lyapunov_refinements': 0}),
 )
 """Stages of ``lyapunov='auto'`` (name, option overrides): the first ``AUTO_POOL`` are all
 tried and the certified one that reproduces the training data best wins; else the later ones in
 order, the first certified winning; else the quadratic candidate with the caller's options.
-(Two tube stages with more neurons or value bounds and border alignment were dropped: with the
-reference stage in the pool neither was chosen on 26 LASA shapes x 3 seeds, and they cost up to
-6 s each when they stall.)"""
+The third, a cost-to-go candidate with another random layer, runs only when neither pool stage
+is certified (4 of 260 LASA models, seeds 0-9: it certified all four, DoubleBendedLine seed 3
+went from 5750 mm with the quadratic fallback to 1856). As a pool member instead of the second
+stage it won as often as it lost (26 shapes x 5 seeds: 959 against 979 mm, DoubleBendedLine seed
+1 from 1043 to 5590), and a pool of three costs half as much again. (Two tube stages with more
+neurons or value bounds and border alignment were dropped earlier: with the reference stage in
+the pool neither was chosen on 26 LASA shapes x 3 seeds, and they cost up to 6 s each when they
+stall.)"""
 AUTO_POOL = 2
 """Stages of ``AUTO_STAGES`` always tried and compared by :func:`reproduction_score`."""
 AUTO_NEURAL_MAX_DIMS = 2
