@@ -136,8 +136,13 @@ def close_ball(net: Network, p_matrix: NDArray[np.float64], goal: NDArray[np.flo
 
 
 def close_ball_general(net: Network, p_matrix: NDArray[np.float64], goal: NDArray[np.float64],
-                       third_derivative: float, r_max: float) -> BallClosure:
+                       third_derivative: float | Callable[[float], float],
+                       r_max: float) -> BallClosure:
     """:func:`close_ball` for a candidate with Hessian P at x* and ``sup ||D^3 L|| <= K3``.
+
+    ``third_derivative`` is K3, or a function r -> K3(r) valid for ``|e| <= r`` (a candidate
+    whose third derivative grows away from x*, such as the WSAQF one): the radius found by
+    bisection is one where the condition below held with K3(r), and the proof uses that K3.
 
     ``grad L(x) = P e + r(x)`` with ``|r| <= K3 |e|^2 / 2`` (grad L(x*) = 0), and
     ``v = v(x*) + J e + q``, ``|q| <= H |e|^2 / 2``; so on ``|e| <= r``
@@ -159,16 +164,26 @@ def close_ball_general(net: Network, p_matrix: NDArray[np.float64], goal: NDArra
     decay = base.decay_rate
     v_norm = float(np.linalg.norm(v_goal))
     v_bound = v_norm + ROUNDOFF_RELATIVE_SLACK * float(np.linalg.norm(np.abs(net.C) @ sig))
-    k3 = float(third_derivative) * (1.0 + 1e-9)
+    constant = None if callable(third_derivative) else float(third_derivative)
+
+    def k3_on(r: float) -> float:
+        value = constant if constant is not None else float(third_derivative(r))  # type: ignore[operator]
+        return value * (1.0 + 1e-9)
+
     j_norm = float(np.linalg.norm(jac, 2)) * (1.0 + 1e-9)
 
     def dominated(r: float) -> bool:
         h = hessian_bound(net, goal, r)
+        k3 = k3_on(r)
         c2 = 0.5 * p_max * h + 0.5 * k3 * j_norm
         c3 = 0.25 * k3 * h
         return -decay + c2 * r + c3 * r * r <= -0.5 * decay
 
-    r_ball = 0.99 * largest_radius(dominated, r_max)
+    # The bisection's radius satisfied the condition (or is 0): its K3 holds on the smaller
+    # ball of radius r_ball, where the condition holds a fortiori (non-negative coefficients).
+    r_found = largest_radius(dominated, r_max)
+    k3 = k3_on(r_found)
+    r_ball = 0.99 * r_found
     beta = p_max * v_bound + 0.5 * k3 * v_bound * r_ball
     rho_minus = 2.0 * beta / decay * (1.0 + 1e-9)
     r_lin = base.linearisation_radius

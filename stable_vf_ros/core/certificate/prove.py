@@ -174,9 +174,14 @@ def _prove(net: Network, candidate: CertifiableCandidate, low_v: NDArray[np.floa
     extent = high_v - low_v
     min_half_width = float(min_cell_fraction * extent.max())
     r_max = float(np.linalg.norm(np.maximum(goal_v - low_v, high_v - goal_v)))
+
+    def third_derivative(r: float) -> float:
+        # the segment from x* to any x of Omega within r lies in this box
+        return candidate.third_derivative_bound(np.maximum(low_v, goal_v - r),
+                                                np.minimum(high_v, goal_v + r))
+
     ball: BallClosure = (close_ball(net, p_matrix, goal_v, r_max) if quadratic else
-                         close_ball_general(net, p_matrix, goal_v,
-                                            candidate.third_derivative_bound(), r_max))
+                         close_ball_general(net, p_matrix, goal_v, third_derivative, r_max))
     reasons = [ball.reason] if ball.reason else []
     offset_limit = (1e-4 * float(np.linalg.norm(extent)) if max_equilibrium_offset is None
                     else float(max_equilibrium_offset))
