@@ -4,9 +4,10 @@ File format (``"format": "stable_vf_ros/model"``, ``"version": 3``): one JSON ob
 ``{"format", "version", "sha256", "content"}``. ``content`` holds every array as nested lists
 of Python floats (``repr`` round-trips bit-exactly), the metadata (frame id, units, axes, goal,
 goal orientation, workspace), the normalisation, the ELM weights, the Lyapunov candidate
-(``{"type": "quadratic", "P"}`` or ``{"type": "neural", "eps", "input_weights", "biases",
-"output_weights"}``), the optional run-time safety filter (``{"decay_rate", "barrier_rate",
-"goal_velocity"}``, version 3; :mod:`~stable_vf_ros.core.safety`), the training report and the
+(``{"type": "quadratic", "P"}``, ``{"type": "neural", "eps", "input_weights", "biases",
+"output_weights"}`` or ``{"type": "wsaqf", "scale", "P0", "P", "mu", "offset"}``), the
+optional run-time safety filter (``{"decay_rate", "barrier_rate", "goal_velocity"}``,
+version 3; :mod:`~stable_vf_ros.core.safety`), the training report and the
 certificate. Version 2 files have no filter and read as such. Version 1 (before candidates
 had types other than quadratic) has the same layout with a quadratic candidate and is read as
 such. ``content.space`` is ``"task"`` (positions, the default when absent: files written
@@ -90,8 +91,9 @@ class StableVectorField:
     lyapunov_matrix : array_like, shape (n_dims, n_dims), or CertifiableCandidate
         The Lyapunov candidate used in training: its matrix P (the quadratic candidate
         ``1/2 (x - x*)^T P (x - x*)``) or the candidate object itself
-        (:class:`~stable_vf_ros.core.lyapunov.QuadraticLyapunov` or
-        :class:`~stable_vf_ros.core.lyapunov.NeuralLyapunov`, with the same goal).
+        (:class:`~stable_vf_ros.core.lyapunov.QuadraticLyapunov`,
+        :class:`~stable_vf_ros.core.lyapunov.NeuralLyapunov` or
+        :class:`~stable_vf_ros.core.lyapunov.WsaqfLyapunov`, with the same goal).
     goal : array_like, shape (n_dims,)
         Attractor x*.
     workspace : Workspace

@@ -144,7 +144,7 @@ def test_file_form_round_trips(neural: NeuralLyapunov) -> None:
         points = np.random.default_rng(2).uniform(-100, 100, (10, 2))
         npt.assert_array_equal(again.value(points), candidate.value(points))
     with pytest.raises(ValueError, match=r'lyapunov\.type'):
-        candidate_from_content({'type': 'wsaqf'}, GOAL)
+        candidate_from_content({'type': 'sos'}, GOAL)
     with pytest.raises(ValueError, match='missing field'):
         candidate_from_content({'type': 'neural', 'eps': 1.0}, GOAL)
 

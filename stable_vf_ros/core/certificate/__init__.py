@@ -24,8 +24,9 @@ slack of :data:`ROUNDOFF_RELATIVE_SLACK`. Nothing is claimed unless every piece 
 the cell budget (a count of bounded cells, so the verdict does not depend on the machine).
 
 :func:`certify_candidate` does the same for any Lyapunov candidate L (e.g. the neural one of
-Neumann et al. 2013): ``dL/dt = grad L(x) . v(x)`` with grad L enclosed by the candidate,
-the ball closed with L's Hessian P at x* and a bound of its third derivative. Since Omega is
+Neumann et al. 2013, the WSAQF one of Khansari-Zadeh & Billard 2014): ``dL/dt = grad L(x) .
+v(x)`` with grad L enclosed by the candidate, the ball closed with L's Hessian P at x* and a
+bound of its third derivative on the ball. Since Omega is
 compact and positively invariant, the conclusion needs neither L > 0 nor radially unbounded
 level sets.
 

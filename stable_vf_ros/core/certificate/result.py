@@ -55,8 +55,8 @@ class Certificate:
         The optional wall-clock limit (0: none, the default since the cell budget).
     timed_out : bool
     lyapunov : str
-        Kind of the Lyapunov candidate the proof uses ('quadratic' or 'neural'; files written
-        before candidates had kinds are quadratic).
+        Kind of the Lyapunov candidate the proof uses ('quadratic', 'neural' or 'wsaqf';
+        files written before candidates had kinds are quadratic).
     field_digest : str
         :meth:`~stable_vf_ros.core.model.StableVectorField.field_digest` of the field the
         proof is about ('' until the model is assembled): a proof of another field proves

@@ -2,7 +2,7 @@
 
 Every candidate offers what the constraint builder and the certificate need:
 
-* ``kind`` -- ``'quadratic'`` or ``'neural'``; ``goal`` -- x*, shape (d,);
+* ``kind`` -- ``'quadratic'``, ``'neural'`` or ``'wsaqf'``; ``goal`` -- x*, shape (d,);
 * ``value(x)`` shape (n,) and ``gradient(x)`` shape (n, d), batched over points (n, d);
 * ``P`` -- the Hessian of L at x* (symmetric positive definite): the Jacobian rows at x* and
   the certificate's ball closure use it;
@@ -10,8 +10,9 @@ Every candidate offers what the constraint builder and the certificate need:
   enclosure of grad L over every box ``c +- h``;
 * ``hessian_enclosure(centres, half_widths) -> (mid, rad)``, shape (N, d, d) each: a sound
   enclosure of the Hessian of L over every box;
-* ``third_derivative_bound()`` -- K3 with ``||grad L(x) - P e|| <= K3 ||e||^2 / 2``
-  (e = x - x*) on Omega;
+* ``third_derivative_bound(low, high)`` -- K3 with ``||grad L(x) - P e|| <= K3 ||e||^2 / 2``
+  (e = x - x*) for every x of the box Omega = [low, high] (which contains x*; the segment from
+  x* to x stays in it, so a bound of the Hessian's Lipschitz constant on Omega suffices);
 * ``to_content()`` and :func:`candidate_from_content` -- the ``lyapunov`` object of the model
   file (plain JSON types).
 
@@ -31,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 from stable_vf_ros.core.content import checked_array, checked_scale
 from stable_vf_ros.core.files import to_plain
 
-KINDS = ('quadratic', 'neural')
+KINDS = ('quadratic', 'neural', 'wsaqf')
 """The candidate kinds a model file may name."""
 
 _Pair = tuple[NDArray[np.float64], NDArray[np.float64]]
@@ -67,8 +68,9 @@ class CertifiableCandidate(LyapunovCandidate, Protocol):
         """Mid-radius enclosure of the Hessian of L over boxes, shape (N, d, d) each."""
         ...
 
-    def third_derivative_bound(self) -> float:
-        """K3 >= sup ||D^3 L|| (operator norm of the third derivative)."""
+    def third_derivative_bound(self, low: NDArray[np.float64],
+                               high: NDArray[np.float64]) -> float:
+        """K3 >= sup ||D^3 L|| over the box [low, high] (operator norm), shape (d,) each."""
         ...
 
     def to_content(self) -> dict[str, Any]:
@@ -141,8 +143,9 @@ class QuadraticLyapunov:
         return (np.broadcast_to(self.P, (n_boxes, *self.P.shape)).copy(),
                 np.zeros((n_boxes, *self.P.shape)))
 
-    def third_derivative_bound(self) -> float:
-        """Zero: grad L = P e exactly."""
+    def third_derivative_bound(self, low: NDArray[np.float64],
+                               high: NDArray[np.float64]) -> float:
+        """Zero on any box: grad L = P e exactly."""
         return 0.0
 
     def to_content(self) -> dict[str, Any]:
@@ -262,8 +265,9 @@ class NeuralLyapunov:
         h_rad = (0.5 * (ck_hi - ck_lo) @ np.abs(outer)).reshape(-1, d, d)
         return h_mid, h_rad
 
-    def third_derivative_bound(self) -> float:
-        """``sum_j |c_j| |a_j|^3 / 8`` (|sigma'''| <= 1/8), valid on all of R^d."""
+    def third_derivative_bound(self, low: NDArray[np.float64],
+                               high: NDArray[np.float64]) -> float:
+        """``sum_j |c_j| |a_j|^3 / 8`` (|sigma'''| <= 1/8), valid on all of R^d (any box)."""
         norms = np.linalg.norm(self.A, axis=1)
         return float(np.sum(np.abs(self.c) * norms**3) / 8.0)
 
@@ -277,7 +281,272 @@ class NeuralLyapunov:
         return f'neural L (Neumann et al. 2013, {self.n_neurons} neurons)'
 
 
-def candidate_from_content(content: Any, goal: ArrayLike) -> QuadraticLyapunov | NeuralLyapunov:
+WSAQF_K3_BOXES = 1024
+"""Sub-boxes of Omega (at most) over which :meth:`WsaqfLyapunov.third_derivative_bound` takes
+the largest per-box bound: one box over all of Omega would overestimate the hinge's range."""
+
+
+def _hinge_ranges(centres: NDArray[np.float64], half_widths: NDArray[np.float64],
+                  s_matrix: NDArray[np.float64], w_vector: NDArray[np.float64], offset: float
+                  ) -> tuple[NDArray[np.float64], ...]:
+    """Sound ranges of ``f = u^T S u - w . u - offset`` and ``g = 2 S u - w`` over boxes.
+
+    Centred form, exact for a quadratic: ``f(c + t) = f(c) + g(c) . t + t^T S t`` with
+    ``0 <= t^T S t <= h^T |S| h`` (S positive semidefinite) and ``g(c + t) = g(c) + 2 S t``.
+
+    Returns
+    -------
+    f_lo, f_hi : ndarray, shape (N,)
+    g_lo, g_hi : ndarray, shape (N, d)
+    """
+    from stable_vf_ros.core.certificate.bounds import ROUNDOFF_RELATIVE_SLACK
+
+    su = centres @ s_matrix
+    g_c = 2.0 * su - w_vector
+    f_c = np.sum(su * centres, axis=1) - centres @ w_vector - offset
+    linear = np.sum(np.abs(g_c) * half_widths, axis=1)
+    quadratic = np.sum((half_widths @ np.abs(s_matrix)) * half_widths, axis=1)
+    f_slack = ROUNDOFF_RELATIVE_SLACK * (np.sum(np.abs(su * centres), axis=1)
+                                         + np.abs(centres) @ np.abs(w_vector) + linear
+                                         + quadratic + offset)
+    g_rad = 2.0 * half_widths @ np.abs(s_matrix)
+    g_rad = g_rad + ROUNDOFF_RELATIVE_SLACK * (np.abs(g_c) + g_rad + np.abs(w_vector))
+    return (f_c - linear - f_slack, f_c + linear + quadratic + f_slack,
+            g_c - g_rad, g_c + g_rad)
+
+
+@dataclass(eq=False)
+class WsaqfLyapunov:
+    """Weighted sum of asymmetric quadratic functions (Khansari-Zadeh & Billard, RAS 2014), C².
+
+    On ``u = (x - x*) / l`` (l: the largest distance from x* to a face of the training
+    workspace, so the terms are of order one there)::
+
+        L(x) = u^T P0 u + sum_k max(0, f_k(u))^3,    f_k(u) = u^T P_k (u - mu_k) - delta_k.
+
+    CLF-DM squares the hinge and has delta_k = 0; at x* its bracket is then 0 with the non-zero
+    linear part ``-u^T P_k mu_k``, so the squared hinge's Hessian jumps across a hyperplane
+    through x* itself and the linearisation at x* that closes the certificate's ball has no
+    Hessian to use. Two changes make it certifiable:
+
+    * the cube makes L C² with ``D^2 L(x*) = 2 sym(P0) / l^2`` (``P``) for any delta_k >= 0
+      and a Hessian that is Lipschitz on bounded sets (below);
+    * an offset delta_k > 0 switches every term off around x* (f_k(0) = -delta_k < 0): there
+      L is exactly the quadratic u^T P0 u, K3 of a small ball vanishes and the ball closes as
+      for L_P. With delta_k = 0 the cubed terms start at x* and, for steep brackets, leave a
+      ball too small for the cover (the linearisation dominates only within
+      ``~ lambda_min(P0) / |P_k mu_k|^3``).
+
+    With ``g_k = grad f_k``,
+    ``D^2 [max(0, f)^3] = 6 max(0, f) g g^T + 6 max(0, f)^2 S`` (S = sym(P_k), D^2 f = 2 S) and
+    ``D^3 [max(0, f)^3] = 6 [f > 0] g⊗g⊗g + 12 max(0, f) (S⊗g + g⊗S + ...)`` (three terms) away
+    from f = 0, with a jump of D^3 (not of D^2) on it; so along any segment
+    ``||D^2 L(y) - D^2 L(z)|| <= K3 |y - z|`` with ``K3 = sum_k sup (6 |g_k|^3 + 36 max(0, f_k)
+    ||S_k|| |g_k|) / l^3`` over a box holding the segment; :meth:`third_derivative_bound`
+    evaluates it from interval ranges of f_k and g_k over sub-boxes of Omega.
+
+    Validity for every parameter set with sym(P0) positive definite and every sym(P_k)
+    positive semidefinite (checked here, so also on load): ``u . grad_u f_k = u^T S_k u + f_k
+    >= f_k``, so ``u . grad_u L = 2 u^T P0 u + sum_k 3 max(0, f_k)^2 (u^T S_k u + f_k)
+    >= 2 u^T P0 u > 0`` for u != 0: L strictly increases along every ray from x*, x* is its
+    unique minimum (L(x*) = 0) and L is radially unbounded. (With the offset,
+    ``u . grad_u f_k = u^T S_k u + f_k + delta_k``: the same bound for delta_k >= 0.)
+
+    Parameters
+    ----------
+    P0 : ndarray, shape (d, d)
+    P : ndarray, shape (n_components, d, d)
+    mu : ndarray, shape (n_components, d)
+        Centres of the asymmetric terms, in units of l.
+    offset : ndarray, shape (n_components,)
+        delta_k >= 0.
+    goal : ndarray, shape (d,)
+    scale : float
+        l, in the data's length unit.
+    """
+
+    P0: NDArray[np.float64]
+    components: NDArray[np.float64]
+    mu: NDArray[np.float64]
+    offset: NDArray[np.float64]
+    goal: NDArray[np.float64]
+    scale: float
+    kind = 'wsaqf'
+    P: NDArray[np.float64] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.goal = np.array(self.goal, dtype=float).reshape(-1)
+        d = self.goal.size
+        self.P0 = np.array(self.P0, dtype=float)
+        self.components = np.array(self.components, dtype=float).reshape(-1, d, d)
+        self.mu = np.array(self.mu, dtype=float).reshape(-1, d)
+        self.offset = np.array(self.offset, dtype=float).reshape(-1)
+        self.scale = float(self.scale)
+        n = self.components.shape[0]
+        if self.P0.shape != (d, d) or self.mu.shape != (n, d) or self.offset.shape != (n,):
+            raise ValueError(f'wsaqf candidate: P0 {self.P0.shape}, P {self.components.shape}, '
+                             f'mu {self.mu.shape}, offset {self.offset.shape} do not fit {d} '
+                             'dimensions')
+        for name, array in (('P0', self.P0), ('P', self.components), ('mu', self.mu),
+                            ('offset', self.offset), ('goal', self.goal)):
+            if not np.all(np.isfinite(array)):
+                raise ValueError(f'wsaqf candidate: {name} has non-finite entries')
+        if not (math.isfinite(self.scale) and self.scale > 0):
+            raise ValueError(f'wsaqf candidate: scale must be positive, got {self.scale!r}')
+        if np.any(self.offset < 0):
+            raise ValueError('wsaqf candidate: offset must be >= 0')
+        self._s0 = 0.5 * (self.P0 + self.P0.T)
+        if np.linalg.eigvalsh(self._s0)[0] <= 0:
+            raise ValueError('wsaqf candidate: sym(P0) is not positive definite')
+        self._s = 0.5 * (self.components + np.swapaxes(self.components, 1, 2))
+        for k in range(n):
+            if np.linalg.eigvalsh(self._s[k])[0] < 0:
+                raise ValueError(f'wsaqf candidate: sym(P[{k}]) is not positive semidefinite')
+        self._w = np.einsum('kij,kj->ki', self.components, self.mu)
+        self.P = 2.0 * self._s0 / self.scale**2
+
+    @property
+    def n_components(self) -> int:
+        """Asymmetric terms of the candidate."""
+        return int(self.components.shape[0])
+
+    def _brackets(self, u: NDArray[np.float64]
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """f_k(u) shape (n, K) and grad f_k(u) shape (n, K, d)."""
+        su = np.einsum('ni,kij->nkj', u, self._s)
+        f = np.einsum('nkj,nj->nk', su, u) - u @ self._w.T - self.offset
+        return f, 2.0 * su - self._w[None]
+
+    def value(self, x: ArrayLike) -> NDArray[np.float64]:
+        """L(x) for points of shape (n, d); returns shape (n,)."""
+        u = (np.asarray(x, dtype=float) - self.goal) / self.scale
+        f, _ = self._brackets(u)
+        return np.einsum('ni,ij,nj->n', u, self._s0, u) + np.sum(np.maximum(f, 0.0)**3, axis=1)
+
+    def gradient(self, x: ArrayLike) -> NDArray[np.float64]:
+        """Grad L for points of shape (n, d); returns shape (n, d)."""
+        u = (np.asarray(x, dtype=float) - self.goal) / self.scale
+        f, g = self._brackets(u)
+        hinge = 3.0 * np.maximum(f, 0.0)**2
+        return (2.0 * u @ self._s0 + np.einsum('nk,nkj->nj', hinge, g)) / self.scale
+
+    def gradient_enclosure(self, centres: NDArray[np.float64],
+                           half_widths: NDArray[np.float64]) -> _Pair:
+        """Interval enclosure of grad L over boxes: ``3 [max(0, f)]^2 [g]`` per term."""
+        from stable_vf_ros.core.certificate.bounds import (
+            ROUNDOFF_RELATIVE_SLACK,
+            product_with_nonnegative,
+        )
+
+        c = (centres - self.goal) / self.scale
+        h = half_widths / self.scale
+        lo = hi = 2.0 * c @ self._s0
+        spread = 2.0 * h @ np.abs(self._s0)
+        lo, hi = lo - spread, hi + spread
+        for s_matrix, w_vector, offset in zip(self._s, self._w, self.offset, strict=True):
+            f_lo, f_hi, g_lo, g_hi = _hinge_ranges(c, h, s_matrix, w_vector, offset)
+            weight_lo = 3.0 * np.maximum(f_lo, 0.0)[:, None]**2
+            weight_hi = 3.0 * np.maximum(f_hi, 0.0)[:, None]**2
+            t_lo, t_hi = product_with_nonnegative(g_lo, g_hi, weight_lo, weight_hi)
+            lo, hi = lo + t_lo, hi + t_hi
+        rad = 0.5 * (hi - lo)
+        mid = 0.5 * (hi + lo)
+        rad = rad + ROUNDOFF_RELATIVE_SLACK * (np.abs(mid) + rad)
+        return mid / self.scale, rad / self.scale
+
+    def hessian_enclosure(self, centres: NDArray[np.float64],
+                          half_widths: NDArray[np.float64]) -> _Pair:
+        """Interval enclosure of ``2 P0 + sum_k 6 [f+] [g g^T] + 6 [f+]^2 S_k`` over boxes."""
+        from stable_vf_ros.core.certificate.bounds import (
+            ROUNDOFF_RELATIVE_SLACK,
+            interval_product,
+            product_with_nonnegative,
+        )
+
+        c = (centres - self.goal) / self.scale
+        h = half_widths / self.scale
+        d = self.goal.size
+        lo = np.broadcast_to(2.0 * self._s0, (c.shape[0], d, d)).copy()
+        hi = lo.copy()
+        diagonal = np.eye(d, dtype=bool)
+        for s_matrix, w_vector, offset in zip(self._s, self._w, self.offset, strict=True):
+            f_lo, f_hi, g_lo, g_hi = _hinge_ranges(c, h, s_matrix, w_vector, offset)
+            fp_lo, fp_hi = np.maximum(f_lo, 0.0), np.maximum(f_hi, 0.0)
+            gg_lo, gg_hi = interval_product(g_lo[:, :, None], g_hi[:, :, None],
+                                            g_lo[:, None, :], g_hi[:, None, :])
+            # a square is >= 0: tighter on the diagonal
+            straddles = (g_lo <= 0.0) & (g_hi >= 0.0)
+            square_lo = np.where(straddles, 0.0, np.minimum(g_lo**2, g_hi**2))
+            gg_lo[:, diagonal] = square_lo
+            outer_lo, outer_hi = product_with_nonnegative(
+                gg_lo, gg_hi, 6.0 * fp_lo[:, None, None], 6.0 * fp_hi[:, None, None])
+            curved_lo, curved_hi = product_with_nonnegative(
+                s_matrix[None], s_matrix[None], 6.0 * fp_lo[:, None, None]**2,
+                6.0 * fp_hi[:, None, None]**2)
+            lo, hi = lo + outer_lo + curved_lo, hi + outer_hi + curved_hi
+        rad = 0.5 * (hi - lo)
+        mid = 0.5 * (hi + lo)
+        rad = rad + ROUNDOFF_RELATIVE_SLACK * (np.abs(mid) + rad)
+        return mid / self.scale**2, rad / self.scale**2
+
+    def third_derivative_bound(self, low: NDArray[np.float64],
+                               high: NDArray[np.float64]) -> float:
+        """K3 on the box [low, high]: the class docstring's bound, largest over sub-boxes."""
+        from stable_vf_ros.core.certificate.bounds import ROUNDOFF_RELATIVE_SLACK
+
+        u_low = (np.asarray(low, dtype=float) - self.goal) / self.scale
+        u_high = (np.asarray(high, dtype=float) - self.goal) / self.scale
+        d = self.goal.size
+        per_axis = max(1, int(WSAQF_K3_BOXES ** (1.0 / d)))
+        edges = [np.linspace(lo, hi, per_axis + 1) for lo, hi in zip(u_low, u_high,
+                                                                     strict=True)]
+        mids = [0.5 * (e[1:] + e[:-1]) for e in edges]
+        halves = [0.5 * (e[1:] - e[:-1]) for e in edges]
+        centres = np.stack(np.meshgrid(*mids, indexing='ij'), -1).reshape(-1, d)
+        half_widths = np.stack(np.meshgrid(*halves, indexing='ij'), -1).reshape(-1, d)
+        total = np.zeros(centres.shape[0])
+        for s_matrix, w_vector, offset in zip(self._s, self._w, self.offset, strict=True):
+            _, f_hi, g_lo, g_hi = _hinge_ranges(centres, half_widths, s_matrix, w_vector,
+                                                offset)
+            g_max = np.linalg.norm(np.maximum(np.abs(g_lo), np.abs(g_hi)), axis=1)
+            s_norm = float(np.linalg.eigvalsh(s_matrix)[-1])
+            term = 6.0 * g_max**3 + 36.0 * np.maximum(f_hi, 0.0) * s_norm * g_max
+            total += np.where(f_hi > 0.0, term, 0.0)
+        bound = float(total.max()) if total.size else 0.0
+        return bound * (1.0 + 1e3 * ROUNDOFF_RELATIVE_SLACK) / self.scale**3
+
+    def to_content(self) -> dict[str, Any]:
+        """Return the model file's ``lyapunov`` object (the goal is the model's)."""
+        return dict(to_plain({'type': 'wsaqf', 'scale': self.scale, 'P0': self.P0,
+                              'P': self.components, 'mu': self.mu, 'offset': self.offset}))
+
+    def describe(self) -> str:
+        """Name for statements."""
+        return (f'WSAQF L (Khansari-Zadeh & Billard 2014, cubed offset hinge, '
+                f'{self.n_components} asymmetric terms)')
+
+
+def _component_arrays(content: dict[str, Any], d: int) -> tuple[NDArray[np.float64], ...]:
+    """Return ``P`` (n, d, d), ``mu`` (n, d) and ``offset`` (n,) of a wsaqf object, checked."""
+    stored = content['P']
+    if not isinstance(stored, list):
+        raise ValueError(f'field lyapunov.P must be a list of {d}x{d} matrices')
+    n = len(stored)
+    if n == 0:
+        if content['mu'] != [] or content['offset'] != []:
+            raise ValueError('fields lyapunov.mu and lyapunov.offset must be empty when '
+                             'lyapunov.P is')
+        return np.zeros((0, d, d)), np.zeros((0, d)), np.zeros(0)
+    return (checked_array(stored, (n, d, d), 'lyapunov.P'),
+            checked_array(content['mu'], (n, d), 'lyapunov.mu'),
+            checked_array(content['offset'], (n,), 'lyapunov.offset'))
+
+
+CandidateKind = QuadraticLyapunov | NeuralLyapunov | WsaqfLyapunov
+"""Any candidate a model file may hold."""
+
+
+def candidate_from_content(content: Any, goal: ArrayLike) -> CandidateKind:
     """Rebuild a candidate from a model file's ``lyapunov`` object.
 
     Raises
@@ -302,6 +571,11 @@ def candidate_from_content(content: Any, goal: ArrayLike) -> QuadraticLyapunov |
                                   checked_array(content['output_weights'], (n,),
                                          'lyapunov.output_weights'),
                                   target, checked_scale(content['eps'], 'lyapunov.eps'))
+        if kind == 'wsaqf':
+            components, mu, offset = _component_arrays(content, d)
+            return WsaqfLyapunov(checked_array(content['P0'], (d, d), 'lyapunov.P0'),
+                                 components, mu, offset, target,
+                                 checked_scale(content['scale'], 'lyapunov.scale'))
     except KeyError as error:
         raise ValueError(f'lyapunov: missing field {error}') from None
     except TypeError as error:
