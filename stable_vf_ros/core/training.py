@@ -50,6 +50,7 @@ from stable_vf_ros.core.lyapunov import (
     CertifiableCandidate,
     fit_neural_lyapunov,
     fit_quadratic_lyapunov,
+    fit_wsaqf_lyapunov,
 )
 from stable_vf_ros.core.model import StableVectorField, validated_metadata
 from stable_vf_ros.core.readout import SOLVERS, ConstrainedReadout, ReadoutError
@@ -58,7 +59,7 @@ from stable_vf_ros.core.workspace import Workspace
 
 MIN_SAMPLES = 10
 """Fewest training samples accepted."""
-LYAPUNOV_CHOICES = ('quadratic', 'neural', 'auto')
+LYAPUNOV_CHOICES = ('quadratic', 'neural', 'wsaqf', 'auto')
 """Values of the ``lyapunov`` option."""
 AUTO_STAGES: tuple[tuple[str, dict[str, Any]], ...] = (
     ('neural', {'lyapunov': 'neural', 'lyapunov_neurons': 80, 'lyapunov_gain': 6.0,
@@ -111,13 +112,17 @@ class FitOptions:
     """Scale of the U[-1, 1] input weights and biases on the normalised inputs."""
     lyapunov: str = 'auto'
     """Lyapunov candidate: 'quadratic' (L_P, Eq. 11/12: the paper's), 'neural' (Neumann et al.
-    2013: follows demonstrations that first move away from the goal) or 'auto' (the default: in
+    2013: follows demonstrations that first move away from the goal), 'wsaqf' (Khansari-Zadeh &
+    Billard 2014, cubed hinge: a few asymmetric quadratic terms, see ``lyapunov_components``)
+    or 'auto' (the default: in
     2-D two neural stages, the certified one reproducing the training data best wins, else
     quadratic; in d >= 3 quadratic, see ``AUTO_STAGES`` and ``AUTO_NEURAL_MAX_DIMS``)."""
     lyapunov_alpha: float = 0.1
     """Lower bound of P's eigenvalues (the largest is 1)."""
     lyapunov_restarts: int = 2
     """Random restarts of the P fit besides P = I."""
+    lyapunov_components: int = 2
+    """Asymmetric terms of the wsaqf candidate."""
     lyapunov_neurons: int = 80
     """Hidden neurons of the neural candidate."""
     lyapunov_gain: float = 6.0
@@ -221,7 +226,7 @@ class FitOptions:
             raise TrainingError(f'option lyapunov must be one of {LYAPUNOV_CHOICES}, got '
                                 f'{self.lyapunov!r}')
         for name in ('lyapunov_neurons', 'lyapunov_gain', 'lyapunov_positivity',
-                     'lyapunov_tube'):
+                     'lyapunov_tube', 'lyapunov_components'):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
                 raise TrainingError(f'option {name} must be a positive number, got {value!r}')
@@ -242,10 +247,10 @@ class FitOptions:
         if self.proof not in PROOF_CHOICES:
             raise TrainingError(f'option proof must be one of {PROOF_CHOICES}, got '
                                 f'{self.proof!r}')
-        if self.proof == 'filter' and self.lyapunov == 'neural':
+        if self.proof == 'filter' and self.lyapunov in ('neural', 'wsaqf'):
             raise TrainingError("option proof='filter' needs the quadratic candidate (lyapunov "
-                                "'quadratic' or 'auto'); the neural candidate is proven by the "
-                                'grid only')
+                                f"'quadratic' or 'auto'); the {self.lyapunov} candidate is "
+                                'proven by the grid only')
         if self.solver not in SOLVERS:
             raise TrainingError(f'option solver must be one of {SOLVERS}, got {self.solver!r}')
         if (self.border_margin < 0 or self.violator_separation < 0
@@ -838,6 +843,11 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
                        if lyapunov_info['lp_infeasible'] else _screen_candidate(lyapunov, space))
             if problem:
                 raise TrainingError(f'neural candidate screened out: {problem}')
+    elif settings.lyapunov == 'wsaqf':
+        lyapunov, lyapunov_info = fit_wsaqf_lyapunov(
+            positions, velocities, target, space.low, space.high,
+            n_components=settings.lyapunov_components, alpha=settings.lyapunov_alpha,
+            n_restarts=settings.lyapunov_restarts, seed=seed)
     else:
         lyapunov, lyapunov_info = fit_quadratic_lyapunov(
             positions, velocities, target, settings.lyapunov_alpha,

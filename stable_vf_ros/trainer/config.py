@@ -14,7 +14,7 @@ from stable_vf_ros.core.settings import (
     from_values,
     setting,
 )
-from stable_vf_ros.core.training import FitOptions
+from stable_vf_ros.core.training import LYAPUNOV_CHOICES, FitOptions
 
 _LEARNER = FitOptions()
 
@@ -233,8 +233,9 @@ class TrainerConfig:
         'one; the certified one whose reproductions of the training demonstrations follow them '
         'best wins, else quadratic; 3-D and up: quadratic), quadratic (the paper\'s L_P) or '
         'neural (Neumann et al. 2013, follows demonstrations that first move away from the '
-        'goal).',
-        choices=('quadratic', 'neural', 'auto'),
+        'goal) or wsaqf (Khansari-Zadeh & Billard 2014: a few asymmetric quadratic terms, a '
+        'fast fit).',
+        choices=LYAPUNOV_CHOICES,
         read_only=True,
     )
     seed: int = setting(

@@ -16,7 +16,7 @@ lpv
     final samples, are skipped: the cosine is undefined there).
 dtwd
     Trajectory fidelity under the LPV-DS DTWD protocol, per Lyapunov candidate
-    (``--candidates quadratic neural auto``): demos 1-4 train (every 2nd sample, mm), the
+    (``--candidates quadratic neural wsaqf auto``): demos 1-4 train (every 2nd sample, mm), the
     held-out demos 5-7 are reproduced from their 20th subsampled sample by explicit Euler
     (dt = 0.01 s, at most 3000 steps, the 3 starts together, stopping once every velocity
     component of every start stayed below 0.1 mm/s for 4 steps); DTWD = DTW (unweighted
@@ -94,7 +94,7 @@ PAPER_TABLE_1 = {
 }
 LPV_DS_BEST = {'rmse': 5.19, 'e_dot': 0.062, 'dtwd': 1749.0}
 SEDS = {'rmse': 6.34, 'e_dot': 0.099, 'dtwd': 3954.0}
-CANDIDATES = ('quadratic', 'neural', 'auto')
+CANDIDATES = ('quadratic', 'neural', 'wsaqf', 'auto')
 DTWD_START_SAMPLE = 19  # the 20th subsampled sample
 N_STARTS = 100
 
