@@ -202,7 +202,7 @@ def lasa(name: str, demos: tuple[int, ...]) -> list[tuple[np.ndarray, np.ndarray
 
 
 BENDED_LINE_DTWD = 2500.0
-"""mm, mean over the held-out demos 5-7 from their 20th sample (seed 1: ~1800; the quadratic
+"""mm, mean over the held-out demos 5-7 from their 20th sample (seed 1: ~1750; the quadratic
 candidate ~5970)."""
 
 

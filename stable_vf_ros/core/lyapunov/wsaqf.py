@@ -33,7 +33,7 @@ ANGLE_MARGIN = 0.05
 """Cosine margin of the loss (about what the read-out's decay margin asks for at |u| ~ 1)."""
 WEIGHT_DECAY = 1e-4
 """Weight of |theta|^2 in the loss."""
-HINGE_OFFSET = 0.05
+HINGE_OFFSET = 0.02
 """delta_k of every term (u units): the terms are off within about delta_k / |P_k mu_k| of
 x*, where L is the quadratic u^T P0 u and the certificate's ball closes as for L_P."""
 COARSE_ITERATIONS = 40
