@@ -201,8 +201,8 @@ def lasa(name: str, demos: tuple[int, ...]) -> list[tuple[np.ndarray, np.ndarray
     return [(data[i].pos[:, ::2].T, data[i].vel[:, ::2].T) for i in demos]
 
 
-BENDED_LINE_DTWD = 2500.0
-"""mm, mean over the held-out demos 5-7 from their 20th sample (seed 1: ~1750; the quadratic
+BENDED_LINE_DTWD = 2000.0
+"""mm, mean over the held-out demos 5-7 from their 20th sample (seed 1: ~1080; the quadratic
 candidate ~5970)."""
 
 

@@ -29,8 +29,10 @@ from stable_vf_ros.core.lyapunov.quadratic import violation
 
 PSD_FLOOR = 1e-6
 """Added to every L_k L_k^T: sym(P_k) stays positive semidefinite under round-off."""
-ANGLE_MARGIN = 0.05
-"""Cosine margin of the loss (about what the read-out's decay margin asks for at |u| ~ 1)."""
+ANGLE_MARGIN = 0.15
+"""Cosine margin of the loss: L should fall clearly along the data, not just barely, since
+the read-out must also meet its decay margin there (held-out DTWD on 26 LASA shapes x 3 seeds
+for 0, 0.05, 0.15, 0.3: 1362, 1323, 1282, 1297 mm)."""
 WEIGHT_DECAY = 1e-4
 """Weight of |theta|^2 in the loss."""
 HINGE_OFFSET = 0.02
@@ -149,7 +151,8 @@ def fit_wsaqf_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayLi
         l0 = np.sqrt(max(1.0 - alpha, 0.0)) * np.eye(d) + spread * rng.normal(0, 0.3, (d, d))
         parts = [l0.reshape(-1)]
         for _ in range(n_components):
-            centre = u[rng.integers(u.shape[0])] if u.shape[0] else np.zeros(d)
+            # a mirrored data point: the term starts active there, f = 2 u^T P_k u - delta
+            centre = -u[rng.integers(u.shape[0])] if u.shape[0] else np.zeros(d)
             parts += [rng.normal(0.0, 0.5 + spread, d * d), centre]
         return np.concatenate(parts)
 
