@@ -237,3 +237,18 @@ def test_bended_line_fit_is_certified_follows_held_out_demos_and_round_trips(
     path.write_text(json.dumps(document))
     with pytest.raises(ModelFileError, match=r'P\[0\]'):
         load_model(path)
+
+
+def test_a_three_dimensional_fit_is_certified() -> None:
+    """Enclosures, K3 sub-boxes and the fit in d = 3: a descending spiral (units: m)."""
+    t = np.linspace(0.0, 1.0, 300)[:, None]
+    demos = []
+    for k in range(3):
+        radius = (1.0 - t) * (1.0 + 0.1 * k)
+        demos.append(np.hstack([radius * np.cos(4 * t + k), radius * np.sin(4 * t + k),
+                                0.5 * (1.0 - t)**2]))
+    x = np.vstack(demos)
+    v = np.vstack([np.gradient(demo, t[:, 0], axis=0) for demo in demos])
+    model = fit(x, v, np.zeros(3), seed=0, lyapunov='wsaqf', evaluation_starts=0)
+    assert model.lyapunov.kind == 'wsaqf' and model.lyapunov.P.shape == (3, 3)
+    assert model.certified, model.certificate_statement()
