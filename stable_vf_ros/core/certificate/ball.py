@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -135,6 +136,10 @@ def close_ball(net: Network, p_matrix: NDArray[np.float64], goal: NDArray[np.flo
     return BallClosure(decay, v_norm, hessian, r_lin, r_ball, rho_minus, reason)
 
 
+def _constant(value: float, _radius: float) -> float:
+    return value
+
+
 def close_ball_general(net: Network, p_matrix: NDArray[np.float64], goal: NDArray[np.float64],
                        third_derivative: float | Callable[[float], float],
                        r_max: float) -> BallClosure:
@@ -164,11 +169,12 @@ def close_ball_general(net: Network, p_matrix: NDArray[np.float64], goal: NDArra
     decay = base.decay_rate
     v_norm = float(np.linalg.norm(v_goal))
     v_bound = v_norm + ROUNDOFF_RELATIVE_SLACK * float(np.linalg.norm(np.abs(net.C) @ sig))
-    constant = None if callable(third_derivative) else float(third_derivative)
+    k3_of: Callable[[float], float] = (
+        third_derivative if callable(third_derivative)
+        else functools.partial(_constant, float(third_derivative)))
 
     def k3_on(r: float) -> float:
-        value = constant if constant is not None else float(third_derivative(r))  # type: ignore[operator]
-        return value * (1.0 + 1e-9)
+        return float(k3_of(r)) * (1.0 + 1e-9)
 
     j_norm = float(np.linalg.norm(jac, 2)) * (1.0 + 1e-9)
 
