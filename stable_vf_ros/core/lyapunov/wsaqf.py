@@ -91,7 +91,7 @@ def fit_wsaqf_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayLi
                        high: ArrayLike, *, n_components: int = 2, alpha: float = 0.1,
                        n_restarts: int = 2, seed: int = 0, max_samples: int = 500,
                        max_iterations: int = 200) -> tuple[WsaqfLyapunov, dict[str, Any]]:
-    """Fit L = u^T P0 u + sum_k max(0, u^T P_k (u - mu_k))^3 to the demonstrations.
+    """Fit L = u^T P0 u + sum_k max(0, u^T P_k (u - mu_k) - delta)^3 to the demonstrations.
 
     Parameters
     ----------
