@@ -76,18 +76,23 @@ AUTO_STAGES: tuple[tuple[str, dict[str, Any]], ...] = (
     ('neural_reference_wide', {'lyapunov': 'neural', 'lyapunov_neurons': 120,
                                'lyapunov_gain': 8.0, 'lyapunov_positivity': 0.1,
                                'lyapunov_reference_cost': 3.0, 'lyapunov_refinements': 0}),
+    ('wsaqf', {'lyapunov': 'wsaqf'}),
 )
-"""Stages of ``lyapunov='auto'`` (name, option overrides): the first ``AUTO_POOL`` are all
-tried and the certified one that reproduces the training data best wins; else the later ones in
-order, the first certified winning; else the quadratic candidate with the caller's options.
-The third, a cost-to-go candidate with another random layer, runs only when neither pool stage
-is certified (4 of 260 LASA models, seeds 0-9: it certified all four, DoubleBendedLine seed 3
-went from 5750 mm with the quadratic fallback to 1856). As a pool member instead of the second
-stage it won as often as it lost (26 shapes x 5 seeds: 959 against 979 mm, DoubleBendedLine seed
-1 from 1043 to 5590), and a pool of three costs half as much again. (Two tube stages with more
-neurons or value bounds and border alignment were dropped earlier: with the reference stage in
-the pool neither was chosen on 26 LASA shapes x 3 seeds, and they cost up to 6 s each when they
-stall.)"""
+"""Stages of ``lyapunov='auto'`` (name, option overrides). The first ``AUTO_POOL`` are all
+tried and the certified one that reproduces the training data best wins. Only if none is
+certified do the later ones run, in order, the first certified winning; else the quadratic
+candidate with the caller's options.
+
+* ``neural_reference_wide``: a cost-to-go candidate with another random layer. On 26 LASA
+  shapes x 10 seeds, 4 models had no certified pool stage; it certified all four
+  (DoubleBendedLine seed 3: 1856 mm, against 5750 with the quadratic fallback). As the
+  second pool stage instead it won as often as it lost (26 x 5: 959 against 979 mm;
+  DoubleBendedLine seed 1 from 1043 to 5590), and a pool of three costs half as much again.
+* ``wsaqf``: convex level sets, but more shapes than L_P; its fit takes ~0.1 s.
+
+(Two tube stages with more neurons, or with value bounds and border alignment, were dropped
+earlier: with the reference stage in the pool neither was chosen on 26 shapes x 3 seeds, and
+they cost up to 6 s each when they stall.)"""
 AUTO_POOL = 2
 """Stages of ``AUTO_STAGES`` always tried and compared by :func:`reproduction_score`."""
 AUTO_NEURAL_MAX_DIMS = 2

@@ -240,7 +240,8 @@ def test_auto_tries_its_fallback_stage_when_no_pool_stage_is_certified() -> None
     v = np.vstack([demos[i].vel[:, ::2].T for i in range(4)])
     model = fit(x, v, np.zeros(2), seed=4, evaluation_starts=0)
     auto = model.report['auto']
-    assert [stage['name'] for stage in auto['stages']] == [name for name, _ in AUTO_STAGES]
+    assert [stage['name'] for stage in auto['stages']] == [
+        name for name, _ in AUTO_STAGES][:AUTO_POOL + 1]
     assert [stage['certified'] for stage in auto['stages']] == [False] * AUTO_POOL + [True]
     assert auto['chosen'] == AUTO_STAGES[AUTO_POOL][0] and model.certified
     assert model.lyapunov.kind == 'neural'
