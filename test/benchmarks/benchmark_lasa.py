@@ -92,8 +92,10 @@ PAPER_TABLE_1 = {
                          -4: (.055, 1.0, .31, 23.3, 12.4, 139.2),
                          -2: (.020, 1.0, .38, 8.5, 13.6, 59.4)},
 }
-LPV_DS_BEST = {'rmse': 5.19, 'e_dot': 0.062, 'dtwd': 1749.0}
-SEDS = {'rmse': 6.34, 'e_dot': 0.099, 'dtwd': 3954.0}
+LPV_DS_BEST = {'rmse': 5.19, 'e_dot': 0.062, 'dtwd': 1749.0, 'dtwd_std': 1608.0}
+SEDS = {'rmse': 6.34, 'e_dot': 0.099, 'dtwd': 3954.0, 'dtwd_std': 7411.0}
+SHAPE_DTWD_LIMIT = 2500.0
+"""Issue 9's bound on each shape's mean held-out DTWD [mm] (the table counts shapes above)."""
 CANDIDATES = ('quadratic', 'neural', 'wsaqf', 'auto')
 DTWD_START_SAMPLE = 19  # the 20th subsampled sample
 N_STARTS = 100
@@ -558,15 +560,17 @@ def dtwd_tables(records: list[dict[str, Any]]) -> list[str]:
 
     lines = [f'## DTWD protocol (held-out demos 5-7, Euler dt = 0.01 s), {len(shapes)} shapes × '
              f'{n_seeds} seed(s)', '',
-             ('| candidate | DTWD mean ± std (shapes) | worst shape | Vrmse [mm/s] | ė | '
-              'Fréchet-100 [mm] | DTW-100 / N [mm] | certified | fit median [s] | '
-              'fit max [s] | chosen |'), '|' + '---|' * 11]
+             ('| candidate | DTWD mean ± std (shapes) | worst shape | shapes > '
+              f'{SHAPE_DTWD_LIMIT:.0f} | Vrmse [mm/s] | ė | Fréchet-100 [mm] | DTW-100 / N [mm] | '
+              'certified | S/N_s = 1 | left Ω | fit median / max [s] | certificate median / '
+              'max [s] | chosen |'), '|' + '---|' * 14]
     for candidate in candidates:
         rows = [r for r in records if r['candidate'] == candidate]
         dtwd = per_shape(candidate, 'dtwd')
         values = np.array(list(dtwd.values()))
         worst = max(dtwd, key=lambda shape: dtwd[shape])
         fit = [r['fit_seconds'] for r in rows]
+        proof = [r['certificate_seconds'] for r in rows]
         chosen: dict[str, int] = {}
         for r in rows:
             chosen[r['chosen']] = chosen.get(r['chosen'], 0) + 1
@@ -574,17 +578,21 @@ def dtwd_tables(records: list[dict[str, Any]]) -> list[str]:
             candidate,
             f'{values.mean():.0f} ± {values.std(ddof=1) if len(values) > 1 else 0.0:.0f}',
             f'{worst} ({dtwd[worst]:.0f})',
+            str(int(np.count_nonzero(values > SHAPE_DTWD_LIMIT))),
             f'{np.mean(list(per_shape(candidate, "test_rmse").values())):.2f}',
             f'{np.mean(list(per_shape(candidate, "test_e_dot").values())):.3f}',
             f'{np.mean(list(per_shape(candidate, "frechet_100").values())):.1f}',
             f'{np.mean(list(per_shape(candidate, "dtw_100_per_point").values())):.1f}',
             f'{sum(r["certified"] for r in rows)}/{len(rows)}',
-            f'{np.median(fit):.2f}', f'{np.max(fit):.2f}',
+            f'{sum(r.get("S_over_Ns") == 1.0 for r in rows)}/{len(rows)}',
+            str(sum(r['left_workspace'] for r in rows)),
+            f'{np.median(fit):.2f} / {np.max(fit):.2f}',
+            f'{np.median(proof):.3f} / {np.max(proof):.3f}',
             ', '.join(f'{name} {count}' for name, count in sorted(chosen.items()))]) + ' |')
     for name, anchor in (('LPV-DS (Figueroa & Billard 2018)', LPV_DS_BEST),
                          ('SEDS (as reported there)', SEDS)):
-        lines.append(f'| {name} | {anchor["dtwd"]:.0f} | | {anchor["rmse"]} | '
-                     f'{anchor["e_dot"]} | | | | | | |')
+        lines.append(f'| {name} | {anchor["dtwd"]:.0f} ± {anchor["dtwd_std"]:.0f} | | | '
+                     f'{anchor["rmse"]} | {anchor["e_dot"]} |' + ' |' * 8)
     lines += ['', '| shape | ' + ' | '.join(f'DTWD {c}' for c in candidates) + ' |',
               '|' + '---|' * (len(candidates) + 1)]
     tables = {candidate: per_shape(candidate, 'dtwd') for candidate in candidates}
@@ -610,6 +618,7 @@ def timing_table(records: list[dict[str, Any]], point_seconds: float | None) -> 
         if not rows:
             continue
         fit = [r['fit_seconds'] for r in rows]
+        proof = [r['certificate_seconds'] for r in rows]
         ridge = [r['ridge_seconds'] for r in rows]
         cert = [r['certificate_seconds'] for r in rows]
         lines.append('| ' + ' | '.join([

@@ -105,10 +105,11 @@ def test_dtwd_protocol_runs_per_candidate(tmp_path):
                                 '--candidates', 'quadratic', '--quiet',
                                 '--output', str(output)]) == 0
     table = output.read_text()
-    assert '## DTWD protocol' in table and '| LPV-DS (Figueroa & Billard 2018) | 1749 |' in table
+    assert '## DTWD protocol' in table and '| LPV-DS (Figueroa & Billard 2018) | 1749 ± 1608 |' in table
     (record,) = json.loads(output.with_suffix('.json').read_text())
     assert record['protocol'] == 'dtwd' and record['candidate'] == 'quadratic'
     assert len(record['dtwd_demos']) == 3 and record['dtwd'] > 0
     assert record['frechet_100'] > 0 and record['dtw_100_per_point'] > 0
     assert record['dtwd'] < 1000  # mm: Line is easy for every candidate (~240)
-    assert f"| quadratic | {record['dtwd']:.0f} ± 0 |" in table
+    assert f"| quadratic | {record['dtwd']:.0f} ± 0 | Line ({record['dtwd']:.0f}) | 0 |" in table
+    assert '| 1/1 | 1/1 | 0 |' in table  # certified, S/N_s = 1, no start left Omega
