@@ -618,7 +618,6 @@ def timing_table(records: list[dict[str, Any]], point_seconds: float | None) -> 
         if not rows:
             continue
         fit = [r['fit_seconds'] for r in rows]
-        proof = [r['certificate_seconds'] for r in rows]
         ridge = [r['ridge_seconds'] for r in rows]
         cert = [r['certificate_seconds'] for r in rows]
         lines.append('| ' + ' | '.join([
