@@ -105,7 +105,8 @@ def test_dtwd_protocol_runs_per_candidate(tmp_path):
                                 '--candidates', 'quadratic', '--quiet',
                                 '--output', str(output)]) == 0
     table = output.read_text()
-    assert '## DTWD protocol' in table and '| LPV-DS (Figueroa & Billard 2018) | 1749 ± 1608 |' in table
+    assert '## DTWD protocol' in table
+    assert '| LPV-DS (Figueroa & Billard 2018) | 1749 ± 1608 |' in table
     (record,) = json.loads(output.with_suffix('.json').read_text())
     assert record['protocol'] == 'dtwd' and record['candidate'] == 'quadratic'
     assert len(record['dtwd_demos']) == 3 and record['dtwd'] > 0
