@@ -36,6 +36,35 @@ def pairwise_distances(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArra
     return np.sqrt(squared)
 
 
+NEAREST_CHUNK_ENTRIES = 4_000_000
+"""Distances held at once by :func:`nearest_points` (32 MB): recordings can be long."""
+
+
+def nearest_points(a: NDArray[np.float64], b: NDArray[np.float64]
+                   ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Index in b of the point nearest to each row of a (the first on ties) and its distance.
+
+    Parameters
+    ----------
+    a : ndarray, shape (n, d)
+    b : ndarray, shape (m, d), m >= 1
+
+    Returns
+    -------
+    index : ndarray of int, shape (n,)
+    distance : ndarray, shape (n,)
+    """
+    chunk = max(1, NEAREST_CHUNK_ENTRIES // max(b.shape[0], 1))
+    index = np.empty(a.shape[0], dtype=np.int64)
+    distance = np.empty(a.shape[0])
+    for begin in range(0, a.shape[0], chunk):
+        block = pairwise_distances(a[begin:begin + chunk], b)
+        index[begin:begin + chunk] = np.argmin(block, axis=1)
+        distance[begin:begin + chunk] = block[np.arange(block.shape[0]),
+                                              index[begin:begin + chunk]]
+    return index, distance
+
+
 def tube_samples(positions: NDArray[np.float64], velocities: NDArray[np.float64],
                  workspace: Workspace, n_samples: int,
                  radius: float, pull: float, rng: np.random.Generator
@@ -72,7 +101,7 @@ def tube_samples(positions: NDArray[np.float64], velocities: NDArray[np.float64]
     offset *= radius * scale * rng.random((n_samples, 1))
     points = positions[anchor] + offset
     points = points[np.asarray(workspace.contains(points), dtype=bool)]
-    nearest = np.argmin(pairwise_distances(points, positions), axis=1)
+    nearest, _ = nearest_points(points, positions)
     targets = (velocities[nearest] + pull * speed[nearest, None]
                * (positions[nearest] - points) / (radius * scale))
     return points, targets

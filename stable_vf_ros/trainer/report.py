@@ -27,6 +27,7 @@ from stable_vf_ros.core import quaternion as quat
 from stable_vf_ros.core.evaluation import dtw_distance, orientation_fidelity
 from stable_vf_ros.core.files import to_plain
 from stable_vf_ros.core.integrate import rollout
+from stable_vf_ros.core.tube import nearest_points
 from stable_vf_ros.trainer.config import TrainerConfig
 from stable_vf_ros.trainer.data import OutputPaths, TrainingData
 from stable_vf_ros.trainer.demonstrations import Demonstration
@@ -95,8 +96,7 @@ def reproduce(model: Any, demonstrations: Sequence[Demonstration]) -> list[Repro
     still = STILL_FRACTION * model.workspace.diagonal
     for index, demo in enumerate(demonstrations):
         path = paths[:, index, :]
-        nearest = np.min(np.linalg.norm(demo.positions[:, None, :] - path[None, :, :], axis=2),
-                         axis=1)
+        _, nearest = nearest_points(demo.positions, path)
         moving = np.flatnonzero(np.linalg.norm(path - path[-1], axis=1) > still)
         arrived = path[:moving[-1] + 2] if moving.size else path[:1]
         reproductions.append(Reproduction(

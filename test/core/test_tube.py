@@ -119,3 +119,18 @@ def test_snake_follows_its_held_out_demonstrations_thanks_to_the_tube() -> None:
     default = held_out_dtwd()
     assert default < 2500.0
     assert held_out_dtwd(tube_samples=0) > default + 500.0
+
+
+def test_nearest_points_match_the_full_distance_matrix_in_chunks(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import stable_vf_ros.core.tube as tube
+
+    rng = np.random.default_rng(2)
+    a, b = rng.normal(size=(53, 2)), rng.normal(size=(17, 2))
+    b[5] = b[3]  # a tie: the first index wins, as argmin over the whole matrix
+    full = cdist(a, b)
+    monkeypatch.setattr(tube, 'NEAREST_CHUNK_ENTRIES', 40)  # chunks of 2 rows
+    index, distance = tube.nearest_points(a, b)
+    npt.assert_array_equal(index, np.argmin(full, axis=1))
+    npt.assert_allclose(distance, full.min(axis=1), rtol=1e-12, atol=1e-12)
+    assert not np.any(index == 5)

@@ -43,7 +43,7 @@ from scipy.optimize import linprog
 from scipy.special import expit
 
 from stable_vf_ros.core.lyapunov.candidates import NeuralLyapunov
-from stable_vf_ros.core.tube import pairwise_distances
+from stable_vf_ros.core.tube import nearest_points, pairwise_distances
 
 
 def _slope(s: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -261,9 +261,8 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
     u_pos = u_pos[np.linalg.norm(u_pos, axis=1) > 1e-9]
     u_grid = u_pos
     outward = np.sum(u_all * d_all, axis=1) > 0.0
-    distance = np.sqrt(((u_pos[:, None, :] - u_all[None, :, :]) ** 2).sum(-1))
-    nearest = np.argmin(distance, axis=1)
-    in_tube = (distance[np.arange(len(u_pos)), nearest] < tube) & outward[nearest]
+    nearest, distance = nearest_points(u_pos, u_all)
+    in_tube = (distance < tube) & outward[nearest]
     # The border keeps radial positivity: then v = -(x - x*) is admissible there, compatible
     # with n.v <= 0 and dL/dt < 0 at once.
     centre, half = 0.5 * (low_v + high_v), 0.5 * (high_v - low_v)
