@@ -812,6 +812,8 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
 VALIDATION_START = 20
 """Sample of each training demonstration a validation reproduction starts from (as the
 benchmark's held-out starts; the first samples of LASA demonstrations barely move)."""
+VALIDATION_MAX_RUNS = 32
+"""Most demonstration runs :func:`reproduction_score` reproduces (the longest ones)."""
 
 
 def reproduction_score(velocity: Callable[[NDArray[np.float64]], NDArray[np.float64]],
@@ -821,7 +823,8 @@ def reproduction_score(velocity: Callable[[NDArray[np.float64]], NDArray[np.floa
 
     Each demonstration (the runs of :func:`~stable_vf_ros.core.lyapunov.neural.
     demonstration_runs`) is reproduced by explicit Euler from its ``VALIDATION_START``-th
-    sample (its first if shorter) with 1/200 of the longest demonstration's duration as step,
+    sample (its first if shorter; the ``VALIDATION_MAX_RUNS`` longest runs only) with 1/200 of
+    the longest demonstration's duration as step,
     for at most 2000 steps; the score is the mean over demonstrations of the DTW on both paths
     resampled to 100 points evenly spaced in arc length, divided by 100.
 
@@ -838,6 +841,8 @@ def reproduction_score(velocity: Callable[[NDArray[np.float64]], NDArray[np.floa
     speed = np.maximum(np.linalg.norm(velocities[:-1], axis=1), 1e-12)
     runs = [(begin, end) for begin, end in itertools.pairwise(starts)
             if end - begin >= 2]
+    # Noisy recordings can split into thousands of runs: score the longest (the demonstrations).
+    runs = sorted(sorted(runs, key=lambda run: run[0] - run[1])[:VALIDATION_MAX_RUNS])
     if not runs:
         return 0.0
     duration = max(float(np.sum(lengths[begin:end - 1] / speed[begin:end - 1]))

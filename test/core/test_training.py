@@ -231,3 +231,27 @@ def test_reproduction_score_prefers_the_field_that_follows_the_demonstrations() 
     # in other units the score scales with them
     npt.assert_allclose(reproduction_score(lambda p: -2.0 * p, x * 1000.0, v * 1000.0),
                         straight * 1000.0, rtol=1e-6, atol=1e-9)
+
+
+def test_the_reproduction_score_reproduces_only_the_longest_runs_of_noisy_data() -> None:
+    """Noise can split a recording into thousands of runs; the score takes the longest 32."""
+    from stable_vf_ros.core.training import VALIDATION_MAX_RUNS, reproduction_score
+
+    rng = np.random.default_rng(0)
+    t = np.linspace(0.0, 1.0, 400)[:, None]
+    long_runs = [np.hstack([1.0 - t, 0.5 * (1.0 - t)]) * (1.0 + 0.1 * k) for k in range(3)]
+    short_runs = [rng.uniform(0.2, 1.0, 2) + np.outer(np.arange(3), [0.01, 0.0])
+                  for _ in range(200)]
+    positions = np.vstack(long_runs + short_runs)
+    # every run moves along its own steps: velocities are the forward differences
+    velocities = np.vstack([np.vstack([np.diff(run, axis=0), np.diff(run, axis=0)[-1:]])
+                            for run in long_runs + short_runs])
+    batch_sizes = []
+
+    def field(points: np.ndarray) -> np.ndarray:
+        batch_sizes.append(points.shape[0])
+        return -points
+
+    score = reproduction_score(field, positions, velocities)
+    assert np.isfinite(score) and score >= 0
+    assert set(batch_sizes) == {VALIDATION_MAX_RUNS}
