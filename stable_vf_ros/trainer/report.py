@@ -178,6 +178,7 @@ def build_report(config: TrainerConfig, data: TrainingData, model: Any,
         'learning': {
             'lyapunov': model.lyapunov.kind,
             'lyapunov_auto': learned.get('auto'),
+            'tube_samples': learned.get('n_tube_samples'),
             'P': model.lyapunov_matrix,
             'M_identity': learned.get('M_identity'), 'M_fitted': learned.get('M_fitted'),
             'n_U1': learned.get('n_U1'), 'n_U2': learned.get('n_U2'),

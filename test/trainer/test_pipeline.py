@@ -203,6 +203,11 @@ def test_planar_model_from_two_axes(demo_bag: pathlib.Path, tmp_path: pathlib.Pa
     outcome = train(demo_bag, tmp_path / 'm.json', axes=('x', 'y'))
     assert outcome.model.n_dims == 2 and tuple(outcome.model.axes) == ('x', 'y')
     assert_allclose(outcome.model.goal, GOAL[:2], atol=1e-4)
+    # 2-D: auto's stages are in the report; a neural winner was read out with tube samples
+    learning = yaml.safe_load((tmp_path / 'm_report.yaml').read_text())['learning']
+    chosen = learning['lyapunov_auto']['chosen']
+    assert chosen in [stage['name'] for stage in learning['lyapunov_auto']['stages']]
+    assert (learning['tube_samples'] > 0) == (chosen != 'quadratic')
 
 
 def test_demos_ending_apart_fail_unless_aligned(tmp_path: pathlib.Path) -> None:
