@@ -715,9 +715,18 @@ def fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | N
             return _fit_auto(x, v, goal, workspace=workspace, seed=seed, certify=certify,
                              frame_id=frame_id, units=units, axes=axes,
                              goal_orientation=goal_orientation, progress=progress, **options)
-        return _fit(x, v, goal, workspace=workspace, seed=seed, certify=certify,
-                    frame_id=frame_id, units=units, axes=axes,
-                    goal_orientation=goal_orientation, progress=progress, **options)
+        try:
+            return _fit(x, v, goal, workspace=workspace, seed=seed, certify=certify,
+                        frame_id=frame_id, units=units, axes=axes,
+                        goal_orientation=goal_orientation, progress=progress, **options)
+        except TrainingError as error:
+            candidate = options.get('lyapunov')
+            if candidate in ('neural', 'wsaqf') and str(error).startswith('Alg. 1'):
+                raise TrainingError(
+                    f"{error} (Lyapunov candidate {candidate!r} with these options: "
+                    "lyapunov='auto', the default, tries several candidates and keeps a "
+                    'certified one)') from None
+            raise
 
 
 def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
