@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
+import numbers
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -63,10 +65,13 @@ MIN_SAMPLES = 10
 """Fewest training samples accepted."""
 LYAPUNOV_CHOICES = ('quadratic', 'neural', 'wsaqf', 'auto')
 """Values of the ``lyapunov`` option."""
+MAX_TUBE_SAMPLES = 100_000
+"""Most tube samples a fit accepts (their nearest-point search is chunked, their hidden layer
+is not)."""
 AUTO_TUBE = {'tube_samples': 1000}
-"""Tube samples of the neural stages of ``auto`` (:mod:`~stable_vf_ros.core.tube`) unless the
-caller sets ``tube_samples``: on 26 LASA shapes (seed 0) the held-out DTWD fell from 1008 to
-869 mm, Snake from 3371 to 1980."""
+"""Tube samples of every stage of ``auto`` (:mod:`~stable_vf_ros.core.tube`; not of its
+quadratic fallback) unless the caller sets ``tube_samples``: on 26 LASA shapes (seed 0) the
+held-out DTWD fell from 1008 to 869 mm, Snake from 3371 to 1980."""
 AUTO_STAGES: tuple[tuple[str, dict[str, Any]], ...] = (
     ('neural', {'lyapunov': 'neural', 'lyapunov_neurons': 80, 'lyapunov_gain': 6.0,
                 'lyapunov_positivity': 0.2, 'lyapunov_tube': 0.1}),
@@ -115,6 +120,17 @@ FILTER_ACTIVITY_POINTS = 100_000
 """Uniform points of Omega on which the report measures how often the filter acts."""
 
 
+def _is_integer(value: Any) -> bool:
+    """Tell whether value is an int or a numpy integer (not a bool)."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _is_finite(value: Any) -> bool:
+    """Tell whether value is a finite real number, numpy ones included (not a bool)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(
+        value)
+
+
 class TrainingError(ValueError):
     """Training cannot produce a model from these inputs (bad data or an infeasible QP)."""
 
@@ -133,9 +149,9 @@ class FitOptions:
     """Lyapunov candidate: 'quadratic' (L_P, Eq. 11/12: the paper's), 'neural' (Neumann et al.
     2013: follows demonstrations that first move away from the goal), 'wsaqf' (Khansari-Zadeh &
     Billard 2014, cubed hinge: a few asymmetric quadratic terms, see ``lyapunov_components``)
-    or 'auto' (the default: in
-    2-D two neural stages, the certified one reproducing the training data best wins, else
-    quadratic; in d >= 3 quadratic, see ``AUTO_STAGES`` and ``AUTO_NEURAL_MAX_DIMS``)."""
+    or 'auto' (the default: in 2-D two neural stages, the certified one reproducing the
+    training data best wins, else a third neural stage, then wsaqf, then quadratic; in d >= 3
+    quadratic, see ``AUTO_STAGES`` and ``AUTO_NEURAL_MAX_DIMS``)."""
     lyapunov_alpha: float = 0.1
     """Lower bound of P's eigenvalues (the largest is 1)."""
     lyapunov_restarts: int = 2
@@ -154,7 +170,7 @@ class FitOptions:
     tube_samples: int = 0
     """Regression samples of the read-out around the demonstrations (:mod:`~stable_vf_ros.
     core.tube`: follow the nearest demonstrated point and drift back to it; 0: none, the
-    paper's regression; ``auto``'s neural stages use 1000)."""
+    paper's regression; ``auto``'s stages use 1000)."""
     tube_radius: float = 0.25
     """Largest offset of a tube sample from its demonstrated point (fraction of half the
     largest side of Omega)."""
@@ -255,8 +271,24 @@ class FitOptions:
         if self.lyapunov not in LYAPUNOV_CHOICES:
             raise TrainingError(f'option lyapunov must be one of {LYAPUNOV_CHOICES}, got '
                                 f'{self.lyapunov!r}')
+        checks = (
+            ('lyapunov_components', _is_integer(self.lyapunov_components)
+             and 1 <= self.lyapunov_components <= 16, 'an integer in [1, 16]'),
+            ('tube_samples', _is_integer(self.tube_samples)
+             and 0 <= self.tube_samples <= MAX_TUBE_SAMPLES,
+             f'an integer in [0, {MAX_TUBE_SAMPLES}]'),
+            ('tube_radius', _is_finite(self.tube_radius) and 0 < self.tube_radius <= 1,
+             'a number in (0, 1]'),
+            ('tube_pull', _is_finite(self.tube_pull) and self.tube_pull >= 0,
+             'a finite number >= 0'),
+            ('tube_weight', _is_finite(self.tube_weight) and self.tube_weight > 0,
+             'a finite number > 0'))
+        for name, valid, expected in checks:
+            if not valid:
+                raise TrainingError(f'option {name} must be {expected}, got '
+                                    f'{getattr(self, name)!r}')
         for name in ('lyapunov_neurons', 'lyapunov_gain', 'lyapunov_positivity',
-                     'lyapunov_tube', 'lyapunov_components'):
+                     'lyapunov_tube'):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
                 raise TrainingError(f'option {name} must be a positive number, got {value!r}')
@@ -274,12 +306,6 @@ class FitOptions:
         if not (0 <= self.lyapunov_border_alignment < 1 and self.lyapunov_envelope_weight >= 0):
             raise TrainingError('options lyapunov_border_alignment must be in [0, 1) and '
                                 'lyapunov_envelope_weight >= 0')
-        if not (isinstance(self.tube_samples, int) and self.tube_samples >= 0
-                and 0 < self.tube_radius <= 1 and self.tube_pull >= 0 and self.tube_weight > 0):
-            raise TrainingError('options tube_samples must be an integer >= 0, tube_radius in '
-                                '(0, 1], tube_pull >= 0 and tube_weight > 0, got '
-                                f'{self.tube_samples!r}, {self.tube_radius!r}, '
-                                f'{self.tube_pull!r}, {self.tube_weight!r}')
         if self.proof not in PROOF_CHOICES:
             raise TrainingError(f'option proof must be one of {PROOF_CHOICES}, got '
                                 f'{self.proof!r}')
@@ -731,14 +757,14 @@ def fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | N
 
 def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
               progress: Callable[[str], None] | None, **arguments: Any) -> StableVectorField:
-    """``lyapunov='auto'``: the neural stages with capped effort, then the quadratic one.
+    """``lyapunov='auto'``: the stages of ``AUTO_STAGES`` with capped effort, then quadratic.
 
     The first ``AUTO_POOL`` stages are all tried; of those certified (with ``certify=False``:
     trained) the one whose reproductions of the training demonstrations follow them best
     (:func:`reproduction_score`, training data only) wins. If none is, the later stages are
     tried in order and the first certified wins, else the quadratic candidate. The pool's
-    stages run on two threads; the neural stages read out with ``AUTO_TUBE`` unless the caller
-    sets ``tube_samples``; S/N_s is measured on the winner only. The report's ``auto`` entry
+    stages run on two threads; every stage reads out with ``AUTO_TUBE`` unless the caller sets
+    ``tube_samples``; S/N_s is measured on the winner only. The report's ``auto`` entry
     lists every stage tried, its outcome, its score and its time.
     """
     started = time.perf_counter()
@@ -773,8 +799,11 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
         tick = time.perf_counter()
         trial = {**AUTO_TUBE, **arguments_options, **AUTO_STAGE_LIMITS, **overrides,
                  'evaluation_starts': 0}
+        # The pool's stages log at once: each line names its stage.
+        labelled = None if progress is None else (
+            lambda line: progress(f'auto [{name}]: {line}'))
         try:
-            model = _fit(x, v, goal, certify=certify, progress=progress, **base, **trial)
+            model = _fit(x, v, goal, certify=certify, progress=labelled, **base, **trial)
         except TrainingError as error:
             if progress is not None:
                 progress(f'auto: stage {name} failed to train ({error}); next stage')
@@ -791,6 +820,8 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
 
     # The pool's stages are independent: on two threads they overlap where numpy, HiGHS and
     # DAQP release the GIL (measured: 0.86 s -> 0.65 s for both on an idle 2-core machine).
+    # An interrupt (Ctrl-C) surfaces once both stages have ended (~1 s): threads cannot be
+    # cancelled.
     with ThreadPoolExecutor(max_workers=AUTO_POOL) as executor:
         outcomes = list(executor.map(run_stage, range(min(AUTO_POOL, len(AUTO_STAGES)))))
     for index in range(AUTO_POOL, len(AUTO_STAGES)):
@@ -802,6 +833,7 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
             for stage, model in outcomes if model is not None]
     if pool:
         score, name, model = min(pool, key=lambda item: item[0])
+        model.report['options']['evaluation_starts'] = evaluation_starts  # the caller's
         if evaluation_starts > 0:
             _evaluate_convergence(model, evaluation_starts, arguments.get('seed', 0),
                                   model.report, model.report['timings'])

@@ -76,7 +76,9 @@ def tube_samples(positions: NDArray[np.float64], velocities: NDArray[np.float64]
     positions, velocities : ndarray, shape (n, d)
         The demonstrations.
     workspace : Workspace
-        Samples outside Omega are dropped (so fewer than ``n_samples`` may return).
+        Samples outside Omega are dropped (so fewer than ``n_samples`` may return; the
+        report's ``n_tube_samples`` is the number kept). In 1-D there is no direction across
+        a demonstration, and none return.
     n_samples : int
         Samples drawn, each around a uniformly chosen moving demonstrated point.
     radius, pull : float
@@ -91,7 +93,7 @@ def tube_samples(positions: NDArray[np.float64], velocities: NDArray[np.float64]
     speed = np.linalg.norm(velocities, axis=1)
     moving = np.flatnonzero(speed > MOVING_FRACTION * max(float(speed.max(initial=0.0)), 1e-300))
     n_dims = positions.shape[1]
-    if moving.size == 0 or n_samples <= 0:
+    if moving.size == 0 or n_samples <= 0 or n_dims < 2:  # 1-D: no direction across
         return np.zeros((0, n_dims)), np.zeros((0, n_dims))
     anchor = moving[rng.integers(0, moving.size, n_samples)]
     direction = velocities[anchor] / speed[anchor, None]

@@ -232,7 +232,8 @@ class TrainerConfig:
         'Lyapunov candidate: auto (2-D: two neural candidates, the tube one and the cost-to-go '
         'one, each read out with tube samples that lead back to the demonstrations; the '
         'certified one whose reproductions of the training demonstrations follow them best '
-        'wins, else quadratic; 3-D and up: quadratic), quadratic (the paper\'s L_P), '
+        'wins, else a third neural candidate, then wsaqf, then quadratic; 3-D and up: '
+        'quadratic), quadratic (the paper\'s L_P), '
         'neural (Neumann et al. 2013, follows demonstrations that first move away from the '
         'goal) or wsaqf (Khansari-Zadeh & Billard 2014: a few asymmetric quadratic terms, a '
         'fast fit).',

@@ -562,8 +562,8 @@ def dtwd_tables(records: list[dict[str, Any]]) -> list[str]:
              f'{n_seeds} seed(s)', '',
              ('| candidate | DTWD mean ± std (shapes) | worst shape | shapes > '
               f'{SHAPE_DTWD_LIMIT:.0f} | Vrmse [mm/s] | ė | Fréchet-100 [mm] | DTW-100 / N [mm] | '
-              'certified | S/N_s = 1 | left Ω | fit median / max [s] | certificate median / '
-              'max [s] | chosen |'), '|' + '---|' * 14]
+              'certified | S/N_s = 1 | held-out paths that left Ω | fit median / max [s] | '
+              'certificate median / max [s] (auto: the winner\'s) | chosen |'), '|' + '---|' * 14]
     for candidate in candidates:
         rows = [r for r in records if r['candidate'] == candidate]
         dtwd = per_shape(candidate, 'dtwd')

@@ -355,7 +355,9 @@ class WsaqfLyapunov:
     Parameters
     ----------
     P0 : ndarray, shape (d, d)
-    P : ndarray, shape (n_components, d, d)
+    components : ndarray, shape (n_components, d, d)
+        P_k (the file's ``P``; the attribute ``P`` is the Hessian at x*, as for every
+        candidate).
     mu : ndarray, shape (n_components, d)
         Centres of the asymmetric terms, in units of l.
     offset : ndarray, shape (n_components,)

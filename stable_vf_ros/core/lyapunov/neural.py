@@ -351,6 +351,9 @@ def fit_neural_lyapunov(x: ArrayLike, v: ArrayLike, goal: ArrayLike, low: ArrayL
         hard = list(bounds)
         for k in range(2 * n_r + n_data, 2 * n_r + n_soft):
             hard[k] = (0.0, 0.0)
+        # Dual simplex named, not left to HiGHS's choice: the same optima as 'highs' on the
+        # LASA LPs (identical auto scores on 4 shapes), 0.12-0.47 s against 0.16-0.74 s with
+        # 'highs' and 0.19-0.69 s with 'highs-ipm' (one loaded run; a quieter one: equal).
         result = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=hard, method='highs-ds')
         if result.x is not None:
             return result, True
