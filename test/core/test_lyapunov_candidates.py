@@ -202,6 +202,39 @@ def test_certificate_of_each_candidate_names_it() -> None:
     assert general.lyapunov == 'neural'
 
 
+def test_the_ball_closure_asks_for_k3_on_the_ball_clipped_to_omega() -> None:
+    """The proof's K3(r) must hold on the segment from x* to every x of Omega with |e| <= r:
+    the box it asks about is [x* - r, x* + r] clipped to Omega, for the radius it uses."""
+    a, b, c = small_field()
+    rng = np.random.default_rng(4)
+    radial = NeuralLyapunov(rng.uniform(-3, 3, (10, 2)), rng.uniform(-3, 3, 10), np.zeros(10),
+                            GOAL)
+    boxes = []
+
+    class Recording:
+        """The candidate, recording the boxes its third-derivative bound is asked about."""
+
+        def __getattr__(self, name: str) -> object:
+            return getattr(radial, name)
+
+        def third_derivative_bound(self, low: np.ndarray, high: np.ndarray) -> float:
+            boxes.append((np.array(low, dtype=float), np.array(high, dtype=float)))
+            return radial.third_derivative_bound(low, high)
+
+    certificate = certify_candidate(a, b, c, Recording(), LOW, HIGH)
+    assert boxes and certificate.lyapunov == 'neural'
+    for low, high in boxes:
+        assert np.all(LOW <= low) and np.all(low <= GOAL) and np.all(GOAL <= high)
+        assert np.all(high <= HIGH)
+        radius = float(np.max(np.maximum(GOAL - low, high - GOAL)))
+        npt.assert_allclose(low, np.maximum(LOW, GOAL - radius), rtol=0, atol=1e-12)
+        npt.assert_allclose(high, np.minimum(HIGH, GOAL + radius), rtol=0, atol=1e-12)
+    assert certificate.certified, certificate.statement  # |e|^2 on a contracting field
+    # the ball the proof used lies inside a box it asked K3 for
+    largest = max(float(np.max(np.maximum(GOAL - low, high - GOAL))) for low, high in boxes)
+    assert 0 < certificate.ball_radius <= largest
+
+
 def test_bended_line_is_followed_and_certified_with_auto() -> None:
     """The shape moves away from x* first: L_P distorts it (DTWD ~ 6000 mm), auto does not."""
     train = bended_line()

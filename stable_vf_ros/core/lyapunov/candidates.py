@@ -445,16 +445,16 @@ class WsaqfLyapunov:
         lo = hi = 2.0 * c @ self._s0
         spread = 2.0 * h @ np.abs(self._s0)
         lo, hi = lo - spread, hi + spread
+        size = np.abs(lo) + np.abs(hi)  # of the summed terms: round-off scales with it
         for s_matrix, w_vector, offset in zip(self._s, self._w, self.offset, strict=True):
             f_lo, f_hi, g_lo, g_hi = _hinge_ranges(c, h, s_matrix, w_vector, offset)
             weight_lo = 3.0 * np.maximum(f_lo, 0.0)[:, None]**2
             weight_hi = 3.0 * np.maximum(f_hi, 0.0)[:, None]**2
             t_lo, t_hi = product_with_nonnegative(g_lo, g_hi, weight_lo, weight_hi)
             lo, hi = lo + t_lo, hi + t_hi
-        rad = 0.5 * (hi - lo)
-        mid = 0.5 * (hi + lo)
-        rad = rad + ROUNDOFF_RELATIVE_SLACK * (np.abs(mid) + rad)
-        return mid / self.scale, rad / self.scale
+            size += np.abs(t_lo) + np.abs(t_hi)
+        rad = 0.5 * (hi - lo) + ROUNDOFF_RELATIVE_SLACK * size
+        return 0.5 * (hi + lo) / self.scale, rad / self.scale
 
     def hessian_enclosure(self, centres: NDArray[np.float64],
                           half_widths: NDArray[np.float64]) -> _Pair:
@@ -470,6 +470,7 @@ class WsaqfLyapunov:
         d = self.goal.size
         lo = np.broadcast_to(2.0 * self._s0, (c.shape[0], d, d)).copy()
         hi = lo.copy()
+        size = 2.0 * np.abs(lo)  # of the summed terms: round-off scales with it
         diagonal = np.eye(d, dtype=bool)
         for s_matrix, w_vector, offset in zip(self._s, self._w, self.offset, strict=True):
             f_lo, f_hi, g_lo, g_hi = _hinge_ranges(c, h, s_matrix, w_vector, offset)
@@ -486,10 +487,10 @@ class WsaqfLyapunov:
                 s_matrix[None], s_matrix[None], 6.0 * fp_lo[:, None, None]**2,
                 6.0 * fp_hi[:, None, None]**2)
             lo, hi = lo + outer_lo + curved_lo, hi + outer_hi + curved_hi
-        rad = 0.5 * (hi - lo)
-        mid = 0.5 * (hi + lo)
-        rad = rad + ROUNDOFF_RELATIVE_SLACK * (np.abs(mid) + rad)
-        return mid / self.scale**2, rad / self.scale**2
+            size += (np.abs(outer_lo) + np.abs(outer_hi) + np.abs(curved_lo)
+                     + np.abs(curved_hi))
+        rad = 0.5 * (hi - lo) + ROUNDOFF_RELATIVE_SLACK * size
+        return 0.5 * (hi + lo) / self.scale**2, rad / self.scale**2
 
     def third_derivative_bound(self, low: NDArray[np.float64],
                                high: NDArray[np.float64]) -> float:
