@@ -19,10 +19,26 @@ MIN_SCALE = 1e-12
 MAX_SCALE = 1e12
 
 
+def _holds_bool(value: Any) -> bool:
+    """Tell whether nested lists hold a bool (numpy would read true as 1.0 among floats)."""
+    pending = [value]
+    while pending:
+        item = pending.pop()
+        if isinstance(item, bool):
+            return True
+        if isinstance(item, list | tuple):
+            pending.extend(item)
+    return False
+
+
 def checked_array(value: Any, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
     """Return ``value`` as a float array of ``shape``, or raise ValueError naming ``name``."""
     try:
-        array = np.array(value, dtype=float)
+        raw = np.array(value)
+        # numbers only: numpy would read '0.1' and true as floats
+        if raw.dtype.kind not in 'iuf' or _holds_bool(value):
+            raise TypeError(f'entries of type {"bool" if raw.dtype.kind == "f" else raw.dtype}')
+        array = raw.astype(float)
     except (TypeError, ValueError) as error:
         raise ValueError(f'field {name} is not a numeric array: {error}') from None
     if array.shape != shape:

@@ -143,6 +143,16 @@ def test_file_form_round_trips(neural: NeuralLyapunov) -> None:
         candidate_from_content({'type': 'sos'}, GOAL)
     with pytest.raises(ValueError, match='missing field'):
         candidate_from_content({'type': 'neural', 'eps': 1.0}, GOAL)
+    for candidate in candidates(neural):  # nothing in the file is ignored, no text numbers
+        content = candidate.to_content()
+        with pytest.raises(ValueError, match=r"unknown field\(s\) \['note'\]"):
+            candidate_from_content({**content, 'note': 1}, np.zeros(2))
+        key = 'P' if candidate.kind == 'quadratic' else 'input_weights'
+        for bad in ('0.1', True):
+            edited = json.loads(json.dumps(content))
+            edited[key][0][0] = bad
+            with pytest.raises(ValueError, match=f'{key} is not a numeric array'):
+                candidate_from_content(edited, np.zeros(2))
 
 
 def small_field(seed: int = 0, low: np.ndarray = LOW, high: np.ndarray = HIGH,

@@ -549,6 +549,12 @@ CandidateKind = QuadraticLyapunov | NeuralLyapunov | WsaqfLyapunov
 """Any candidate a model file may hold."""
 
 
+_CONTENT_FIELDS = {'quadratic': {'type', 'P'},
+                   'neural': {'type', 'eps', 'input_weights', 'biases', 'output_weights'},
+                   'wsaqf': {'type', 'scale', 'P0', 'P', 'mu', 'offset'}}
+"""Fields of each candidate's ``lyapunov`` object (what ``to_content`` writes)."""
+
+
 def candidate_from_content(content: Any, goal: ArrayLike) -> CandidateKind:
     """Rebuild a candidate from a model file's ``lyapunov`` object.
 
@@ -560,6 +566,9 @@ def candidate_from_content(content: Any, goal: ArrayLike) -> CandidateKind:
     if not isinstance(content, dict):
         raise ValueError(f'lyapunov must be an object, got {type(content).__name__}')
     kind = content.get('type')
+    unknown = sorted(set(content) - _CONTENT_FIELDS.get(str(kind), set(content)))
+    if unknown:  # nothing in a model file is ignored
+        raise ValueError(f'lyapunov ({kind}): unknown field(s) {unknown}')
     target = np.asarray(goal, dtype=float).reshape(-1)
     d = target.size
     try:
