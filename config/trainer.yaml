@@ -69,6 +69,8 @@ stable_vf_trainer:
     input_gain: 6.0
     # Lyapunov candidate: auto (2-D: two neural candidates, the tube one and the cost-to-go one, each read out with tube samples that lead back to the demonstrations; the certified one whose reproductions of the training demonstrations follow them best wins, else a third neural candidate, then wsaqf, then quadratic; 3-D and up: quadratic), quadratic (the paper's L_P), neural (Neumann et al. 2013, follows demonstrations that first move away from the goal) or wsaqf (Khansari-Zadeh & Billard 2014: a few asymmetric quadratic terms, a fast fit). Allowed: 'quadratic' or 'neural' or 'wsaqf' or 'auto'.
     lyapunov: 'auto'
+    # Regression samples around the demonstrations that teach the field to follow the nearest one and drift back to it: -1 (default) lets the Lyapunov candidate choose (auto: 1000 in its stages; an explicit candidate: none), 0 none (the paper's regression), n > 0 that many. Allowed: -1 to 100000.
+    tube_samples: -1
     # Seed of the network weights and of constraint sampling. Allowed: >= 0.
     seed: 0
     # Prove stability on the whole workspace; if the proof fails nothing is written. false: skip it and write an uncertified model.

@@ -14,7 +14,7 @@ from stable_vf_ros.core.settings import (
     from_values,
     setting,
 )
-from stable_vf_ros.core.training import LYAPUNOV_CHOICES, FitOptions
+from stable_vf_ros.core.training import AUTO_TUBE, LYAPUNOV_CHOICES, MAX_TUBE_SAMPLES, FitOptions
 
 _LEARNER = FitOptions()
 
@@ -238,6 +238,16 @@ class TrainerConfig:
         'goal) or wsaqf (Khansari-Zadeh & Billard 2014: a few asymmetric quadratic terms, a '
         'fast fit).',
         choices=LYAPUNOV_CHOICES,
+        read_only=True,
+    )
+    tube_samples: int = setting(
+        -1,
+        'Regression samples around the demonstrations that teach the field to follow the '
+        'nearest one and drift back to it: -1 (default) lets the Lyapunov candidate choose '
+        f'(auto: {AUTO_TUBE["tube_samples"]} in its stages; an explicit candidate: none), 0 '
+        'none (the paper\'s regression), n > 0 that many.',
+        low=-1,
+        high=MAX_TUBE_SAMPLES,
         read_only=True,
     )
     seed: int = setting(

@@ -289,7 +289,8 @@ def fit_model(config: TrainerConfig, data: TrainingData, log: LogFunction | None
         regularization=config.regularization, n_candidates=config.samples_per_iteration,
         max_iterations=config.max_iterations, workspace_margin=config.workspace_margin,
         input_gain=config.input_gain, lyapunov=config.lyapunov, proof=config.proof,
-        progress=log)
+        progress=log,
+        **({} if config.tube_samples < 0 else {'tube_samples': config.tube_samples}))
     model.space = data.space
     if config.joint_lower:
         # Stored with the model (the report is part of the checksummed file): the generator

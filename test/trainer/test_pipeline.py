@@ -208,6 +208,10 @@ def test_planar_model_from_two_axes(demo_bag: pathlib.Path, tmp_path: pathlib.Pa
     chosen = learning['lyapunov_auto']['chosen']
     assert chosen in [stage['name'] for stage in learning['lyapunov_auto']['stages']]
     assert (learning['tube_samples'] > 0) == (chosen != 'quadratic')
+    # tube_samples:=0 is the paper's regression, in auto's stages too
+    plain = train(demo_bag, tmp_path / 'plain.json', axes=('x', 'y'), tube_samples=0)
+    assert plain.model.report['n_tube_samples'] == 0
+    assert plain.model.report['options']['tube_samples'] == 0
 
 
 def test_demos_ending_apart_fail_unless_aligned(tmp_path: pathlib.Path) -> None:
