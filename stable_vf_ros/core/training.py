@@ -770,7 +770,8 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
     started = time.perf_counter()
     arguments_options = {key: value for key, value in arguments.items()
                          if key in _OPTION_NAMES or key not in _FIT_KEYWORDS}
-    FitOptions.from_options(arguments_options)  # unknown or bad options fail before any stage
+    # unknown or bad options fail before any stage
+    evaluation_starts = FitOptions.from_options(arguments_options).evaluation_starts
     base = {key: value for key, value in arguments.items() if key in _FIT_KEYWORDS}
     stages: list[dict[str, Any]] = []
     positions, velocities, _ = _validated_data(x, v, goal)
@@ -791,7 +792,6 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
             f'd = {positions.shape[1]} > {AUTO_NEURAL_MAX_DIMS}: the quadratic candidate (the '
             'neural LP grows as 41^d, and above 4-D only the quadratic one has the filter '
             'proof)'))
-    evaluation_starts = FitOptions.from_options(arguments_options).evaluation_starts
 
     def run_stage(index: int) -> tuple[dict[str, Any], StableVectorField | None]:
         """Fit stage ``index`` (S/N_s deferred to the winner) and score it."""
@@ -846,7 +846,7 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
     stages.append({'name': 'quadratic', 'outcome': 'certified' if model.certified else
                    'not certified', 'certified': model.certified,
                    'seconds': time.perf_counter() - tick})
-    return finish(model, 'quadratic', 'no neural stage was certified: the quadratic '
+    return finish(model, 'quadratic', 'no stage was certified: the quadratic '
                   'candidate (the paper\'s) is the fallback')
 
 
