@@ -240,6 +240,24 @@ def exp_map(rotation_vector: ArrayLike) -> FloatArray:
                      math.cos(0.5 * angle)])
 
 
+def relative_rotation(goal: ArrayLike, orientation: ArrayLike) -> FloatArray:
+    """Return ``r = log(goal^-1 q)``: the rotation vector of q seen from goal (|r| <= pi).
+
+    The pose-space coordinates of an orientation (trainer, generator and tests share them).
+
+    Parameters
+    ----------
+    goal : array, shape (4,)
+    orientation : array, shape (4,) or (n, 4)
+
+    Returns
+    -------
+    array, shape (3,) or (n, 3)
+    """
+    product = multiply(conjugate(goal), orientation)
+    return log_map(product) if product.ndim == 1 else rotation_vectors(product)
+
+
 def rotation_vectors(quaternions: ArrayLike) -> FloatArray:
     """:func:`log_map` of many unit quaternions.
 

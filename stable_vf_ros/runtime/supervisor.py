@@ -505,7 +505,7 @@ class GeneratorLogic:
             self._off_goal = p[self._off_idx].copy()
             self._refresh_axis_tables()
         if self.pose_space:
-            p[3:] = _relative_rotation(self._goal_q, q)
+            p[3:] = quat.relative_rotation(self._goal_q, q)
         if not self._inside_omega(p):
             if self.state is not GeneratorState.STOPPED:
                 self._stop(StopReason.OMEGA_EXIT, (
@@ -657,7 +657,7 @@ class GeneratorLogic:
                                f'[{self._limits[0][k]:.6g}, {self._limits[1][k]:.6g}]')
         state = self._position.copy()
         if self.pose_space and q_new is not None:
-            state[3:] = _relative_rotation(q_new, self._orientation)
+            state[3:] = quat.relative_rotation(q_new, self._orientation)
         if self._have_pose and self._pose_valid:
             x = state[self._model_idx]
             if not moved.contains(x):
@@ -674,7 +674,7 @@ class GeneratorLogic:
             self._goal_q = q_new
             if self.pose_space:  # r is measured from the new goal orientation
                 self._position[3:] = state[3:]
-                self._safe_position[3:] = _relative_rotation(q_new, self._safe_orientation)
+                self._safe_position[3:] = quat.relative_rotation(q_new, self._safe_orientation)
         return True, f'goal moved to {shown}'
 
     def on_omega_exit(self, value: bool, sent_at: float | None = None) -> None:
@@ -1081,20 +1081,15 @@ class GeneratorLogic:
 
     def _joint_command(self) -> Command:
         """Joint velocities, and for ``joint_trajectory`` the state one period ahead."""
-        command = self._command
-        command.is_stop = False
-        x = self._position
-        distance = x - self._goal
-        self.reached = float(distance @ distance) <= self._goal_tolerance_sq
+        command, _, x = self._model_state()  # in joint space the model axes are the state
         if self.reached:
             command.joint_positions[:] = x
             command.joint_velocities.fill(0.0)
             return command
         if self.config.output == 'joint_velocity':
-            command.joint_velocities[:] = self._clipped_field(x.copy())
+            command.joint_velocities[:] = self._clipped_field(x)
             return command
-        target = np.clip(step(self._clipped_field, x.copy(), self._period), self._low,
-                         self._high)
+        target = np.clip(step(self._clipped_field, x, self._period), self._low, self._high)
         command.joint_positions[:] = target
         command.joint_velocities[:] = self._clipped_field(target)
         return command
@@ -1128,7 +1123,11 @@ class GeneratorLogic:
         return command
 
     def _pose_space_field(self, x: FloatArray) -> FloatArray:
-        """``speed_scale * f(x - offset)`` of a pose model, scaled to the speed limits.
+        """``speed_scale * f(x - offset)`` of a pose model, scaled to the speed limits."""
+        return self._pose_space_motion(x)[0]
+
+    def _pose_space_motion(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The limited field at x and its body angular velocity ``J_r(r) r_dot``.
 
         One positive factor for the whole 6-D vector: separate clipping of the linear and
         the angular part would turn the field away from its (stable) direction.
@@ -1147,7 +1146,8 @@ class GeneratorLogic:
             factor = cfg.max_angular_speed / angular
         if factor < 1.0:
             v *= factor
-        return v
+            angular_velocity *= factor
+        return v, angular_velocity
 
     def _pose_space_command(self) -> Command:
         """Twist or pose of a pose-space model (see the module docstring)."""
@@ -1159,11 +1159,10 @@ class GeneratorLogic:
             command.linear.fill(0.0)
             command.angular.fill(0.0)
             if not self.reached:
-                v = self._pose_space_field(x)
+                v, angular_velocity = self._pose_space_motion(x)
                 command.linear[self._pos_idx] = v[:self._pos_idx.size]
                 # omega_world = R(q) J_r(r) r_dot for q = q_goal exp(r).
-                command.angular[:] = quat.rotate(self._orientation,
-                                                 quat.right_jacobian(x[-3:]) @ v[-3:])
+                command.angular[:] = quat.rotate(self._orientation, angular_velocity)
             if self._off_idx.size:
                 # The first-order law of the axes outside the model, clipped on its own (the
                 # field's part keeps its direction).
@@ -1191,10 +1190,3 @@ class GeneratorLogic:
             state = step(velocity, state, self._dt_sub)
         # n.v <= 0 on the border keeps the exact flow inside; clipping removes RK4's overshoot.
         return np.clip(state, self._low, self._high, out=state)
-
-
-def _relative_rotation(goal: FloatArray | None, orientation: FloatArray) -> FloatArray:
-    """``log(goal^-1 q)``, shape (3,): the pose-space coordinates of an orientation."""
-    if goal is None:
-        return np.zeros(3)
-    return quat.log_map(quat.multiply(quat.conjugate(goal), orientation))

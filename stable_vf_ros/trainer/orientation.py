@@ -163,7 +163,7 @@ def rotation_profile(goal_orientation: np.ndarray, orientations: np.ndarray) -> 
     -------
     ndarray, shape (n, 3)
     """
-    return quat.rotation_vectors(quat.multiply(quat.conjugate(goal_orientation), orientations))
+    return quat.relative_rotation(goal_orientation, np.reshape(orientations, (-1, 4)))
 
 
 def pose_demonstrations(goal: GoalEstimate, goal_orientation: np.ndarray,

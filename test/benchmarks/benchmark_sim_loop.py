@@ -114,11 +114,11 @@ def orientation_inside(model: object, orientation: np.ndarray) -> bool:
     5 % of each side in from its faces (always true for a position model)."""
     if getattr(model, 'space', 'task') != 'pose':
         return True
-    from stable_vf_ros.core.quaternion import conjugate, log_map, multiply
+    from stable_vf_ros.core.quaternion import relative_rotation
 
     low, high = np.asarray(model.workspace_low)[3:], np.asarray(model.workspace_high)[3:]
     inset = 0.05 * (high - low)
-    r = log_map(multiply(conjugate(model.goal_orientation), orientation))
+    r = relative_rotation(model.goal_orientation, orientation)
     return bool(np.all((r > low + inset) & (r < high - inset)))
 
 
