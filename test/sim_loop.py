@@ -22,6 +22,7 @@ from conftest import run_installed
 from sim_processes import ArmWatcher, installed_process, stamp_seconds
 
 import stable_vf_ros
+from stable_vf_ros.ros.topics import JOINT_VELOCITY_TOPIC
 from stable_vf_ros.sim.arm import READY
 
 #: New starts (not the demonstrations'), as offsets from READY; their ee lies inside Omega.
@@ -93,7 +94,7 @@ def closed_loop(ros: Any, model_path: pathlib.Path, start: np.ndarray, log_dir: 
                                          lambda m: run.omega_exit.append(bool(m.data)), latched)
         if joint_output:  # Float64MultiArray has no stamp: the arrival time
             watcher.node.create_subscription(
-                Float64MultiArray, '/forward_velocity_controller/commands',
+                Float64MultiArray, JOINT_VELOCITY_TOPIC,
                 lambda m: run.commands.append(time.monotonic()), 100)
         else:
             watcher.node.create_subscription(

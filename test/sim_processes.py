@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 from conftest import installed_executable, ros_env
 
+from stable_vf_ros.ros.topics import JOINT_VELOCITY_TOPIC
+
 
 def ros_arguments(parameters: dict[str, object], remaps: Sequence[str] = ()) -> list[str]:
     """``--ros-args -p name:=value ... -r from:=to ...``."""
@@ -79,7 +81,7 @@ class ArmWatcher:
                                                        self._on_joints, 100)
         self.pose_sub = self.node.create_subscription(PoseStamped, 'ee_pose', self._on_pose, 100)
         self.joint_pub = self.node.create_publisher(
-            Float64MultiArray, '/forward_velocity_controller/commands', 10)
+            Float64MultiArray, JOINT_VELOCITY_TOPIC, 10)
         self.twist_pub = self.node.create_publisher(TwistStamped, 'cmd_twist', 10)
         self._array, self._twist = Float64MultiArray, TwistStamped
 

@@ -51,6 +51,7 @@ from stable_vf_ros.core.signing import SigningKeyError, load_key
 from stable_vf_ros.ros import pose_intake
 from stable_vf_ros.ros.parameters import ParameterError, declare_settings, live_update_callback
 from stable_vf_ros.ros.process import spin_until_interrupted
+from stable_vf_ros.ros.topics import JOINT_TRAJECTORY_TOPIC, JOINT_VELOCITY_TOPIC
 from stable_vf_ros.runtime.config import GeneratorConfig, GeneratorConfigError
 from stable_vf_ros.runtime.supervisor import (
     Command,
@@ -63,9 +64,6 @@ STOP_ACK_TIMEOUT_S = 2.0
 NODE_NAME = 'stable_vf_generator'
 OWN_TRUE_WINDOWS_KEPT = 8
 OWN_STAMP_SLACK_NS = 1_000_000
-#: Where ros2_control's forward velocity and joint trajectory controllers listen.
-JOINT_VELOCITY_TOPIC = '/forward_velocity_controller/commands'
-JOINT_TRAJECTORY_TOPIC = '/joint_trajectory_controller/joint_trajectory'
 
 
 class GeneratorStartupError(RuntimeError):
@@ -137,7 +135,9 @@ class GeneratorNode(Node):
         timer_mode = config.timer_mode
         state_type: Any = JointState if joint_space else PoseStamped
         state_topic = 'joint_states' if joint_space else 'current_pose'
-        on_state: Any = self._on_joints if joint_space else self._on_pose
+        # the state message's reader, chosen once
+        self._feed_state = self._feed_joints if joint_space else self._feed_pose
+        on_state = self._on_state
         if timer_mode == 'thread':
             # The loop thread takes the poses itself right before each tick (no executor
             # round trip per pose); the executor never sees them.
@@ -223,14 +223,9 @@ class GeneratorNode(Node):
             raise GeneratorStartupError(f'cannot load model_path {path!r}: {error}') from error
 
     # ----------------------------------------------------------------------------- callbacks
-    def _on_pose(self, msg: PoseStamped) -> None:
+    def _on_state(self, msg: PoseStamped | JointState) -> None:
         with self._lock:
-            self._feed_pose(msg, None)
-            self._flush_events()
-
-    def _on_joints(self, msg: JointState) -> None:
-        with self._lock:
-            self._feed_pose(msg, None)
+            self._feed_state(msg, None)
             self._flush_events()
 
     def _on_joint_goal(self, msg: JointState) -> None:
@@ -241,10 +236,10 @@ class GeneratorNode(Node):
         else:
             self.get_logger().warning(message)
 
+    def _feed_joints(self, msg: Any, received_at: float | None) -> None:
+        self.logic.on_joints(msg.name, msg.position, received_at=received_at)
+
     def _feed_pose(self, msg: Any, received_at: float | None) -> None:
-        if self.logic.joint_space:
-            self.logic.on_joints(msg.name, msg.position, received_at=received_at)
-            return
         position, orientation = msg.pose.position, msg.pose.orientation
         self.logic.on_pose(msg.header.frame_id, (position.x, position.y, position.z),
                            (orientation.x, orientation.y, orientation.z, orientation.w),
@@ -253,7 +248,7 @@ class GeneratorNode(Node):
     def _take_poses(self) -> None:
         """Thread mode: feed every queued pose, in order, with its receive time (lock held)."""
         for message, received_at in pose_intake.take_all(self._pose_sub):
-            self._feed_pose(message, received_at)
+            self._feed_state(message, received_at)
 
     def _apply_config(self, config: GeneratorConfig) -> None:
         """Apply a validated live parameter change from the next command on."""

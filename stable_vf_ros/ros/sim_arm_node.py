@@ -29,11 +29,11 @@ from std_msgs.msg import Float64MultiArray
 from stable_vf_ros.core.settings import SettingError, from_values
 from stable_vf_ros.ros.parameters import ParameterError, declare_settings
 from stable_vf_ros.ros.process import spin_until_interrupted
+from stable_vf_ros.ros.topics import JOINT_VELOCITY_TOPIC
 from stable_vf_ros.sim.config import SimArmConfig
 from stable_vf_ros.sim.runner import ArmRunner
 
 NODE_NAME = 'stable_vf_sim_arm'
-JOINT_COMMAND_TOPIC = '/forward_velocity_controller/commands'
 
 
 class SimArmStartupError(RuntimeError):
@@ -69,14 +69,14 @@ class SimArmNode(Node):
         self._pose_msg.header.frame_id = config.frame_id
         self._joint_pub = self.create_publisher(JointState, 'joint_states', 10)
         self._pose_pub = self.create_publisher(PoseStamped, 'ee_pose', 10)
-        self.create_subscription(Float64MultiArray, JOINT_COMMAND_TOPIC, self._on_joints, 10)
+        self.create_subscription(Float64MultiArray, JOINT_VELOCITY_TOPIC, self._on_joints, 10)
         self.create_subscription(TwistStamped, 'cmd_twist', self._on_twist, 10)
         self.create_timer(1.0 / config.rate_hz, self._tick)
         position, _ = self.runner.arm.ee_pose()
         self.get_logger().info(
             f'simulated 7-joint arm (MuJoCo): joint_states and ee_pose at {config.rate_hz:g} Hz, '
             f'end effector at {position.round(4).tolist()} in {config.frame_id!r}; commands on '
-            f'{JOINT_COMMAND_TOPIC} and cmd_twist, stop after {config.command_timeout:g} s '
+            f'{JOINT_VELOCITY_TOPIC} and cmd_twist, stop after {config.command_timeout:g} s '
             'without one')
 
     def _log(self, level: str, message: str) -> None:
