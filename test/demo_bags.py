@@ -47,10 +47,10 @@ def synthetic_demonstrations(n_demos: int = 3, *, ends: np.ndarray | None = None
     Returns stamps (n,), positions (n, 3) in metres and orientations (n, 4).
     """
     targets = np.tile(GOAL, (n_demos, 1)) if ends is None else np.asarray(ends)[:n_demos]
-    stamps, positions, phases = min_jerk_reaches(STARTS[:n_demos], targets, BENDS[:n_demos],
-                                                 **kwargs)
+    stamps, positions, _ = min_jerk_reaches(STARTS[:n_demos], targets, BENDS[:n_demos],
+                                            **kwargs)
     samples_per_demo = len(stamps) // n_demos
-    yaws = np.repeat(END_YAWS[:n_demos], samples_per_demo) + 0.0 * phases
+    yaws = np.repeat(END_YAWS[:n_demos], samples_per_demo)
     return stamps, positions, np.stack([about_z(yaw) for yaw in yaws])
 
 

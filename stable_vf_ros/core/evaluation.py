@@ -295,8 +295,8 @@ def fidelity(reproduction: ArrayLike, demonstration: ArrayLike) -> dict[str, flo
         and DTW / 100 on both paths resampled to 100 points evenly spaced in arc length).
     """
     path, demo = np.asarray(reproduction, dtype=float), np.asarray(demonstration, dtype=float)
-    nearest = np.min(pairwise_distances(demo, path), axis=1)
+    cost = pairwise_distances(path, demo)  # one matrix for the DTW and the deviation
     path_100, demo_100 = resample_path(path), resample_path(demo)
-    return {'dtwd': dtw_distance(path, demo), 'max_deviation': float(nearest.max()),
+    return {'dtwd': _anti_diagonals(cost, 'sum'), 'max_deviation': float(cost.min(axis=0).max()),
             'frechet_100': frechet_distance(path_100, demo_100),
             'dtw_100_per_point': dtw_distance(path_100, demo_100) / 100.0}

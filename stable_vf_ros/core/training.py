@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from threadpoolctl import threadpool_limits
 
-from stable_vf_ros.core.certificate.result import Certificate
+from stable_vf_ros.core.certificate.result import PROOFS, Certificate
 from stable_vf_ros.core.constraints import (
     ConstraintBuilder,
     ConstraintSet,
@@ -109,7 +109,7 @@ AUTO_STAGE_LIMITS = {'max_iterations': 25, 'certificate_rounds': 2, 'stall_itera
 """Effort caps of the neural stages of ``auto`` (the quadratic fallback runs uncapped)."""
 
 
-PROOF_CHOICES = ('auto', 'grid', 'filter')
+PROOF_CHOICES = ('auto', *PROOFS)
 """Values of the ``proof`` option."""
 GRID_AUTO_MAX_DIMS = 4
 """Largest d for which ``proof='auto'`` runs the grid certificate (it needs ~2.3e5 cells at
@@ -133,6 +133,10 @@ def _is_finite(value: Any) -> bool:
 
 class TrainingError(ValueError):
     """Training cannot produce a model from these inputs (bad data or an infeasible QP)."""
+
+
+class SamplingError(TrainingError):
+    """Alg. 1 stalled or ran out of iterations: the constraints could not all be met."""
 
 
 @dataclass(frozen=True)
@@ -257,7 +261,8 @@ class FitOptions:
                     'clean_draws', 'final_check_points', 'max_iterations',
                     'violators_per_iteration', 'decay_margin',
                     'exclusion_radius', 'workspace_margin', 'solver_eps',
-                    'certificate_cell_budget', 'dense_check_points')
+                    'certificate_cell_budget', 'dense_check_points', 'lyapunov_neurons',
+                    'lyapunov_gain', 'lyapunov_positivity', 'lyapunov_tube')
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
@@ -287,11 +292,6 @@ class FitOptions:
             if not valid:
                 raise TrainingError(f'option {name} must be {expected}, got '
                                     f'{getattr(self, name)!r}')
-        for name in ('lyapunov_neurons', 'lyapunov_gain', 'lyapunov_positivity',
-                     'lyapunov_tube'):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
-                raise TrainingError(f'option {name} must be a positive number, got {value!r}')
         if (not self.lyapunov_weight_decay >= 0 or self.stall_iterations < 0
                 or self.lyapunov_refinements < 0):
             raise TrainingError('options lyapunov_weight_decay, lyapunov_refinements and '
@@ -639,7 +639,7 @@ def _sample_constraints(builder: ConstraintBuilder, readout: ConstrainedReadout,
             else:
                 stalled += 1
         if options.stall_iterations and stalled >= options.stall_iterations:
-            raise TrainingError(f'Alg. 1 stalled: no fewer violations for {stalled} '
+            raise SamplingError(f'Alg. 1 stalled: no fewer violations for {stalled} '
                                 f'iterations (best {best_violations} in a draw)')
         if progress is not None:
             progress(f'Alg. 1 iteration {iteration}: {bad_decrease} L-dot and {bad_border} '
@@ -653,7 +653,7 @@ def _sample_constraints(builder: ConstraintBuilder, readout: ConstrainedReadout,
                        if fail_border else '',
                        f'Jacobian at the goal (worst {worst_jacobian:.3g})'
                        if fail_jacobian else '']
-            raise TrainingError(f'Alg. 1 did not converge in {options.max_iterations} '
+            raise SamplingError(f'Alg. 1 did not converge in {options.max_iterations} '
                                 f'iterations: ' + '; '.join(f for f in failing if f))
         if not final and 0 < bad_decrease + bad_border < options.violators_per_iteration:
             # A few violators left: a re-solve costs far more than evaluating the field, so
@@ -747,7 +747,7 @@ def fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | N
                         goal_orientation=goal_orientation, progress=progress, **options)
         except TrainingError as error:
             candidate = options.get('lyapunov')
-            if candidate in ('neural', 'wsaqf') and str(error).startswith('Alg. 1'):
+            if candidate in ('neural', 'wsaqf') and isinstance(error, SamplingError):
                 raise TrainingError(
                     f"{error} (Lyapunov candidate {candidate!r} with these options: "
                     "lyapunov='auto', the default, tries several candidates and keeps a "

@@ -1127,7 +1127,7 @@ class GeneratorLogic:
         return self._pose_space_motion(x)[0]
 
     def _pose_space_motion(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """The limited field at x and its body angular velocity ``J_r(r) r_dot``.
+        """Return the limited field at x and its body angular velocity ``J_r(r) r_dot``.
 
         One positive factor for the whole 6-D vector: separate clipping of the linear and
         the angular part would turn the field away from its (stable) direction.

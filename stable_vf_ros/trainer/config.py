@@ -14,7 +14,13 @@ from stable_vf_ros.core.settings import (
     from_values,
     setting,
 )
-from stable_vf_ros.core.training import AUTO_TUBE, LYAPUNOV_CHOICES, MAX_TUBE_SAMPLES, FitOptions
+from stable_vf_ros.core.training import (
+    AUTO_TUBE,
+    LYAPUNOV_CHOICES,
+    MAX_TUBE_SAMPLES,
+    PROOF_CHOICES,
+    FitOptions,
+)
 
 _LEARNER = FitOptions()
 
@@ -265,7 +271,7 @@ class TrainerConfig:
         'filter (a run-time safety filter makes the executed field stable in any dimension; '
         'quadratic candidate) or auto (the grid up to 4-D, the filter where the grid does not '
         'certify or above).',
-        choices=('auto', 'grid', 'filter'),
+        choices=PROOF_CHOICES,
         read_only=True,
     )
     output: str = setting('', 'Model file to write (JSON); required.', read_only=True)

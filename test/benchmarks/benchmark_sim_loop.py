@@ -80,8 +80,8 @@ while time.monotonic() < end:
 """A bare rclpy timer publishing what the joint-velocity generator publishes."""
 
 
-def bare_timer_arrivals(harness: object, model_path: pathlib.Path, rate_hz: float,
-                        seconds: float, log_dir: pathlib.Path) -> list[float]:
+def bare_timer_arrivals(harness: object, rate_hz: float, seconds: float,
+                        log_dir: pathlib.Path) -> list[float]:
     """Arrival times (monotonic) of a bare timer's messages, sim_arm running beside it."""
     import subprocess
     import time
@@ -200,7 +200,6 @@ def main(argv: list[str] | None = None) -> int:
         directory, '-p', 'plot:=false', *(('-p', 'space:=joint') if joint else ()),
         topic='/joint_states' if joint else '/ee_pose')
     generator = ({'output': 'joint_velocity'} if joint else {}) | {'rate_hz': args.rate_hz}
-    all_command_times: list[float] = []
     tolerance = 0.01 * omega_diagonal(model)
     goal, low, high = position_part(model)
     unit = 'mrad' if joint else 'mm'
@@ -239,7 +238,6 @@ def main(argv: list[str] | None = None) -> int:
                                  else run.positions())
                     if joint:
                         stamps = np.array([s for s, _, _ in run.watcher.joints])
-                    all_command_times.extend(run.commands)
                     error = distance_to_goal(run, model)
                     pose_rate, command_rate = rate(stamps), rate(run.commands)
             finally:
@@ -262,8 +260,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.baseline > 0:
             harness = conftest.RosHarness(context)
             try:
-                bare = bare_timer_arrivals(harness, model_path, args.rate_hz, args.baseline,
-                                           directory)
+                bare = bare_timer_arrivals(harness, args.rate_hz, args.baseline, directory)
             finally:
                 harness.close()
             bare_rate = (len(bare) - 1) / max(bare[-1] - bare[0], 1e-9) if len(bare) > 1 else 0
