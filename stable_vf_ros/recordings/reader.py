@@ -346,9 +346,22 @@ def _discover_types(path: Path, reader: AnyReader, storage: _McapStorage | None,
     types = _topic_types(reader)
     if storage is not None and not all(mcap_fast.summary_lists_channels(file)
                                        for file in storage.files):
+        _add_scanned_types(storage, types)
+    return types
+
+
+def _add_scanned_types(storage: _McapStorage | None, types: dict[str, set[str]]) -> None:
+    """Add the channels a walk of the MCAP data section finds (rosbags may be blind to them)."""
+    if storage is not None:
         for topic, msgtypes in _scan_types(storage).items():
             types.setdefault(topic, set()).update(msgtypes)
-    return types
+
+
+def _check_sample_rate(path: Path, sample_rate: float) -> None:
+    """Refuse a sample_rate that is not a finite rate >= 0 Hz, naming the file."""
+    if not (math.isfinite(sample_rate) and sample_rate >= 0.0):
+        raise RecordingError(f'{path}: sample_rate must be a finite rate >= 0 Hz (0: use the '
+                             f'stamps), got {sample_rate}')
 
 
 def _deserializer(reader: AnyReader) -> Callable[[bytes, str], Any]:
@@ -612,9 +625,7 @@ def read_pose_track(path: str | Path, *, topic: str | None = None, tf_parent: st
         position jumps, the frame changing within the topic, TF frames not connected.
     """
     path = Path(path)
-    if not (math.isfinite(sample_rate) and sample_rate >= 0.0):
-        raise RecordingError(f'{path}: sample_rate must be a finite rate >= 0 Hz (0: use the '
-                             f'stamps), got {sample_rate}')
+    _check_sample_rate(path, sample_rate)
     if sample_rate and tf_parent is not None:
         raise RecordingError(f'{path}: sample_rate applies to pose topics, not to TF chains')
     if (tf_parent is None) != (tf_child is None):
@@ -629,11 +640,9 @@ def read_pose_track(path: str | Path, *, topic: str | None = None, tf_parent: st
         if tf_parent is not None and tf_child is not None:
             return _read_tf(path, reader, storage, types, topic or DEFAULT_TF_TOPIC, tf_parent,
                             tf_child)
-        if storage is not None and (topic not in types if topic else not any(
-                m in POSE_TYPES for _, m in _pose_like(types))):
-            # rosbags may be blind to channels defined only in the data section.
-            for name, msgtypes in _scan_types(storage).items():
-                types.setdefault(name, set()).update(msgtypes)
+        if (topic not in types) if topic else not any(
+                m in POSE_TYPES for _, m in _pose_like(types)):
+            _add_scanned_types(storage, types)
         topic, msgtype = _resolve_topic(path, types, topic)
         where = f'{path}: topic {topic!r}'
         raw = None
@@ -851,16 +860,13 @@ def read_joint_track(path: str | Path, *, topic: str | None = None,
     wanted = tuple(str(joint) for joint in joints)
     if len(set(wanted)) != len(wanted):
         raise RecordingError(f'{path}: parameter joints names a joint twice: {list(wanted)}')
-    if not (math.isfinite(sample_rate) and sample_rate >= 0.0):
-        raise RecordingError(f'{path}: sample_rate must be a finite rate >= 0 Hz (0: use the '
-                             f'stamps), got {sample_rate}')
+    _check_sample_rate(path, sample_rate)
     with _open(path) as reader:
         storage = _mcap_storage(path)
         types = _discover_types(path, reader, storage)
-        if storage is not None and (topic not in types if topic else not any(
-                JOINT_STATE in kinds for kinds in types.values())):
-            for name, msgtypes in _scan_types(storage).items():
-                types.setdefault(name, set()).update(msgtypes)
+        if (topic not in types) if topic else not any(
+                JOINT_STATE in kinds for kinds in types.values()):
+            _add_scanned_types(storage, types)
         topic = _resolve_joint_topic(path, types, topic)
         where = f'{path}: topic {topic!r}'
         (raw, names), notes = _read_verified(
