@@ -700,7 +700,8 @@ def _sample_constraints(builder: ConstraintBuilder, readout: ConstrainedReadout,
 def fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | None = None,
         seed: int = 0, certify: bool = True, frame_id: str = '', units: str = 'm',
         axes: Sequence[str] | None = None, goal_orientation: ArrayLike | None = None,
-        progress: Callable[[str], None] | None = None, **options: Any) -> StableVectorField:
+        space: str = 'task', progress: Callable[[str], None] | None = None,
+        **options: Any) -> StableVectorField:
     """Learn a vector field with v(x*) = 0 that is asymptotically stable on the workspace.
 
     Parameters
@@ -716,8 +717,8 @@ def fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | N
     certify : bool
         Run the rigorous certificate and the dense check (``model.certified`` is True only
         if the certificate succeeds; with False it is always False).
-    frame_id, units, axes, goal_orientation
-        Metadata stored with the model.
+    frame_id, units, axes, goal_orientation, space
+        Metadata stored with the model (``space``: 'task', 'joint' or 'pose').
     progress : callable, optional
         Receives one line per Alg. 1 iteration (violations left, constraints so far) and per
         stage; the trainer node passes its logger.
@@ -740,11 +741,13 @@ def fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | N
         if options.get('lyapunov', FitOptions.lyapunov) == 'auto':
             return _fit_auto(x, v, goal, workspace=workspace, seed=seed, certify=certify,
                              frame_id=frame_id, units=units, axes=axes,
-                             goal_orientation=goal_orientation, progress=progress, **options)
+                             goal_orientation=goal_orientation, space=space, progress=progress,
+                             **options)
         try:
             return _fit(x, v, goal, workspace=workspace, seed=seed, certify=certify,
                         frame_id=frame_id, units=units, axes=axes,
-                        goal_orientation=goal_orientation, progress=progress, **options)
+                        goal_orientation=goal_orientation, space=space, progress=progress,
+                        **options)
         except TrainingError as error:
             candidate = options.get('lyapunov')
             if candidate in ('neural', 'wsaqf') and isinstance(error, SamplingError):
@@ -900,18 +903,19 @@ def reproduction_score(velocity: Callable[[NDArray[np.float64]], NDArray[np.floa
 
 _OPTION_NAMES = frozenset(f.name for f in dataclasses.fields(FitOptions))
 _FIT_KEYWORDS = frozenset(('workspace', 'seed', 'frame_id', 'units', 'axes',
-                           'goal_orientation'))
+                           'goal_orientation', 'space'))
 
 
 def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | None = None,
          seed: int = 0, certify: bool = True, frame_id: str = '', units: str = 'm',
          axes: Sequence[str] | None = None, goal_orientation: ArrayLike | None = None,
-         progress: Callable[[str], None] | None = None, **options: Any) -> StableVectorField:
+         space: str = 'task', progress: Callable[[str], None] | None = None,
+         **options: Any) -> StableVectorField:
     """Body of :func:`fit`."""
     started = time.perf_counter()
     settings = FitOptions.from_options(options)
     positions, velocities, target = _validated_data(x, v, goal)
-    space = _workspace(workspace, positions, target, settings.workspace_margin)
+    omega = _workspace(workspace, positions, target, settings.workspace_margin)
     n_dims = target.size
     try:  # checked before training, not after
         model_axes, orientation = validated_metadata(n_dims, axes, goal_orientation)
@@ -924,7 +928,7 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
     lyapunov: CertifiableCandidate
     if settings.lyapunov == 'neural':
         lyapunov, lyapunov_info = fit_neural_lyapunov(
-            positions, velocities, target, space.low, space.high,
+            positions, velocities, target, omega.low, omega.high,
             n_neurons=settings.lyapunov_neurons, gain=settings.lyapunov_gain, seed=seed,
             positivity=settings.lyapunov_positivity, tube=settings.lyapunov_tube,
             weight_decay=settings.lyapunov_weight_decay,
@@ -936,12 +940,12 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
             soft_fallback=not settings.lyapunov_screen)
         if settings.lyapunov_screen:
             problem = ('its LP is infeasible with the shape rows hard'
-                       if lyapunov_info['lp_infeasible'] else _screen_candidate(lyapunov, space))
+                       if lyapunov_info['lp_infeasible'] else _screen_candidate(lyapunov, omega))
             if problem:
                 raise TrainingError(f'neural candidate screened out: {problem}')
     elif settings.lyapunov == 'wsaqf':
         lyapunov, lyapunov_info = fit_wsaqf_lyapunov(
-            positions, velocities, target, space.low, space.high,
+            positions, velocities, target, omega.low, omega.high,
             n_components=settings.lyapunov_components, alpha=settings.lyapunov_alpha,
             n_restarts=settings.lyapunov_restarts, seed=seed)
     else:
@@ -955,7 +959,7 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
                  f"{lyapunov_info['violation_fitted']:.4g} for the fitted P")
 
     speed_scale = float(np.sqrt(np.mean(np.sum(velocities**2, axis=1))))
-    elm = ExtremeLearningMachine.initialize(space, settings.hidden_neurons, rng,
+    elm = ExtremeLearningMachine.initialize(omega, settings.hidden_neurons, rng,
                                             input_gain=settings.input_gain,
                                             output_scale=speed_scale)
     tick = time.perf_counter()
@@ -967,7 +971,7 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
     regression_hidden, regression_targets = hidden, velocities / speed_scale
     tube_x = np.zeros((0, n_dims))
     if settings.tube_samples > 0:
-        tube_x, tube_v = tube_samples(positions, velocities, space,
+        tube_x, tube_v = tube_samples(positions, velocities, omega,
                                       settings.tube_samples, settings.tube_radius,
                                       settings.tube_pull, np.random.default_rng([seed, 11]))
         root = np.sqrt(settings.tube_weight)
@@ -978,7 +982,7 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
     builder = ConstraintBuilder(elm, lyapunov, decay_margin=settings.decay_margin,
                                 border_margin=settings.border_margin)
     model_metadata: dict[str, Any] = {'frame_id': frame_id, 'units': units, 'axes': model_axes,
-                      'goal_orientation': orientation}
+                      'goal_orientation': orientation, 'space': space}
     sampling: dict[str, Any] = {}
     state: _SamplingState | None = None
     certificate: Certificate | None = None
@@ -988,7 +992,7 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
     for certificate_round in range(settings.certificate_rounds + 1):
         try:
             weights, round_stats, state = _sample_constraints(
-                builder, readout, space, settings, rng, progress, state)
+                builder, readout, omega, settings, rng, progress, state)
         except ReadoutError as error:
             raise TrainingError(str(error)) from None
         sampling = _merged_sampling_stats(sampling, round_stats)
@@ -999,7 +1003,7 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
         if not run_grid:
             break
         tick = time.perf_counter()
-        candidate = StableVectorField(elm, lyapunov, target, space, report={},
+        candidate = StableVectorField(elm, lyapunov, target, omega, report={},
                                       **model_metadata)
         certificate = _certify(candidate, lyapunov, settings)
         timings['certificate'] += time.perf_counter() - tick
@@ -1030,7 +1034,7 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
         'n_samples': int(positions.shape[0]), 'n_dims': int(n_dims),
         'n_tube_samples': int(tube_x.shape[0]),
         'speed_scale': speed_scale, 'length_scale': elm.input_scale,
-        'n_samples_outside_workspace': int(np.count_nonzero(~space.contains(positions))),
+        'n_samples_outside_workspace': int(np.count_nonzero(~omega.contains(positions))),
         'lyapunov': lyapunov_info, 'M_identity': lyapunov_info['violation_identity'],
         'M_fitted': lyapunov_info['violation_fitted'], **sampling,
         'training_error': training_error(elm.velocity, positions, velocities),
@@ -1042,14 +1046,14 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
     if (certify and settings.proof != 'grid' and lyapunov.kind == 'quadratic'
             and (certificate is None or not certificate.certified)):
         tick = time.perf_counter()
-        safety, report['safety_filter'] = _safety_filter(elm, lyapunov, space, positions, seed)
+        safety, report['safety_filter'] = _safety_filter(elm, lyapunov, omega, positions, seed)
         timings['safety_filter'] = time.perf_counter() - tick
         if progress is not None:
             progress(f"safety filter: kappa = {safety.decay_rate:.3g}/s, gamma = "
                      f"{safety.barrier_rate:.3g}/s, active at "
                      f"{report['safety_filter']['on_demonstrations']['active_fraction']:.2%} of "
                      'the demonstration points')
-    model = StableVectorField(elm, lyapunov, target, space, report=report, **model_metadata,
+    model = StableVectorField(elm, lyapunov, target, omega, report=report, **model_metadata,
                               safety_filter=safety)
     if settings.evaluation_starts > 0:
         _evaluate_convergence(model, settings.evaluation_starts, seed, report, timings)
@@ -1063,7 +1067,7 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
         certificate = dataclasses.replace(certificate, field_digest=model.field_digest())
         # Once, on the final field: an independent sampled check next to the proof.
         report['dense_check'] = dict(dense_check(
-            model.velocity, lyapunov.P, lyapunov.goal, space.low, space.high,
+            model.velocity, lyapunov.P, lyapunov.goal, omega.low, omega.high,
             n_points=settings.dense_check_points, seed=seed,
             exclusion_radius=sampling['exclusion_radius'],
             gradient_fn=None if lyapunov.kind == 'quadratic' else lyapunov.gradient))

@@ -284,14 +284,13 @@ def fit_model(config: TrainerConfig, data: TrainingData, log: LogFunction | None
     model = fit(
         x, v, data.goal.goal, workspace=None if data.omega is None else data.omega.workspace,
         seed=config.seed, certify=config.certify, frame_id=data.frame_id, units=data.units,
-        axes=data.axes,
+        axes=data.axes, space=data.space,
         goal_orientation=data.goal_orientation, hidden_neurons=config.hidden_neurons,
         regularization=config.regularization, n_candidates=config.samples_per_iteration,
         max_iterations=config.max_iterations, workspace_margin=config.workspace_margin,
         input_gain=config.input_gain, lyapunov=config.lyapunov, proof=config.proof,
         progress=log,
         **({} if config.tube_samples < 0 else {'tube_samples': config.tube_samples}))
-    model.space = data.space
     if config.joint_lower:
         # Stored with the model (the report is part of the checksummed file): the generator
         # keeps a moved Omega inside them.
