@@ -5,37 +5,37 @@ stable_vf_generator:
   ros__parameters:
     # Model file written by the trainer (required).
     model_path: ''
-    # Command rate, Hz. Allowed: > 0 and <= 10000.
+    # Command rate, Hz. Allowed: > 0 and <= 5000.
     rate_hz: 100.0
     # 'twist': TwistStamped on cmd_twist; 'pose': PoseStamped on cmd_pose (task-space models); 'joint_velocity': std_msgs/Float64MultiArray on /forward_velocity_controller/commands; 'joint_trajectory': a one-point trajectory_msgs/JointTrajectory on /joint_trajectory_controller/joint_trajectory (joint-space models; both read sensor_msgs/JointState on joint_states). Allowed: 'twist' or 'pose' or 'joint_velocity' or 'joint_trajectory'.
     output: 'twist'
-    # Stop when no pose arrived for this long, s. Allowed: > 0.
+    # Stop when no pose arrived for this long, s. Allowed: > 0 and <= 10.
     pose_timeout: 0.1
-    # Norm limit of the linear velocity, model units/s (0: none). Allowed: >= 0.
+    # Norm limit of the linear velocity, model units/s (0: none; the hard cap of 10x the fastest demonstrated speed always holds). Allowed: >= 0.
     max_linear_speed: 0.25
-    # Norm limit of the angular velocity, rad/s (0: none). Allowed: >= 0.
+    # Norm limit of the angular velocity, rad/s (0: none; the hard cap always holds). Allowed: 0 to 25.1327.
     max_angular_speed: 1.0
-    # Joint outputs: norm limit of the joint velocity vector, rad/s (0: none). Allowed: >= 0.
+    # Joint outputs: norm limit of the joint velocity vector, rad/s (0: none; the hard cap always holds). Allowed: >= 0.
     max_joint_speed: 0.5
     # Joint outputs: the joints the controller expects, in its order (its 'joints' parameter); must equal the model's joints (checked at start). Empty: the model's.
     joints: []
-    # Factor applied to the learned field. Allowed: >= 0.
+    # Factor applied to the learned field. Allowed: 0 to 10.
     speed_scale: 1.0
     # Within this distance of the goal the field command is zero. Allowed: >= 0.
     goal_tolerance: 0.005
-    # Pose mode: integration horizon of the target, s. Allowed: > 0.
+    # Pose mode: integration horizon of the target, s. Allowed: > 0 and <= 10.
     lookahead: 0.1
     # Pose mode: RK4 steps over the look-ahead. Allowed: 1 to 1000.
     substeps: 4
     # Expected frame of poses and goals; '' uses the model frame.
     frame_id: ''
-    # k in omega = -k log(q q_goal^-1), 1/s (0: orientation free); unused by pose-space models (learned orientation), whose angular velocity comes from the field. Allowed: >= 0.
+    # k in omega = -k log(q q_goal^-1), 1/s (0: orientation free); unused by pose-space models (learned orientation), whose angular velocity comes from the field. Allowed: 0 to 100.
     orientation_gain: 1.0
-    # First-order gain on position axes outside the model, 1/s. Allowed: >= 0.
+    # First-order gain on position axes outside the model, 1/s. Allowed: 0 to 100.
     off_axis_gain: 1.0
     # Rate of ~/planned_path, Hz (0: off). Allowed: 0 to 1000.
     path_rate_hz: 2.0
-    # Time covered by ~/planned_path, s. Allowed: > 0.
+    # Time covered by ~/planned_path, s. Allowed: > 0 and <= 3600.
     path_horizon: 5.0
     # Integration steps of ~/planned_path. Allowed: 1 to 100000.
     path_points: 100

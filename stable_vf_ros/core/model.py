@@ -13,7 +13,9 @@ had types other than quadratic) has the same layout with a quadratic candidate a
 such. ``content.space`` is ``"task"`` (positions, the default when absent: files written
 before it existed), ``"joint"`` (the axes are joint names, positions joint angles) or
 ``"pose"`` (position axes then ``rx, ry, rz``: the rotation vector ``log(q_goal^-1 q)`` of the
-orientation relative to ``goal_orientation``, radians).
+orientation relative to ``goal_orientation``, radians). ``content.demonstrated_speed`` is the
+fastest demonstrated speed (units/s), the base of the generator's hard speed cap; files
+written before it existed read the RMS speed (``normalisation.output_scale``) instead.
 ``sha256`` is the hex digest of the canonical JSON
 (sorted keys, no whitespace) of ``{"format", "version", "content"}``, so any corruption or
 truncation is detected on load. No pickle anywhere.
@@ -115,6 +117,11 @@ class StableVectorField:
         When given, the executed field is the filter's v_safe of the learned field
         (:mod:`~stable_vf_ros.core.safety`): :meth:`velocity` and :meth:`velocity_at` return
         it, :meth:`learned_velocity` the network alone. Needs the quadratic candidate.
+    demonstrated_speed : float, optional
+        Fastest demonstrated speed (norm of the velocity over all axes), ``units`` per
+        second; the generator's hard speed cap is a multiple of it. Default (files written
+        before it was stored): the network's output scale, the RMS demonstrated speed, which
+        is never above the fastest, so the cap only gets stricter.
     """
 
     def __init__(self, elm: ExtremeLearningMachine,
@@ -124,7 +131,8 @@ class StableVectorField:
                  goal_orientation: ArrayLike | None = None,
                  report: dict[str, Any] | None = None,
                  certificate: Certificate | None = None,
-                 safety_filter: SafetyFilter | None = None, space: str = 'task') -> None:
+                 safety_filter: SafetyFilter | None = None, space: str = 'task',
+                 demonstrated_speed: float | None = None) -> None:
         self.elm = elm
         n_dims = elm.n_dims
         self.goal = np.array(goal, dtype=float).reshape(-1)
@@ -150,6 +158,9 @@ class StableVectorField:
         if space not in SPACES:
             raise ValueError(f'space must be one of {SPACES}, got {space!r}')
         self.space = space
+        self.demonstrated_speed = checked_scale(
+            elm.output_scale if demonstrated_speed is None else demonstrated_speed,
+            'demonstrated_speed')
         self.report: dict[str, Any] = dict(report or {})
         if safety_filter is not None and (
                 candidate.kind != 'quadratic'
@@ -353,6 +364,7 @@ class StableVectorField:
                 'units': self.units,
                 'axes': list(self.axes),
                 'space': self.space,
+                'demonstrated_speed': self.demonstrated_speed,
                 'goal_orientation': self.goal_orientation,
                 'report': self.report,
                 'certificate': (None if self._certificate is None
@@ -432,7 +444,8 @@ class StableVectorField:
                    goal_orientation=None if orientation is None else checked_array(
                        orientation, (4,), 'goal_orientation'),
                    report=content.get('report') or {}, certificate=certificate,
-                   safety_filter=safety_filter, space=content.get('space', 'task'))
+                   safety_filter=safety_filter, space=content.get('space', 'task'),
+                   demonstrated_speed=content.get('demonstrated_speed'))
 
 
 def _document(content: dict[str, Any]) -> dict[str, Any]:

@@ -981,8 +981,10 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
                                  eps=settings.solver_eps, solver=settings.solver)
     builder = ConstraintBuilder(elm, lyapunov, decay_margin=settings.decay_margin,
                                 border_margin=settings.border_margin)
-    model_metadata: dict[str, Any] = {'frame_id': frame_id, 'units': units, 'axes': model_axes,
-                      'goal_orientation': orientation, 'space': space}
+    model_metadata: dict[str, Any] = {
+        'frame_id': frame_id, 'units': units, 'axes': model_axes,
+        'goal_orientation': orientation, 'space': space,
+        'demonstrated_speed': float(np.sqrt(np.max(np.sum(velocities**2, axis=1))))}
     sampling: dict[str, Any] = {}
     state: _SamplingState | None = None
     certificate: Certificate | None = None

@@ -18,10 +18,17 @@ model's joints, in its order); no ``~/planned_path``.
 Pose-space models (learned orientation) use the task-space interface; the logic turns each
 pose's orientation into the model's rotation-vector axes and the command's angular part comes
 from the field.
+
+Faults: an exception or a non-finite value anywhere on the command path (state read, field,
+filter, integration, limits, message build, publish), in either timer mode, latches the
+``fault`` stop and publishes the stop command at once; the node stays up (diagnostics ERROR)
+and ``~/reset`` runs a dry tick before it releases. Only when publishing the stop command
+itself fails does the process end, with a non-zero exit code.
 """
 
 from __future__ import annotations
 
+import functools
 import sys
 import threading
 import time
@@ -58,6 +65,8 @@ from stable_vf_ros.runtime.supervisor import (
     GeneratorLogic,
     GeneratorState,
     StopReason,
+    failure_text,
+    finite,
 )
 
 STOP_ACK_TIMEOUT_S = 2.0
@@ -96,7 +105,7 @@ class GeneratorNode(Node):
         self._loop_thread: threading.Thread | None = None
         self._loop_takes_poses = False
         self._running = threading.Event()
-        self.fault = ''  # set when the command loop failed: main() then exits non-zero
+        self.fault = ''  # set when even the stop command failed: main() then exits non-zero
         #: (start, duration) of every tick's logic (field + state machine), monotonic ns; the
         #: benchmark switches it on by assigning a list.
         self.tick_log: list[tuple[int, int]] | None = None
@@ -155,19 +164,19 @@ class GeneratorNode(Node):
             self._pose_sub = self.create_subscription(
                 state_type, state_topic, on_state, qos_profile_sensor_data)
         if joint_space:
-            self._goal_sub = self.create_subscription(JointState, 'joint_goal',
-                                                      self._on_joint_goal, 10)
+            self._goal_sub = self.create_subscription(
+                JointState, 'joint_goal', self._guarded('joint goal', self._on_joint_goal), 10)
         else:
-            self._goal_sub = self.create_subscription(PoseStamped, 'goal', self._on_goal, 10)
+            self._goal_sub = self.create_subscription(
+                PoseStamped, 'goal', self._guarded('goal', self._on_goal), 10)
         self._omega_pub = self.create_publisher(Bool, 'omega_exit', OMEGA_EXIT_QOS)
         self._own_true_windows: list[tuple[int, int]] = []
         # Transient local hears latched values; volatile also hears default-QoS publishers.
         # Two-argument callbacks get the MessageInfo (source stamp); rclpy's hint lacks that.
+        on_omega_exit = self._guarded('omega_exit', self._on_omega_exit)
         self._omega_subs = [
-            self.create_subscription(Bool, 'omega_exit', self._on_omega_exit,  # type: ignore[arg-type]
-                                     OMEGA_EXIT_QOS),
-            self.create_subscription(Bool, 'omega_exit', self._on_omega_exit,  # type: ignore[arg-type]
-                                     10),
+            self.create_subscription(Bool, 'omega_exit', on_omega_exit, OMEGA_EXIT_QOS),
+            self.create_subscription(Bool, 'omega_exit', on_omega_exit, 10),
         ]
         if config.output == 'joint_velocity':
             self._cmd_pub = self.create_publisher(Float64MultiArray, JOINT_VELOCITY_TOPIC, 10)
@@ -190,11 +199,14 @@ class GeneratorNode(Node):
             self._pose_msg.header.frame_id = self.logic.frame_id
         self._path_pub = self.create_publisher(Path, '~/planned_path', 1)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_service(Trigger, '~/reset', self._on_reset)
-        self.create_service(SetBool, '~/enable', self._on_enable)
-        self.create_timer(1.0, self._publish_diagnostics)
+        self.create_service(Trigger, '~/reset',
+                            self._guarded('reset', self._on_reset, service=True))
+        self.create_service(SetBool, '~/enable',
+                            self._guarded('enable', self._on_enable, service=True))
+        self.create_timer(1.0, self._guarded('diagnostics', self._publish_diagnostics))
         if config.path_rate_hz > 0.0 and not joint_space:
-            self.create_timer(1.0 / config.path_rate_hz, self._publish_path)
+            self.create_timer(1.0 / config.path_rate_hz,
+                              self._guarded('planned path', self._publish_path))
         self.timer_mode = timer_mode
         if timer_mode == 'executor':
             self.create_timer(1.0 / config.rate_hz, self._tick)
@@ -223,10 +235,33 @@ class GeneratorNode(Node):
             raise GeneratorStartupError(f'cannot load model_path {path!r}: {error}') from error
 
     # ----------------------------------------------------------------------------- callbacks
+    def _guarded(self, stage: str, callback: Any, *, service: bool = False) -> Any:
+        """Wrap a callback: an exception in it publishes the stop command (see _fail).
+
+        In executor mode an exception out of a callback would end the spin, and the process,
+        with the last command still applied by the controller. A service answers the failure.
+        """
+        @functools.wraps(callback)  # rclpy reads the signature (message info or not)
+        def guarded(*args: Any) -> Any:
+            try:
+                return callback(*args)
+            except Exception as error:
+                with self._lock:
+                    self._fail(failure_text(stage, error))
+                if not service:
+                    return None
+                response = args[1]
+                response.success, response.message = False, f'{stage} failed: {error!r}'
+                return response
+        return guarded
+
     def _on_state(self, msg: PoseStamped | JointState) -> None:
         with self._lock:
-            self._feed_state(msg, None)
-            self._flush_events()
+            try:
+                self._feed_state(msg, None)
+                self._flush_events()
+            except Exception as error:  # every failure ends in the stop command
+                self._fail(failure_text('state read', error))
 
     def _on_joint_goal(self, msg: JointState) -> None:
         with self._lock:
@@ -289,7 +324,7 @@ class GeneratorNode(Node):
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Any:
         with self._lock:
-            response.success, response.message = self.logic.reset()
+            response.success, response.message = self.logic.reset(check=self._message)
             self._flush_events()
         if not response.success:
             self.get_logger().warning(response.message)
@@ -303,48 +338,76 @@ class GeneratorNode(Node):
 
     # ----------------------------------------------------------------------------- output
     def _tick(self) -> None:
+        """One command: never raises (a failure publishes the stop command, see _fail)."""
         with self._lock:
-            if self._loop_takes_poses:
-                self._take_poses()
-            start = time.monotonic_ns()
-            command = self.logic.tick()
-            if self.tick_log is not None:
-                # The benchmark's "field + state machine" time: the logic alone, no publish.
-                self.tick_log.append((start, time.monotonic_ns() - start))
-            if command is not None:
-                self._publish_command(command)
-            self._flush_events()
+            stage = 'state read'
+            try:
+                if self._loop_takes_poses:
+                    self._take_poses()
+                stage = 'command'
+                start = time.monotonic_ns()
+                command = self.logic.tick()
+                if self.tick_log is not None:
+                    # The benchmark's "field + state machine" time: the logic alone, no publish.
+                    self.tick_log.append((start, time.monotonic_ns() - start))
+                if command is not None:
+                    stage = 'message build'
+                    message = self._message(command)
+                    stage = 'publish'
+                    self._cmd_pub.publish(message)
+                stage = 'events'
+                self._flush_events()
+            except Exception as error:  # every failure ends in the stop command
+                self._fail(failure_text(stage, error))
 
-    def _publish_command(self, command: Command) -> None:
+    def _fail(self, detail: str) -> None:
+        """Latch the fault stop and publish the stop command (lock held).
+
+        If even that fails, the robot cannot be told to stop by us: say so and end the
+        process (``main`` returns non-zero).
+        """
+        try:
+            command = self.logic.fault(detail)
+            if command is not None:
+                self._cmd_pub.publish(self._message(command))
+            self._flush_events()
+        except Exception as error:
+            self.fault = f'{detail}; then the stop command failed: {failure_text("stop", error)}'
+            self.get_logger().fatal(self.fault)
+            self.context.try_shutdown()
+
+    def _message(self, command: Command) -> Any:
+        """Fill the output's message from a command; refuse a non-finite value in it."""
         if command.kind == 'joint_velocity':
-            self._velocity_msg.data = command.joint_velocities.tolist()
-            self._cmd_pub.publish(self._velocity_msg)
-            return
-        if command.kind == 'joint_trajectory':
+            values = command.joint_velocities.tolist()
+            self._velocity_msg.data = values
+            message: Any = self._velocity_msg
+        elif command.kind == 'joint_trajectory':
             point = self._trajectory_msg.points[0]
             point.positions = command.joint_positions.tolist()
             point.velocities = command.joint_velocities.tolist()
-            self._cmd_pub.publish(self._trajectory_msg)
-            return
-        stamp = self.get_clock().now().to_msg()
-        if command.kind == 'twist':
-            msg = self._twist_msg
-            msg.header.stamp = stamp
-            linear, angular = command.linear, command.angular
-            msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z = (
-                float(linear[0]), float(linear[1]), float(linear[2]))
-            msg.twist.angular.x, msg.twist.angular.y, msg.twist.angular.z = (
-                float(angular[0]), float(angular[1]), float(angular[2]))
-            self._cmd_pub.publish(msg)
-            return
-        pose_msg = self._pose_msg
-        pose_msg.header.stamp = stamp
-        p, q = command.position, command.orientation
-        position, orientation = pose_msg.pose.position, pose_msg.pose.orientation
-        position.x, position.y, position.z = float(p[0]), float(p[1]), float(p[2])
-        orientation.x, orientation.y, orientation.z, orientation.w = (
-            float(q[0]), float(q[1]), float(q[2]), float(q[3]))
-        self._cmd_pub.publish(pose_msg)
+            values = [*point.positions, *point.velocities]
+            message = self._trajectory_msg
+        elif command.kind == 'twist':
+            message = self._twist_msg
+            message.header.stamp = self.get_clock().now().to_msg()
+            linear, angular = command.linear.tolist(), command.angular.tolist()
+            twist = message.twist
+            twist.linear.x, twist.linear.y, twist.linear.z = linear
+            twist.angular.x, twist.angular.y, twist.angular.z = angular
+            values = linear + angular
+        else:
+            message = self._pose_msg
+            message.header.stamp = self.get_clock().now().to_msg()
+            position, orientation = command.position.tolist(), command.orientation.tolist()
+            pose = message.pose
+            pose.position.x, pose.position.y, pose.position.z = position
+            pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = (
+                orientation)
+            values = position + orientation
+        if not finite(values):
+            raise ValueError(f'non-finite value in the {command.kind} message: {values}')
+        return message
 
     def _flush_events(self) -> None:
         """Log the logic's events and publish the ``omega_exit`` values they ask for."""
@@ -425,16 +488,8 @@ class GeneratorNode(Node):
                 time.sleep(delay * 1e-9)
             if not self._running.is_set():
                 break
-            try:
-                self._tick()
-            except Exception as error:
-                if self.context.ok():
-                    # Never leave the robot with the last command and a dead loop: stop it,
-                    # say why, and end the process (main() returns non-zero).
-                    self.fault = f'command loop failed: {error!r}'
-                    self.get_logger().fatal(self.fault)
-                    self.publish_stop(StopReason.FAULT, self.fault)
-                    self.context.try_shutdown()
+            self._tick()
+            if self.fault:  # the stop command itself failed: the process ends
                 break
             deadline += period_ns
             now = time.monotonic_ns()
@@ -453,7 +508,7 @@ class GeneratorNode(Node):
                 command = self.logic.stop(reason, detail)
                 published = False
                 if command is not None and self.context.ok():
-                    self._publish_command(command)
+                    self._cmd_pub.publish(self._message(command))
                     published = True
                 self._flush_events()
             if published and not self._cmd_pub.wait_for_all_acked(

@@ -118,6 +118,11 @@ def spin_until_interrupted(node_name: str, make_node: Callable[[], NodeT],
             except (KeyboardInterrupt, ExternalShutdownException):
                 if node is not None and on_interrupt is not None:
                     on_interrupt(node)
+            except Exception:
+                # Whatever broke the spin, the node's stop (a generator's stop command) first.
+                if node is not None and on_interrupt is not None:
+                    on_interrupt(node)
+                raise
             finally:
                 install_interrupt_handlers()
                 if node is not None:

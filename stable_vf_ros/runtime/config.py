@@ -6,6 +6,7 @@ read-only flags, the on-set check) and the README table come from :class:`Genera
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from stable_vf_ros.core.settings import SettingError, check_all, setting
@@ -14,6 +15,17 @@ from stable_vf_ros.core.settings import SettingError, check_all, setting
 JOINT_OUTPUTS = ('joint_velocity', 'joint_trajectory')
 OUTPUT_MODES = ('twist', 'pose', *JOINT_OUTPUTS)
 TIMER_MODES = ('executor', 'thread')
+#: The hard cap on every command: at most this many times the model's fastest demonstrated
+#: speed (``model.demonstrated_speed``, in the model's own units), after every other limit.
+#: No parameter lifts it; ``0`` for a speed limit means "no limit of that kind" below it.
+HARD_SPEED_FACTOR = 10.0
+#: The hard cap on the angular velocity of models that did not learn the orientation (their
+#: demonstrations carry no angular speed to scale): one turn per second, rad/s.
+HARD_ANGULAR_SPEED = math.tau
+#: Upper bound of the speed factor (binding: a command law is no place for 1e308).
+MAX_SPEED_SCALE = 10.0
+#: Upper bound of the first-order gains, 1/s (a 10 ms time constant).
+MAX_GAIN = 100.0
 
 
 class GeneratorConfigError(SettingError):
@@ -31,7 +43,7 @@ class GeneratorConfig:
 
     model_path: str = setting('', 'Model file written by the trainer (required).', read_only=True)
     rate_hz: float = setting(
-        100.0, 'Command rate, Hz.', low=0.0, low_inclusive=False, high=10_000.0, read_only=True
+        100.0, 'Command rate, Hz.', low=0.0, low_inclusive=False, high=5_000.0, read_only=True
     )
     output: str = setting(
         'twist',
@@ -44,16 +56,20 @@ class GeneratorConfig:
         read_only=True,
     )
     pose_timeout: float = setting(
-        0.1, 'Stop when no pose arrived for this long, s.', low=0.0, low_inclusive=False
+        0.1, 'Stop when no pose arrived for this long, s.', low=0.0, low_inclusive=False,
+        high=10.0,
     )
     max_linear_speed: float = setting(
-        0.25, 'Norm limit of the linear velocity, model units/s (0: none).', low=0.0
+        0.25, 'Norm limit of the linear velocity, model units/s (0: none; the hard cap of '
+        f'{HARD_SPEED_FACTOR:g}x the fastest demonstrated speed always holds).', low=0.0
     )
     max_angular_speed: float = setting(
-        1.0, 'Norm limit of the angular velocity, rad/s (0: none).', low=0.0
+        1.0, 'Norm limit of the angular velocity, rad/s (0: none; the hard cap always '
+        'holds).', low=0.0, high=4.0 * HARD_ANGULAR_SPEED,
     )
     max_joint_speed: float = setting(
-        0.5, 'Joint outputs: norm limit of the joint velocity vector, rad/s (0: none).', low=0.0
+        0.5, 'Joint outputs: norm limit of the joint velocity vector, rad/s (0: none; the '
+        'hard cap always holds).', low=0.0
     )
     joints: tuple[str, ...] = setting(
         (),
@@ -61,12 +77,14 @@ class GeneratorConfig:
         "parameter); must equal the model's joints (checked at start). Empty: the model's.",
         read_only=True,
     )
-    speed_scale: float = setting(1.0, 'Factor applied to the learned field.', low=0.0)
+    speed_scale: float = setting(1.0, 'Factor applied to the learned field.', low=0.0,
+                                 high=MAX_SPEED_SCALE)
     goal_tolerance: float = setting(
         0.005, 'Within this distance of the goal the field command is zero.', low=0.0
     )
     lookahead: float = setting(
-        0.1, 'Pose mode: integration horizon of the target, s.', low=0.0, low_inclusive=False
+        0.1, 'Pose mode: integration horizon of the target, s.', low=0.0, low_inclusive=False,
+        high=10.0,
     )
     substeps: int = setting(4, 'Pose mode: RK4 steps over the look-ahead.', low=1, high=1000)
     frame_id: str = setting(
@@ -76,16 +94,17 @@ class GeneratorConfig:
         1.0,
         'k in omega = -k log(q q_goal^-1), 1/s (0: orientation free); unused by pose-space '
         'models (learned orientation), whose angular velocity comes from the field.',
-        low=0.0,
+        low=0.0, high=MAX_GAIN,
     )
     off_axis_gain: float = setting(
-        1.0, 'First-order gain on position axes outside the model, 1/s.', low=0.0
+        1.0, 'First-order gain on position axes outside the model, 1/s.', low=0.0,
+        high=MAX_GAIN,
     )
     path_rate_hz: float = setting(
         2.0, 'Rate of ~/planned_path, Hz (0: off).', low=0.0, high=1000.0, read_only=True
     )
     path_horizon: float = setting(
-        5.0, 'Time covered by ~/planned_path, s.', low=0.0, low_inclusive=False
+        5.0, 'Time covered by ~/planned_path, s.', low=0.0, low_inclusive=False, high=3600.0,
     )
     path_points: int = setting(100, 'Integration steps of ~/planned_path.', low=1, high=100_000)
     allow_uncertified: bool = setting(
@@ -116,5 +135,6 @@ class GeneratorConfig:
             raise GeneratorConfigError(str(error)) from None
 
 
-__all__ = ['JOINT_OUTPUTS', 'OUTPUT_MODES', 'TIMER_MODES', 'GeneratorConfig',
+__all__ = ['HARD_ANGULAR_SPEED', 'HARD_SPEED_FACTOR', 'JOINT_OUTPUTS', 'MAX_GAIN',
+           'MAX_SPEED_SCALE', 'OUTPUT_MODES', 'TIMER_MODES', 'GeneratorConfig',
            'GeneratorConfigError']

@@ -60,6 +60,19 @@ scalar keeps the field's direction, hence its stability). Pose: RK4 of that fiel
 look-ahead, ``q = q_goal exp(r)``. ``orientation_gain`` is unused. A goal message moves the
 position part of the attractor and Omega and replaces ``q_goal`` (r is measured from it).
 
+Hard caps and faults
+--------------------
+After every limit above, no command exceeds the hard cap that no parameter lifts:
+``HARD_SPEED_FACTOR`` (10) times the model's fastest demonstrated speed
+(``model.demonstrated_speed``, in its own units: m, mm or rad) for the velocity of the model's
+space (task-space linear velocity, joint velocities, the 6-D vector of a pose-space model),
+and ``HARD_ANGULAR_SPEED`` (one turn per second) for the angular velocity of the orientation
+law. A limit parameter of ``0`` means "no limit of this kind"; the cap holds all the same.
+Norms are ``math.hypot`` (no overflow for finite values), so nothing on the command path
+raises on huge numbers; a non-finite command stops with ``invalid_command``, and any exception
+in :meth:`GeneratorLogic.tick` latches the ``fault`` stop and returns the stop command.
+:meth:`GeneratorLogic.reset` runs a dry tick first and refuses while it would fail again.
+
 The command depends on the latest pose and goal only, so it is computed once per new pose or
 goal (in the first tick after it) and re-published unchanged by the ticks in between.
 """
@@ -80,7 +93,13 @@ from stable_vf_ros.core import quaternion as quat
 from stable_vf_ros.core.integrate import rollout, step
 from stable_vf_ros.core.settings import specs
 from stable_vf_ros.core.workspace import Workspace
-from stable_vf_ros.runtime.config import JOINT_OUTPUTS, GeneratorConfig, GeneratorConfigError
+from stable_vf_ros.runtime.config import (
+    HARD_ANGULAR_SPEED,
+    HARD_SPEED_FACTOR,
+    JOINT_OUTPUTS,
+    GeneratorConfig,
+    GeneratorConfigError,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -123,6 +142,11 @@ class VectorFieldModel(Protocol):
     @property
     def certified(self) -> bool:
         """Whether the executed field is proven stable."""
+        ...
+
+    @property
+    def demonstrated_speed(self) -> float:
+        """Fastest demonstrated speed, model units/s (the base of the hard speed cap)."""
         ...
 
     def velocity(self, x: FloatArray) -> FloatArray:
@@ -295,6 +319,40 @@ def _joint_limits(model: VectorFieldModel, n_dims: int) -> tuple[FloatArray, Flo
     return lower, upper
 
 
+def norm(values: Iterable[float]) -> float:
+    """Euclidean norm that never raises: inf only when the norm itself overflows, nan for nan.
+
+    ``math.hypot`` scales internally, so finite huge components give their finite norm;
+    ``math.fsum`` or ``sqrt(v @ v)`` would raise or overflow instead.
+    """
+    return math.hypot(*values)
+
+
+def limit_factor(speed: float, limit: float) -> float:
+    """Return the factor (<= 1) that brings ``speed`` down to ``limit`` (1 when within it).
+
+    An infinite speed gives 0, and ``0 * inf`` is nan: the finite check of the command then
+    stops, as it does for a nan speed (every comparison with nan is false, so factor 1).
+    """
+    return limit / speed if speed > limit else 1.0
+
+
+def failure_text(stage: str, error: BaseException) -> str:
+    """One line on an exception: the stage, its type and text, where it was raised."""
+    trace = error.__traceback__
+    where = ''
+    while trace is not None:
+        frame = trace.tb_frame
+        where = f' (in {frame.f_code.co_name}, {frame.f_code.co_filename}:{trace.tb_lineno})'
+        trace = trace.tb_next
+    return f'{stage} failed: {type(error).__name__}: {error}{where}'
+
+
+def finite(values: list[float]) -> bool:
+    """Whether every value is finite: their plain-float sum is (overflow gives inf, no error)."""
+    return math.isfinite(sum(values))
+
+
 class GeneratorLogic:
     """State machine, command law and watchdogs of the generator (see the module docstring).
 
@@ -362,6 +420,12 @@ class GeneratorLogic:
                 f'model goal/workspace shapes {self._model_goal.shape}/{self._omega0.low.shape} '
                 f'do not match its {n_dims} axes')
         self._limits = _joint_limits(model, n_dims) if self.joint_space else None
+        demonstrated = float(getattr(model, 'demonstrated_speed', math.nan))
+        if not (math.isfinite(demonstrated) and demonstrated > 0.0):
+            raise GeneratorConfigError(f'model demonstrated_speed {demonstrated!r} is not a '
+                                       'positive number: the hard speed cap needs it')
+        #: The cap no parameter lifts (model units/s), applied after every other limit.
+        self.hard_speed = HARD_SPEED_FACTOR * demonstrated
         self._offset = np.zeros(n_dims)
         self._goal_moved = False
         self._set_workspace(self._omega0)
@@ -437,7 +501,12 @@ class GeneratorLogic:
         config = self.config
         self._dt_sub = config.lookahead / config.substeps
         self._goal_tolerance_sq = config.goal_tolerance * config.goal_tolerance
-        self._max_v = config.max_joint_speed if self.joint_space else config.max_linear_speed
+        limit = config.max_joint_speed if self.joint_space else config.max_linear_speed
+        # 0 means "no limit of this kind"; the hard caps hold all the same.
+        self._user_max_v = limit if limit > 0.0 else math.inf
+        self._user_max_w = config.max_angular_speed if config.max_angular_speed > 0 else math.inf
+        self._max_v = min(self._user_max_v, self.hard_speed)
+        self._max_w = min(self._user_max_w, HARD_ANGULAR_SPEED)
         self._period = 1.0 / config.rate_hz
 
     # ----------------------------------------------------------------------------- inputs
@@ -550,7 +619,7 @@ class GeneratorLogic:
                 self._stop(StopReason.INVALID_POSE, picked)
             return PoseVerdict.INVALID
         self._position[:] = picked
-        self._pose_valid = math.isfinite(math.fsum(picked.tolist()))
+        self._pose_valid = finite(picked.tolist())
         if not self._pose_valid:
             if self.state is not GeneratorState.STOPPED:
                 self._stop(StopReason.INVALID_POSE, (
@@ -729,10 +798,18 @@ class GeneratorLogic:
             return True, f'enabled, but still stopped ({self._reason_text()}): call ~/reset'
         return True, 'already enabled'
 
-    def reset(self) -> tuple[bool, str]:
+    def reset(self, check: Callable[[Command], object] | None = None) -> tuple[bool, str]:
         """Serve ``~/reset``: leave the stopped state if the latest pose is fresh and in Omega.
 
-        On success the event asks to publish ``false`` on ``omega_exit``.
+        A dry tick runs first: the command is computed (and handed to ``check``, the node's
+        message build) without being published; if it raises or is not finite, the reset is
+        refused with the reason, so a fault does not come straight back. On success the event
+        asks to publish ``false`` on ``omega_exit``.
+
+        Parameters
+        ----------
+        check : callable, optional
+            Called with the dry command; an exception refuses the reset.
 
         Returns
         -------
@@ -743,7 +820,7 @@ class GeneratorLogic:
             return True, f'not stopped (state {self.state.value}): nothing to reset'
         if not self.enabled:
             return False, 'disabled: call ~/enable first'
-        refusal = self._pose_refusal(self._clock())
+        refusal = self._pose_refusal(self._clock()) or self._dry_tick(check)
         if refusal:
             return False, f'reset refused: {refusal}'
         previous = self._reason_text()
@@ -775,14 +852,45 @@ class GeneratorLogic:
             self._stop(reason, detail)
         return self._stop_command()
 
+    def fault(self, detail: str) -> Command | None:
+        """Latch the ``fault`` stop (a failure anywhere in a tick) and return the stop command.
+
+        The stop command goes out again when stopped for another reason (whatever failed may
+        have kept that stop command from being sent); a fault while the fault stop is latched
+        changes nothing (silence, as in every stop). Logged once per fault.
+
+        Parameters
+        ----------
+        detail : str
+            What failed (:func:`failure_text`).
+
+        Returns
+        -------
+        Command or None
+            As :meth:`stop`.
+        """
+        if self.stop_reason is StopReason.FAULT:
+            return None
+        self._stop(StopReason.FAULT, detail)
+        return self._stop_command()
+
     def tick(self) -> Command | None:
         """Advance the watchdogs and return the command to publish now, or None for silence.
+
+        Never raises: an exception in the command law latches the ``fault`` stop and returns
+        the stop command; a non-finite command stops with ``invalid_command``.
 
         Returns
         -------
         Command or None
             The command (the same object every tick: copy what you keep), or None.
         """
+        try:
+            return self._tick()
+        except Exception as error:  # every failure ends in the stop command
+            return self.fault(failure_text('command computation', error))
+
+    def _tick(self) -> Command | None:
         now = self._clock()
         state = self.state
         if state is GeneratorState.RUNNING:
@@ -989,37 +1097,51 @@ class GeneratorLogic:
         """Return ``speed_scale * f(x - offset)`` for model-axis state x, clipped by norm."""
         v = self.model.velocity_at(x - self._offset if self._goal_moved else x)
         v *= self.config.speed_scale
-        if self._max_v > 0.0:
-            speed = math.sqrt(float(v @ v))
-            if speed > self._max_v:
-                v *= self._max_v / speed
+        v *= limit_factor(norm(v), self._max_v)  # always: a nan factor must reach the check
         return v
 
     def _field_command(self) -> Command | None:
         # The command is a function of the latest pose and goal only: compute it once per new
         # input, not once per tick (poses often arrive slower than the command rate).
         if self._computed_serial != self._input_serial:
-            if self.joint_space:
-                command = self._joint_command()
-                values = (*command.joint_positions, *command.joint_velocities)
-            elif self.pose_space:
-                command = self._pose_space_command()
-                values = (*command.linear, *command.angular, *command.position,
-                          *command.orientation)
-            elif self.config.output == 'twist':
-                command = self._twist_command()
-                values = (*command.linear, *command.angular)
-            else:
-                command = self._pose_command()
-                values = (*command.position, *command.orientation)
-            if not math.isfinite(math.fsum(values)):
+            command, values = self._compute_command()
+            if not finite(values):
                 # Never publish what the field cannot vouch for: stop with the reason.
                 self._stop(StopReason.INVALID_COMMAND, (
-                    f'the model gave a non-finite {command.kind} command {list(values)} at '
+                    f'the model gave a non-finite {command.kind} command {values} at '
                     f'state {self._position[self._model_idx].tolist()}'))
                 return self._stop_command()
             self._computed_serial = self._input_serial
         return self._command
+
+    def _compute_command(self) -> tuple[Command, list[float]]:
+        """Fill the command from the latest pose and goal; return it and its values."""
+        if self.joint_space:
+            command = self._joint_command()
+            return command, command.joint_positions.tolist() + command.joint_velocities.tolist()
+        if self.pose_space:
+            command = self._pose_space_command()
+            return command, (command.linear.tolist() + command.angular.tolist()
+                             + command.position.tolist() + command.orientation.tolist())
+        if self.config.output == 'twist':
+            command = self._twist_command()
+            return command, command.linear.tolist() + command.angular.tolist()
+        command = self._pose_command()
+        return command, command.position.tolist() + command.orientation.tolist()
+
+    def _dry_tick(self, check: Callable[[Command], object] | None) -> str:
+        """Compute the command the next tick would publish; return why it fails ('' if not)."""
+        try:
+            command, values = self._compute_command()
+            if not finite(values):
+                return f'the command would not be finite: {command.kind} {values}'
+            if check is not None:
+                check(command)
+        except Exception as error:  # the reason is the answer
+            return f'the command would fail again: {failure_text("dry tick", error)}'
+        finally:
+            self._computed_serial = -1  # the dry command is never published: compute anew
+        return ''
 
     def _refresh_axis_tables(self) -> None:
         """Plain-float copies of goal, offset and off-axis targets for the per-tick path."""
@@ -1056,11 +1178,8 @@ class GeneratorLogic:
         for index, target in self._off_axes:
             linear[index] = -gain * (float(p[index]) - target)
         vx, vy, vz = linear
-        if self._max_v > 0.0:
-            speed = math.sqrt(vx * vx + vy * vy + vz * vz)
-            if speed > self._max_v:
-                ratio = self._max_v / speed
-                vx, vy, vz = vx * ratio, vy * ratio, vz * ratio
+        ratio = limit_factor(math.hypot(vx, vy, vz), self._max_v)
+        vx, vy, vz = vx * ratio, vy * ratio, vz * ratio
         out = command.linear
         out[0], out[1], out[2] = vx, vy, vz
         angular = command.angular
@@ -1071,9 +1190,7 @@ class GeneratorLogic:
                                                  float(q[3]), float(g[0]), float(g[1]),
                                                  float(g[2]), float(g[3]))
             gain = -cfg.orientation_gain
-            rate = -gain * math.sqrt(ex * ex + ey * ey + ez * ez)
-            if cfg.max_angular_speed > 0.0 and rate > cfg.max_angular_speed:
-                gain *= cfg.max_angular_speed / rate
+            gain *= limit_factor(-gain * math.hypot(ex, ey, ez), self._max_w)
             angular[0], angular[1], angular[2] = gain * ex, gain * ey, gain * ez
         else:
             angular.fill(0.0)
@@ -1089,7 +1206,7 @@ class GeneratorLogic:
         if self.config.output == 'joint_velocity':
             command.joint_velocities[:] = self._clipped_field(x)
             return command
-        target = np.clip(step(self._clipped_field, x, self._period), self._low, self._high)
+        target = self._kept_inside(step(self._clipped_field, x, self._period))
         command.joint_positions[:] = target
         command.joint_velocities[:] = self._clipped_field(target)
         return command
@@ -1116,8 +1233,14 @@ class GeneratorLogic:
             position[self._off_idx] = off_target + (p[self._off_idx] - off_target) * decay
         q_goal = self._goal_q if self._goal_q is not None else self._orientation
         if cfg.orientation_gain > 0.0:
+            # The target turns by (1 - decay) of the error angle: at most the angular limit's
+            # worth over the look-ahead.
+            turned = (1.0 - math.exp(-cfg.orientation_gain * cfg.lookahead)) * norm(
+                quat.world_error(self._orientation, q_goal))
             command.orientation[:] = quat.converge(
-                self._orientation, q_goal, math.exp(-cfg.orientation_gain * cfg.lookahead))
+                self._orientation, q_goal,
+                1.0 - (1.0 - math.exp(-cfg.orientation_gain * cfg.lookahead))
+                * limit_factor(turned, self._max_w * cfg.lookahead))
         else:
             command.orientation[:] = self._orientation
         return command
@@ -1136,17 +1259,14 @@ class GeneratorLogic:
         v = self.model.velocity_at(x - self._offset if self._goal_moved else x)
         v *= cfg.speed_scale
         n_pos = self._pos_idx.size
-        linear = math.sqrt(float(v[:n_pos] @ v[:n_pos]))
         angular_velocity = quat.right_jacobian(x[-3:]) @ v[-3:]
-        angular = math.sqrt(float(angular_velocity @ angular_velocity))
-        factor = 1.0
-        if self._max_v > 0.0 and linear > self._max_v:
-            factor = self._max_v / linear
-        if cfg.max_angular_speed > 0.0 and angular * factor > cfg.max_angular_speed:
-            factor = cfg.max_angular_speed / angular
-        if factor < 1.0:
-            v *= factor
-            angular_velocity *= factor
+        # The user's limits on each part, then the hard cap on the whole model-space vector
+        # (its demonstrated speed is a 6-D norm too). The smallest factor meets them all.
+        factor = min(limit_factor(norm(v[:n_pos]), self._user_max_v),
+                     limit_factor(norm(angular_velocity), self._user_max_w),
+                     limit_factor(norm(v), self.hard_speed))
+        v *= factor
+        angular_velocity *= factor
         return v, angular_velocity
 
     def _pose_space_command(self) -> Command:
@@ -1167,9 +1287,7 @@ class GeneratorLogic:
                 # The first-order law of the axes outside the model, clipped on its own (the
                 # field's part keeps its direction).
                 off = -cfg.off_axis_gain * (p[self._off_idx] - off_target)
-                speed = float(np.linalg.norm(off))
-                if self._max_v > 0.0 and speed > self._max_v:
-                    off *= self._max_v / speed
+                off *= limit_factor(norm(off), self._max_v)
                 command.linear[self._off_idx] = off
             return command
         target = x if self.reached else self._integrate(x, self._pose_space_field)
@@ -1188,5 +1306,14 @@ class GeneratorLogic:
         velocity = self._clipped_field if field is None else field
         for _ in range(self.config.substeps):
             state = step(velocity, state, self._dt_sub)
-        # n.v <= 0 on the border keeps the exact flow inside; clipping removes RK4's overshoot.
+        return self._kept_inside(state)
+
+    def _kept_inside(self, state: FloatArray) -> FloatArray:
+        """Clip an integrated state into Omega; a non-finite one stays so (the check stops it).
+
+        n.v <= 0 on the border keeps the exact flow inside; clipping removes RK4's overshoot.
+        An infinity must not be clipped onto the border as if it were a target.
+        """
+        if not finite(state.tolist()):
+            return state * math.nan
         return np.clip(state, self._low, self._high, out=state)

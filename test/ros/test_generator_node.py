@@ -600,7 +600,10 @@ def test_live_parameters_are_checked_and_applied(ros: Any, trained: dict[str, An
                                     ('max_linear_speed', -1.0, 'out of range'),
                                     ('substeps', 0, 'out of range'),
                                     ('substeps', 2.5, 'expected an integer'),
-                                    ('pose_timeout', 0.0, 'must be > 0')):
+                                    ('pose_timeout', 0.0, 'must be > 0'),
+                                    # bounded, so that no legal value overflows a command
+                                    ('speed_scale', 1e308, 'out of range'),
+                                    ('off_axis_gain', 1e6, 'out of range')):
             result = set_one(name, value)
             assert not result.successful and name in result.reason and reason in result.reason, (
                 name, value, result.reason)

@@ -36,6 +36,7 @@ class LinearFieldModel:
     goal_orientation: np.ndarray | None = None
     certified: bool = True
     report: dict = field(default_factory=dict)
+    demonstrated_speed: float = 1e6  # the hard cap far away unless a test is about it
 
     def certificate_statement(self) -> str:
         return 'certified: test double' if self.certified else 'NOT certified: test double'
@@ -517,6 +518,10 @@ def test_frame_parameter_overrides_or_checks_model_frame() -> None:
 @pytest.mark.parametrize('name, value', [
     ('rate_hz', 0.0), ('pose_timeout', -1.0), ('output', 'wrench'), ('substeps', 0),
     ('speed_scale', math.nan), ('max_linear_speed', -0.1),
+    # Upper bounds a real robot could use (the safety issue: 1e308 passed validation).
+    ('speed_scale', 10.5), ('speed_scale', 1e308), ('rate_hz', 6000.0),
+    ('orientation_gain', 101.0), ('off_axis_gain', 1e9), ('max_angular_speed', 1e308),
+    ('pose_timeout', 11.0), ('lookahead', 60.0), ('max_linear_speed', math.inf),
 ])
 def test_bad_config_names_the_parameter(name: str, value: object) -> None:
     with pytest.raises(GeneratorConfigError, match=name):
@@ -580,3 +585,98 @@ def test_a_non_finite_command_is_never_published(output: str) -> None:
     logic.on_pose('world', (0.2, 0.1, 0.0), IDENTITY)
     assert logic.tick() is None  # silence after the stop
     assert any('non-finite' in event.message for event in logic.drain_events())
+
+
+# ------------------------------------------------------------------------------ hard cap, faults
+@pytest.mark.parametrize('output', ['twist', 'pose'])
+def test_the_hard_cap_holds_with_every_limit_off_and_the_largest_speed_scale(output: str) -> None:
+    """10x the fastest demonstrated speed, whatever the parameters (0: no limit of a kind)."""
+    model = planar_model(gain_matrix=np.diag([1e300, 1e300]), demonstrated_speed=0.02)
+    logic, _ = running_logic(model, output=output, max_linear_speed=0.0, speed_scale=10.0,
+                             position=(0.9, -0.9, 0.0))
+    assert logic.hard_speed == pytest.approx(0.2)
+    command = logic.tick()
+    assert command is not None and not command.is_stop
+    if output == 'twist':
+        assert np.linalg.norm(command.linear) == pytest.approx(0.2, rel=1e-12)
+        direction = model.velocity_at(np.array([0.9, -0.9]))
+        assert_allclose(command.linear[:2] / 0.2, direction / math.hypot(*direction))
+    else:  # the look-ahead target lies at most lookahead * cap away
+        step = np.linalg.norm(command.position[:2] - np.array([0.9, -0.9]))
+        assert 0.0 < step <= 0.2 * logic.config.lookahead * (1 + 1e-9)
+    # A user limit below the cap still binds; one above it does not lift the cap.
+    logic.update_config(GeneratorConfig(max_linear_speed=0.05, speed_scale=10.0,
+                                        pose_timeout=0.1, output=output))
+    logic.on_pose('world', (0.9, -0.9, 0.0), IDENTITY)
+    command = logic.tick()
+    assert command is not None
+    if output == 'twist':
+        assert np.linalg.norm(command.linear) == pytest.approx(0.05, rel=1e-12)
+        logic.update_config(GeneratorConfig(max_linear_speed=5.0, speed_scale=10.0,
+                                            pose_timeout=0.1))
+        logic.on_pose('world', (0.9, -0.9, 0.0), IDENTITY)
+        command = logic.tick()
+        assert command is not None
+        assert np.linalg.norm(command.linear) == pytest.approx(0.2, rel=1e-12)
+
+
+def test_huge_finite_field_values_give_a_capped_command_not_an_exception() -> None:
+    """Finite values near the float maximum: norms by hypot do not overflow, nothing raises."""
+    model = planar_model(gain_matrix=np.diag([-1.7e308, -1.7e308]))  # v = (6.8e307, 1.2e308)
+    logic, _ = running_logic(model, max_linear_speed=0.0, position=(0.9, 0.9, 0.0))
+    command = logic.tick()
+    assert command is not None and logic.state is GeneratorState.RUNNING
+    assert np.all(np.isfinite(command.linear))
+    assert np.linalg.norm(command.linear) == pytest.approx(logic.hard_speed, rel=1e-12)
+
+
+def test_the_angular_velocity_has_a_hard_cap_too() -> None:
+    from stable_vf_ros.runtime.config import HARD_ANGULAR_SPEED
+
+    logic, _ = running_logic(orientation_gain=100.0, max_angular_speed=0.0)
+    half = math.sqrt(0.5)
+    logic.on_pose('world', (0.0, 0.0, 0.0), (half, 0.0, 0.0, half))  # 90 deg off the goal
+    command = logic.tick()
+    assert command is not None
+    assert np.linalg.norm(command.angular) == pytest.approx(HARD_ANGULAR_SPEED, rel=1e-9)
+
+
+class RaisingModel(LinearFieldModel):
+    """The field raises while ``broken`` is set (a fault inside the command law)."""
+
+    broken: bool = False
+
+    def velocity_at(self, point: np.ndarray) -> np.ndarray:
+        if self.broken:
+            raise OverflowError('injected overflow in the field')
+        return super().velocity_at(point)
+
+
+@pytest.mark.parametrize('output', ['twist', 'pose'])
+def test_an_exception_in_the_tick_latches_the_fault_stop_and_reset_runs_a_dry_tick(
+        output: str) -> None:
+    model = RaisingModel(**vars(planar_model()))
+    logic, _ = running_logic(model, output=output)
+    model.broken = True
+    logic.on_pose('world', (0.3, 0.1, 0.0), IDENTITY)
+    command = logic.tick()  # must not raise
+    assert command is not None and command.is_stop
+    assert logic.state is GeneratorState.STOPPED and logic.stop_reason is StopReason.FAULT
+    assert 'OverflowError' in logic.stop_detail and 'velocity_at' in logic.stop_detail
+    events = logic.drain_events()
+    assert [e.level for e in events] == ['error'] and 'fault' in events[0].message
+    logic.on_pose('world', (0.3, 0.1, 0.0), IDENTITY)
+    assert logic.tick() is None and logic.fault('again') is None  # latched: silence
+    assert logic.drain_events() == []  # logged once
+    accepted, message = logic.reset()
+    assert not accepted and 'would fail again' in message and 'OverflowError' in message
+    assert logic.state is GeneratorState.STOPPED
+    refusing = logic.reset(check=lambda command: 1 / 0)  # the node's message build fails
+    model.broken = False
+    assert not logic.reset(check=lambda command: 1 / 0)[0] and not refusing[0]
+    accepted, message = logic.reset()
+    assert accepted, message
+    command = logic.tick()
+    assert command is not None and not command.is_stop and logic.state is GeneratorState.RUNNING
+    if output == 'twist':
+        assert_allclose(command.linear[:2], model.velocity_at(np.array([0.3, 0.1])))

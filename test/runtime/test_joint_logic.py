@@ -163,3 +163,19 @@ def test_a_joint_goal_may_not_move_omega_beyond_the_stored_joint_limits() -> Non
     with pytest.raises(GeneratorConfigError, match='joint_limits'):
         GeneratorLogic(bad, GeneratorConfig(model_path='m.json', output='joint_velocity'),
                        clock=FakeClock())
+
+
+@pytest.mark.parametrize('output', ['joint_velocity', 'joint_trajectory'])
+def test_joint_commands_keep_the_hard_cap_with_no_joint_speed_limit(output: str) -> None:
+    """The safety issue's case: max_joint_speed 0 and the largest speed_scale stay capped."""
+    model = joint_model(demonstrated_speed=0.01)
+    config = GeneratorConfig(model_path='m.json', output=output, max_joint_speed=0.0,
+                             speed_scale=10.0)
+    generator = GeneratorLogic(model, config, clock=FakeClock())
+    assert generator.on_joints(JOINTS, [0.9, 0.9, -0.9]) is PoseVerdict.ACCEPTED
+    command = generator.tick()
+    assert command is not None and not command.is_stop
+    assert np.linalg.norm(command.joint_velocities) == pytest.approx(0.1, rel=1e-12)
+    if output == 'joint_trajectory':  # one period ahead at no more than the cap
+        step = np.linalg.norm(command.joint_positions - np.array([0.9, 0.9, -0.9]))
+        assert 0.0 < step <= 0.1 / config.rate_hz * (1 + 1e-9)
