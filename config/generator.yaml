@@ -11,6 +11,12 @@ stable_vf_generator:
     output: 'twist'
     # Stop when no pose arrived for this long, s. Allowed: > 0 and <= 10.
     pose_timeout: 0.1
+    # After a stale_pose stop: 'resume' runs again after resume_ticks fresh poses (newer stamps, inside Omega, no jump); 'latch' waits for ~/reset. Allowed: 'resume' or 'latch'.
+    stale_pose: 'resume'
+    # Fresh poses in a row that resume after a stale_pose stop. Allowed: 1 to 100.
+    resume_ticks: 3
+    # Largest step between two poses that still resumes, as a fraction of the diagonal of Omega (a larger one latches the stale_pose stop until ~/reset). Allowed: > 0 and <= 1.
+    resume_jump: 0.05
     # Norm limit of the linear velocity, model units/s (0: none; the hard cap of 10x the fastest demonstrated speed always holds). Allowed: >= 0.
     max_linear_speed: 0.25
     # Norm limit of the angular velocity, rad/s (0: none; the hard cap always holds). Allowed: 0 to 25.1327.

@@ -60,19 +60,24 @@ from stable_vf_ros.ros.parameters import ParameterError, declare_settings, live_
 from stable_vf_ros.ros.process import spin_until_interrupted
 from stable_vf_ros.ros.topics import JOINT_TRAJECTORY_TOPIC, JOINT_VELOCITY_TOPIC
 from stable_vf_ros.runtime.config import GeneratorConfig, GeneratorConfigError
+from stable_vf_ros.runtime.limits import finite
 from stable_vf_ros.runtime.supervisor import (
     Command,
     GeneratorLogic,
     GeneratorState,
     StopReason,
     failure_text,
-    finite,
 )
 
 STOP_ACK_TIMEOUT_S = 2.0
 NODE_NAME = 'stable_vf_generator'
 OWN_TRUE_WINDOWS_KEPT = 8
 OWN_STAMP_SLACK_NS = 1_000_000
+
+
+def source_stamp(stamp: Any) -> float | None:
+    """A header stamp in seconds; None for the zero stamp of publishers that never set it."""
+    return stamp.sec + stamp.nanosec * 1e-9 if stamp.sec or stamp.nanosec else None
 
 
 class GeneratorStartupError(RuntimeError):
@@ -272,13 +277,14 @@ class GeneratorNode(Node):
             self.get_logger().warning(message)
 
     def _feed_joints(self, msg: Any, received_at: float | None) -> None:
-        self.logic.on_joints(msg.name, msg.position, received_at=received_at)
+        self.logic.on_joints(msg.name, msg.position, received_at=received_at,
+                             stamp=source_stamp(msg.header.stamp))
 
     def _feed_pose(self, msg: Any, received_at: float | None) -> None:
         position, orientation = msg.pose.position, msg.pose.orientation
         self.logic.on_pose(msg.header.frame_id, (position.x, position.y, position.z),
                            (orientation.x, orientation.y, orientation.z, orientation.w),
-                           received_at=received_at)
+                           received_at=received_at, stamp=source_stamp(msg.header.stamp))
 
     def _take_poses(self) -> None:
         """Thread mode: feed every queued pose, in order, with its receive time (lock held)."""

@@ -26,6 +26,7 @@ HARD_ANGULAR_SPEED = math.tau
 MAX_SPEED_SCALE = 10.0
 #: Upper bound of the first-order gains, 1/s (a 10 ms time constant).
 MAX_GAIN = 100.0
+STALE_POSE_RULES = ('resume', 'latch')
 
 
 class GeneratorConfigError(SettingError):
@@ -58,6 +59,21 @@ class GeneratorConfig:
     pose_timeout: float = setting(
         0.1, 'Stop when no pose arrived for this long, s.', low=0.0, low_inclusive=False,
         high=10.0,
+    )
+    stale_pose: str = setting(
+        'resume',
+        "After a stale_pose stop: 'resume' runs again after resume_ticks fresh poses (newer "
+        "stamps, inside Omega, no jump); 'latch' waits for ~/reset.",
+        choices=STALE_POSE_RULES,
+    )
+    resume_ticks: int = setting(
+        3, 'Fresh poses in a row that resume after a stale_pose stop.', low=1, high=100
+    )
+    resume_jump: float = setting(
+        0.05,
+        'Largest step between two poses that still resumes, as a fraction of the diagonal of '
+        'Omega (a larger one latches the stale_pose stop until ~/reset).',
+        low=0.0, low_inclusive=False, high=1.0,
     )
     max_linear_speed: float = setting(
         0.25, 'Norm limit of the linear velocity, model units/s (0: none; the hard cap of '
@@ -136,5 +152,5 @@ class GeneratorConfig:
 
 
 __all__ = ['HARD_ANGULAR_SPEED', 'HARD_SPEED_FACTOR', 'JOINT_OUTPUTS', 'MAX_GAIN',
-           'MAX_SPEED_SCALE', 'OUTPUT_MODES', 'TIMER_MODES', 'GeneratorConfig',
+           'MAX_SPEED_SCALE', 'OUTPUT_MODES', 'STALE_POSE_RULES', 'TIMER_MODES', 'GeneratorConfig',
            'GeneratorConfigError']

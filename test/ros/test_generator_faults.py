@@ -23,7 +23,7 @@ from conftest import wait_for
 from spiral_demos import SPIRAL_GOAL, SPIRAL_WORKSPACE, spiral_demonstrations
 
 import stable_vf_ros
-from stable_vf_ros.runtime import supervisor
+from stable_vf_ros.runtime import command_law
 from stable_vf_ros.runtime.supervisor import GeneratorState, StopReason
 
 pytestmark = pytest.mark.ros
@@ -153,9 +153,9 @@ class Cell:
         if self.output == 'joint_trajectory':
             point = message.points[0]
             return (list(point.velocities) == [0.0, 0.0]
-                    and np.allclose(point.positions, self.node.logic._safe_position))
+                    and np.allclose(point.positions, self.node.logic.tracked.safe_position))
         p = message.pose.position
-        return np.allclose((p.x, p.y), self.node.logic._safe_position[:2], atol=0.0)
+        return np.allclose((p.x, p.y), self.node.logic.tracked.safe_position[:2], atol=0.0)
 
     def running(self) -> bool:
         return (self.node.logic.state is GeneratorState.RUNNING
@@ -202,11 +202,11 @@ def failing(stage: str, mode: str, node: Any, monkeypatch: pytest.MonkeyPatch,
             patch.setattr(model, '_fused', broken if mode == 'raise'
                           else lambda point: fused(point) * math.nan)
         elif stage == 'integration':
-            real_step = supervisor.step
-            patch.setattr(supervisor, 'step', broken if mode == 'raise'
+            real_step = command_law.step
+            patch.setattr(command_law, 'step', broken if mode == 'raise'
                           else lambda *a, **k: real_step(*a, **k) + math.inf)
         elif stage == 'limits':
-            patch.setattr(supervisor, 'limit_factor', broken if mode == 'raise'
+            patch.setattr(command_law, 'limit_factor', broken if mode == 'raise'
                           else lambda speed, limit: math.nan)
         elif stage == 'message build':
             build = node._message

@@ -680,3 +680,129 @@ def test_an_exception_in_the_tick_latches_the_fault_stop_and_reset_runs_a_dry_ti
     assert command is not None and not command.is_stop and logic.state is GeneratorState.RUNNING
     if output == 'twist':
         assert_allclose(command.linear[:2], model.velocity_at(np.array([0.3, 0.1])))
+
+
+class RecordingModifier:
+    """A field modifier that records what it was given and returns a fixed velocity."""
+
+    def __init__(self, velocity: tuple[float, float]) -> None:
+        self.velocity = np.array(velocity)
+        self.seen: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def modify(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        self.seen.append((x.copy(), v.copy()))
+        return self.velocity.copy()
+
+    def describe(self) -> str:
+        return 'test modifier'
+
+
+@pytest.mark.parametrize('output', ['twist', 'pose'])
+def test_field_modifiers_act_after_the_field_and_before_the_limits(output: str) -> None:
+    """A modifier sees the moved-frame state and the scaled field; the limits still bind."""
+    model = planar_model()
+    modifier = RecordingModifier((3.0, 4.0))  # |v| = 5: above the 0.5 speed limit
+    clock = FakeClock()
+    logic = GeneratorLogic(model, GeneratorConfig(output=output, max_linear_speed=0.5,
+                                                  speed_scale=2.0, pose_timeout=0.1),
+                           clock=clock, modifiers=[modifier])
+    assert logic.on_goal('world', (0.6, 0.3, 0.0))[0]  # the attractor moves by (0.1, 0.1)
+    logic.on_pose('world', (0.2, -0.1, 0.0), IDENTITY)
+    command = logic.tick()
+    assert command is not None and not command.is_stop
+    x, v = modifier.seen[0]
+    assert_allclose(x, [0.2, -0.1])  # where the robot is, not the model's frame
+    assert_allclose(v, 2.0 * model.velocity_at(np.array([0.1, -0.2])))  # scaled, moved field
+    if output == 'twist':
+        assert_allclose(command.linear[:2], [0.3, 0.4])  # clipped to 0.5, direction kept
+    else:
+        assert np.linalg.norm(command.position[:2] - [0.2, -0.1]) <= 0.5 * 0.1 * (1 + 1e-9)
+    modifier.velocity = np.array([math.nan, 0.0])
+    logic.on_pose('world', (0.2, -0.1, 0.0), IDENTITY)
+    command = logic.tick()
+    assert command is not None and command.is_stop
+    assert logic.stop_reason is StopReason.INVALID_COMMAND
+
+
+# ------------------------------------------------------------------------------ stale pose resume
+def stale_logic(**config: object) -> tuple[GeneratorLogic, FakeClock]:
+    """A running generator (pose stamped 1.0 at (0, 0)) stopped by a 0.2 s pose gap."""
+    logic, clock = make_logic(**config)
+    assert logic.on_pose('world', (0.0, 0.0, 0.0), IDENTITY, stamp=1.0) is PoseVerdict.ACCEPTED
+    assert logic.tick() is not None
+    clock.advance(0.2)
+    command = logic.tick()
+    assert command is not None and command.is_stop and logic.stop_reason is StopReason.STALE_POSE
+    logic.drain_events()
+    return logic, clock
+
+
+def feed(logic: GeneratorLogic, clock: FakeClock, stamps: list[float],
+         step: float = 0.001) -> list[object]:
+    """Poses a small step apart with the given stamps; return the tick results after each."""
+    results = []
+    for k, stamp in enumerate(stamps, start=1):
+        clock.advance(0.01)
+        logic.on_pose('world', (step * k, 0.0, 0.0), IDENTITY, stamp=stamp)
+        results.append(logic.tick())
+    return results
+
+
+def test_a_stale_pose_stop_resumes_after_resume_ticks_fresh_poses() -> None:
+    logic, clock = stale_logic(resume_ticks=3)
+    results = feed(logic, clock, [1.1, 1.2])
+    assert results == [None, None] and logic.state is GeneratorState.STOPPED
+    (command,) = feed(logic, clock, [1.3])
+    assert command is not None and not command.is_stop and logic.state is GeneratorState.RUNNING
+    events = logic.drain_events()
+    assert [e.message for e in events if 'resumed' in e.message] == [
+        events[0].message] and 'resumed after 3 fresh poses' in events[0].message
+
+
+def test_stale_poses_do_not_count_and_break_the_run_of_fresh_ones() -> None:
+    logic, clock = stale_logic(resume_ticks=2)
+    feed(logic, clock, [1.0, 0.5, 1.1, 1.1])  # same/older stamps, one fresh, a repeat
+    assert logic.state is GeneratorState.STOPPED
+    feed(logic, clock, [1.2, 1.3])
+    assert logic.state is GeneratorState.RUNNING
+
+
+def test_latch_waits_for_reset() -> None:
+    logic, clock = stale_logic(stale_pose='latch')
+    feed(logic, clock, [1.1 + 0.1 * k for k in range(10)])
+    assert logic.state is GeneratorState.STOPPED and logic.stop_reason is StopReason.STALE_POSE
+    assert 'waiting for ~/reset' in logic.stop_detail
+    assert logic.reset()[0] and logic.state is GeneratorState.RUNNING
+
+
+def test_a_jump_latches_the_stale_stop_until_reset() -> None:
+    logic, clock = stale_logic(resume_ticks=2)
+    clock.advance(0.01)
+    logic.on_pose('world', (0.5, 0.5, 0.0), IDENTITY, stamp=1.1)  # 0.71 > 0.05 * 2.83
+    events = logic.drain_events()
+    assert len(events) == 1 and 'jumped' in events[0].message and '~/reset' in events[0].message
+    feed(logic, clock, [1.2 + 0.1 * k for k in range(5)])
+    assert logic.state is GeneratorState.STOPPED and logic.drain_events() == []  # logged once
+    assert logic.reset()[0] and logic.state is GeneratorState.RUNNING
+
+
+@pytest.mark.parametrize('position, reason', [
+    ((2.0, 0.0, 0.0), StopReason.OMEGA_EXIT), ((math.nan, 0.0, 0.0), StopReason.INVALID_POSE)])
+def test_a_bad_pose_during_a_stale_stop_latches_its_own_stop(position: tuple,
+                                                             reason: StopReason) -> None:
+    logic, clock = stale_logic(resume_ticks=1)
+    clock.advance(0.01)
+    logic.on_pose('world', position, IDENTITY, stamp=1.1)
+    assert logic.stop_reason is reason
+    command = logic.tick()
+    assert command is not None and command.is_stop  # the new stop sends its stop command
+    feed(logic, clock, [1.2 + 0.1 * k for k in range(5)])
+    assert logic.state is GeneratorState.STOPPED and logic.stop_reason is reason
+
+
+def test_only_stale_stops_resume() -> None:
+    logic, clock = running_logic(resume_ticks=1)
+    logic.on_omega_exit(True)
+    assert logic.tick() is not None and logic.stop_reason is StopReason.WATCHDOG
+    feed(logic, clock, [1.0 + 0.1 * k for k in range(5)])
+    assert logic.state is GeneratorState.STOPPED

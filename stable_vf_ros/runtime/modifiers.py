@@ -1,0 +1,38 @@
+"""Field modifiers: changes of the executed field between the learned field and the limits.
+
+A modifier (the obstacle avoidance of a later issue is one) takes the model-axis state in the
+moved frame (the goal message's: where the robot is) and the executed field there (the learned
+field, through the model's safety filter, times ``speed_scale``) and returns the velocity to
+use instead. The command law applies the modifiers in order, then the speed limits and the
+hard cap (:mod:`~stable_vf_ros.runtime.limits`), then the finite check, so whatever a modifier
+does, the command stays bounded and finite or the generator stops. A modifier changes the
+field the certificate is about: the proof then holds only where it leaves the field alone,
+which is what its own guarantee statement (:meth:`FieldModifier.describe`) must say.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+class FieldModifier(Protocol):
+    """What the command law needs from a field modifier."""
+
+    def modify(self, x: FloatArray, v: FloatArray) -> FloatArray:
+        """Return the velocity to use at model-axis state ``x`` (shape (d,)) instead of ``v``.
+
+        ``v`` (shape (d,)) may be changed in place and returned.
+        """
+        ...
+
+    def describe(self) -> str:
+        """One line for the certificate statement of the running generator."""
+        ...
+
+
+__all__ = ['FieldModifier']
