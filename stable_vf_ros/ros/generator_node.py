@@ -76,7 +76,7 @@ OWN_STAMP_SLACK_NS = 1_000_000
 
 
 def source_stamp(stamp: Any) -> float | None:
-    """A header stamp in seconds; None for the zero stamp of publishers that never set it."""
+    """Return a header stamp in seconds; None for the zero stamp of unset headers."""
     return stamp.sec + stamp.nanosec * 1e-9 if stamp.sec or stamp.nanosec else None
 
 
