@@ -49,6 +49,8 @@ stable_vf_generator:
     allow_uncertified: false
     # Start enabled; false waits for ~/enable true.
     start_enabled: true
+    # Configure and activate the managed (lifecycle) node at start, as a plain node runs; false: wait for the lifecycle transitions (configure, activate).
+    autostart: true
     # Run only models signed with this key file (the trainer's signing_key_file); '': signatures are not checked.
     require_signature_key_file: ''
     # 'executor': rclpy timer and pose callback; 'thread': own loop thread that takes the poses itself (opt-in for 1 kHz, relies on rclpy internals). Allowed: 'executor' or 'thread'.

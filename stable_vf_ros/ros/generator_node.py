@@ -32,14 +32,15 @@ import functools
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Path
 from rclpy.duration import Duration
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.publisher import Publisher
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -47,6 +48,9 @@ from rclpy.qos import (
     ReliabilityPolicy,
     qos_profile_sensor_data,
 )
+from rclpy.service import Service
+from rclpy.subscription import Subscription
+from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
@@ -90,18 +94,27 @@ OMEGA_EXIT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-class GeneratorNode(Node):
-    """Thin rclpy adapter around :class:`GeneratorLogic` (see the module docstring).
+class GeneratorNode(LifecycleNode):
+    """Managed (lifecycle) rclpy adapter around :class:`GeneratorLogic` (module docstring).
+
+    Transitions: *configure* loads and checks the model and creates the interface (inputs,
+    outputs, services); *activate* starts the command loop; *deactivate* sends the stop
+    command and stops the loop; *cleanup* and *shutdown* release everything (shutdown sends
+    the stop command first when active). A transition that raises goes through the
+    lifecycle's error processing: the stop command, then everything released (unconfigured).
+    With ``autostart`` (the default) the node configures and activates itself at start.
 
     Parameters
     ----------
     **kwargs
-        Passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``, ...).
+        Passed to :class:`rclpy.lifecycle.LifecycleNode` (``context``,
+        ``parameter_overrides``, ...).
 
     Raises
     ------
     GeneratorStartupError
-        With a message naming the parameter or the model file; the node is destroyed.
+        A bad parameter, or with ``autostart`` a configure/activate that failed, with a
+        message naming the parameter or the model file; the node is destroyed.
     """
 
     def __init__(self, **kwargs: Any) -> None:
@@ -110,26 +123,129 @@ class GeneratorNode(Node):
         self._loop_thread: threading.Thread | None = None
         self._loop_takes_poses = False
         self._running = threading.Event()
+        self._tick_timer: Any = None
+        self._entities: list[Any] = []  # made by configure, destroyed by cleanup
+        self._logic: GeneratorLogic | None = None
         self.fault = ''  # set when even the stop command failed: main() then exits non-zero
+        #: Why the last configure failed ('' when it did not).
+        self.configure_error = ''
         #: (start, duration) of every tick's logic (field + state machine), monotonic ns; the
         #: benchmark switches it on by assigning a list.
         self.tick_log: list[tuple[int, int]] | None = None
         try:
-            self._setup()
-        except GeneratorStartupError:
-            self._stop_loop()
+            self.config = from_values(GeneratorConfig, declare_settings(self, GeneratorConfig))
+        except (ParameterError, SettingError) as error:
             self.destroy_node()
-            raise
+            raise GeneratorStartupError(str(error)) from error
+        self.add_on_set_parameters_callback(live_update_callback(
+            lambda: self.config, self._apply_config))
+        if self.config.autostart:
+            started = (self.trigger_configure() is TransitionCallbackReturn.SUCCESS
+                       and self.trigger_activate() is TransitionCallbackReturn.SUCCESS)
+            if not started:
+                reason = self.configure_error or 'the activation failed'
+                self.destroy_node()
+                raise GeneratorStartupError(reason)
+
+    # ----------------------------------------------------------------------------- lifecycle
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Load and check the model, create the interface; FAILURE names the problem."""
+        self.configure_error = ''
+        try:
+            self._configure()
+        except GeneratorStartupError as error:
+            self.configure_error = str(error)
+            self._release()
+            if not self.config.autostart:  # with autostart, main() reports it
+                self.get_logger().error(f'configure failed: {error}')
+            return TransitionCallbackReturn.FAILURE
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Start the command loop (the ``inactive`` stop is lifted)."""
+        logic = self.logic
+        with self._lock:
+            logic.activate()
+            self._flush_events()
+        self._start_ticking()
+        self.get_logger().info(
+            f'{self.config.output} commands at {self.config.rate_hz} Hz ({self.timer_mode} '
+            f'timer), state {logic.status()}')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Send the stop command, then stop the command loop."""
+        self.publish_stop(StopReason.INACTIVE, 'deactivated (lifecycle)')
+        self._stop_ticking()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release the model and the interface (back to unconfigured)."""
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop command when active, then release everything."""
+        self.publish_stop(StopReason.SHUTDOWN, 'lifecycle shutdown')
+        self._stop_ticking()
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Handle a transition that raised: stop command, release, back to unconfigured."""
+        self.get_logger().error(f'a lifecycle transition from {state.label!r} failed: sending '
+                                'the stop command and releasing the model')
+        self.publish_stop(StopReason.FAULT, f'lifecycle transition from {state.label} failed')
+        self._stop_ticking()
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    @property
+    def logic(self) -> GeneratorLogic:
+        """The configured generator logic (callbacks exist only while it does)."""
+        if self._logic is None:
+            raise RuntimeError('the generator is not configured')
+        return self._logic
+
+    def _release(self) -> None:
+        """Destroy what configure made (timers, services, publishers, subscriptions)."""
+        self._stop_ticking()
+        destroyers: dict[type, Callable[[Any], object]] = {
+            Subscription: self.destroy_subscription, Publisher: self.destroy_publisher,
+            Service: self.destroy_service, Timer: self.destroy_timer}
+        for entity in reversed(self._entities):
+            destroyers[type(entity)](entity)
+        self._entities.clear()
+        with self._lock:
+            self._logic = None
+
+    def _track(self, entity: Any) -> Any:
+        self._entities.append(entity)
+        return entity
+
+    def _start_ticking(self) -> None:
+        if self.timer_mode == 'executor':
+            self._tick_timer = self.create_timer(1.0 / self.config.rate_hz, self._tick)
+            return
+        self._running.set()
+        self._loop_takes_poses = True
+        self._loop_thread = threading.Thread(
+            target=self._loop, name='stable_vf_generator_loop', daemon=True)
+        self._loop_thread.start()
+
+    def _stop_ticking(self) -> None:
+        if self._tick_timer is not None:
+            self.destroy_timer(self._tick_timer)
+            self._tick_timer = None
+        self._stop_loop()
+        self._loop_takes_poses = False
 
     # ----------------------------------------------------------------------------- setup
-    def _setup(self) -> None:
-        try:
-            config = from_values(GeneratorConfig, declare_settings(self, GeneratorConfig))
-        except (ParameterError, SettingError) as error:
-            raise GeneratorStartupError(str(error)) from error
+    def _configure(self) -> None:
+        config = self.config
         model = self._load_model(config.model_path, config.require_signature_key_file)
         try:
-            self.logic = GeneratorLogic(model, config, clock=time.monotonic)
+            self._logic = GeneratorLogic(model, config, clock=time.monotonic)
         except GeneratorConfigError as error:
             raise GeneratorStartupError(f'{error} (model {self._model_path})') from error
         joint_space = self.logic.joint_space
@@ -137,9 +253,6 @@ class GeneratorNode(Node):
             raise GeneratorStartupError(
                 f'the model {self._model_path} has no frame_id and the frame_id parameter is '
                 f'empty: commands need a frame, set frame_id:=<frame>')
-        self.config = config
-        self.add_on_set_parameters_callback(live_update_callback(
-            lambda: self.config, self._apply_config))
         self.get_logger().info(
             f'model {self._model_path}: axes {tuple(model.axes)}, goal {self.logic.goal.tolist()}'
             f', frame {self.logic.frame_id!r}, {model.certificate_statement()}')
@@ -155,39 +268,39 @@ class GeneratorNode(Node):
         if timer_mode == 'thread':
             # The loop thread takes the poses itself right before each tick (no executor
             # round trip per pose); the executor never sees them.
-            self._pose_sub = self.create_subscription(
+            self._pose_sub = self._track(self.create_subscription(
                 state_type, state_topic, on_state, qos_profile_sensor_data,
-                callback_group=pose_intake.LoopOwnedCallbackGroup())
+                callback_group=pose_intake.LoopOwnedCallbackGroup()))
             problem = pose_intake.take_supported(self._pose_sub)
             if problem:
                 self.get_logger().warning(
                     f'timer_mode thread is not supported by this rclpy ({problem}): using '
                     'executor mode')
-                self.destroy_subscription(self._pose_sub)
+                self.destroy_subscription(self._entities.pop())
                 timer_mode = 'executor'
         if timer_mode == 'executor':
-            self._pose_sub = self.create_subscription(
-                state_type, state_topic, on_state, qos_profile_sensor_data)
+            self._pose_sub = self._track(self.create_subscription(
+                state_type, state_topic, on_state, qos_profile_sensor_data))
         if joint_space:
-            self._goal_sub = self.create_subscription(
-                JointState, 'joint_goal', self._guarded('joint goal', self._on_joint_goal), 10)
+            self._track(self.create_subscription(
+                JointState, 'joint_goal', self._guarded('joint goal', self._on_joint_goal), 10))
         else:
-            self._goal_sub = self.create_subscription(
-                PoseStamped, 'goal', self._guarded('goal', self._on_goal), 10)
-        self._omega_pub = self.create_publisher(Bool, 'omega_exit', OMEGA_EXIT_QOS)
+            self._track(self.create_subscription(
+                PoseStamped, 'goal', self._guarded('goal', self._on_goal), 10))
+        self._omega_pub = self._track(self.create_publisher(Bool, 'omega_exit', OMEGA_EXIT_QOS))
         self._own_true_windows: list[tuple[int, int]] = []
         # Transient local hears latched values; volatile also hears default-QoS publishers.
         # Two-argument callbacks get the MessageInfo (source stamp); rclpy's hint lacks that.
         on_omega_exit = self._guarded('omega_exit', self._on_omega_exit)
-        self._omega_subs = [
-            self.create_subscription(Bool, 'omega_exit', on_omega_exit, OMEGA_EXIT_QOS),
-            self.create_subscription(Bool, 'omega_exit', on_omega_exit, 10),
-        ]
+        for qos in (OMEGA_EXIT_QOS, 10):
+            self._track(self.create_subscription(Bool, 'omega_exit', on_omega_exit, qos))
         if config.output == 'joint_velocity':
-            self._cmd_pub = self.create_publisher(Float64MultiArray, JOINT_VELOCITY_TOPIC, 10)
+            self._cmd_pub = self._track(self.create_publisher(Float64MultiArray,
+                                                              JOINT_VELOCITY_TOPIC, 10))
             self._velocity_msg = Float64MultiArray()
         elif config.output == 'joint_trajectory':
-            self._cmd_pub = self.create_publisher(JointTrajectory, JOINT_TRAJECTORY_TOPIC, 10)
+            self._cmd_pub = self._track(self.create_publisher(JointTrajectory,
+                                                              JOINT_TRAJECTORY_TOPIC, 10))
             self._trajectory_msg = JointTrajectory()
             # A zero stamp: the controller starts the point on receipt (its own clock).
             self._trajectory_msg.joint_names = list(self.logic.joint_names)
@@ -195,36 +308,27 @@ class GeneratorNode(Node):
             point.time_from_start = Duration(seconds=1.0 / config.rate_hz).to_msg()
             self._trajectory_msg.points = [point]
         elif config.output == 'twist':
-            self._cmd_pub = self.create_publisher(TwistStamped, 'cmd_twist', 10)
+            self._cmd_pub = self._track(self.create_publisher(TwistStamped, 'cmd_twist', 10))
             self._twist_msg = TwistStamped()
             self._twist_msg.header.frame_id = self.logic.frame_id
         else:
-            self._cmd_pub = self.create_publisher(PoseStamped, 'cmd_pose', 10)
+            self._cmd_pub = self._track(self.create_publisher(PoseStamped, 'cmd_pose', 10))
             self._pose_msg = PoseStamped()
             self._pose_msg.header.frame_id = self.logic.frame_id
-        self._path_pub = self.create_publisher(Path, '~/planned_path', 1)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_service(Trigger, '~/reset',
-                            self._guarded('reset', self._on_reset, service=True))
-        self.create_service(SetBool, '~/enable',
-                            self._guarded('enable', self._on_enable, service=True))
-        self.create_timer(1.0, self._guarded('diagnostics', self._publish_diagnostics))
+        self._path_pub = self._track(self.create_publisher(Path, '~/planned_path', 1))
+        self._diag_pub = self._track(self.create_publisher(DiagnosticArray, '/diagnostics', 10))
+        self._track(self.create_service(Trigger, '~/reset',
+                                        self._guarded('reset', self._on_reset, service=True)))
+        self._track(self.create_service(SetBool, '~/enable',
+                                        self._guarded('enable', self._on_enable, service=True)))
+        self._track(self.create_timer(1.0, self._guarded('diagnostics',
+                                                         self._publish_diagnostics)))
         if config.path_rate_hz > 0.0 and not joint_space:
-            self.create_timer(1.0 / config.path_rate_hz,
-                              self._guarded('planned path', self._publish_path))
+            self._track(self.create_timer(1.0 / config.path_rate_hz,
+                                          self._guarded('planned path', self._publish_path)))
         self.timer_mode = timer_mode
-        if timer_mode == 'executor':
-            self.create_timer(1.0 / config.rate_hz, self._tick)
-        else:
-            self._running.set()
-            self._loop_takes_poses = True
-            self._loop_thread = threading.Thread(
-                target=self._loop, name='stable_vf_generator_loop', daemon=True)
-            self._loop_thread.start()
-        self._flush_events()
-        self.get_logger().info(
-            f'{config.output} commands at {config.rate_hz} Hz ({timer_mode} timer), state '
-            f'{self.logic.status()}')
+        with self._lock:
+            self._flush_events()
 
     def _load_model(self, path: str, key_file: str) -> Any:
         self._model_path = path
@@ -295,7 +399,8 @@ class GeneratorNode(Node):
         """Apply a validated live parameter change from the next command on."""
         with self._lock:
             previous = self.config
-            self.logic.update_config(config)
+            if self._logic is not None:
+                self._logic.update_config(config)
             self.config = config
         self.get_logger().info('parameters changed: ' + ', '.join(
             f'{name} = {getattr(config, name)!r}' for name in GeneratorConfig.__dataclass_fields__
@@ -471,9 +576,10 @@ class GeneratorNode(Node):
         if status_text in ('running', 'reached'):
             status.level = DiagnosticStatus.OK
             status.message = status_text
-        elif status_text == 'waiting' or values['stop_reason'] == 'disabled':
+        elif status_text == 'waiting' or values['stop_reason'] in ('disabled', 'inactive'):
             status.level = DiagnosticStatus.WARN
-            status.message = status_text if status_text == 'waiting' else 'stopped: disabled'
+            status.message = (status_text if status_text == 'waiting'
+                              else f"stopped: {values['stop_reason']}")
         else:
             status.level = DiagnosticStatus.ERROR
             status.message = f"stopped: {values['stop_reason']}"
@@ -509,6 +615,8 @@ class GeneratorNode(Node):
         Waits (up to :data:`STOP_ACK_TIMEOUT_S`) until every subscriber acknowledged it: the
         process may end right after this, and a stop command still in a send queue is lost.
         """
+        if self._logic is None:
+            return
         try:
             with self._lock:
                 command = self.logic.stop(reason, detail)

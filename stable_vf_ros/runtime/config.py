@@ -129,6 +129,12 @@ class GeneratorConfig:
     start_enabled: bool = setting(
         True, 'Start enabled; false waits for ~/enable true.', read_only=True
     )
+    autostart: bool = setting(
+        True,
+        'Configure and activate the managed (lifecycle) node at start, as a plain node runs; '
+        'false: wait for the lifecycle transitions (configure, activate).',
+        read_only=True,
+    )
     require_signature_key_file: str = setting(
         '',
         "Run only models signed with this key file (the trainer's signing_key_file); "

@@ -34,6 +34,7 @@ class StopReason(StrEnum):
     SHUTDOWN = 'shutdown'
     FAULT = 'fault'
     INVALID_COMMAND = 'invalid_command'
+    INACTIVE = 'inactive'
 
 
 @dataclass(frozen=True)
@@ -85,7 +86,7 @@ class StateMachine:
         self.stop_reason = reason
         self.stop_detail = detail
         self.stop_command_pending = True
-        level = 'warn' if reason is StopReason.DISABLED else 'error'
+        level = 'warn' if reason in (StopReason.DISABLED, StopReason.INACTIVE) else 'error'
         self.emit(level, f'stopped ({reason.value}): {detail}', omega_exit=omega_exit)
 
     def stop_unless_stopped(self, reason: StopReason, detail: str, *,

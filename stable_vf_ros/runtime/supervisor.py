@@ -485,6 +485,16 @@ class GeneratorLogic:
         """
         return self.machine.set_enabled(enabled)
 
+    def activate(self) -> None:
+        """Lifecycle activation: lift the ``inactive`` stop (then wait for a fresh pose).
+
+        Any other stop stays latched: a deactivation does not reset a fault.
+        """
+        machine = self.machine
+        if machine.stop_reason is StopReason.INACTIVE:
+            machine.release(GeneratorState.WAITING)
+            machine.emit('info', 'activated: waiting for a fresh pose inside Omega')
+
     def reset(self, check: Callable[[Command], object] | None = None) -> tuple[bool, str]:
         """Serve ``~/reset``: leave the stopped state if the latest pose is fresh and in Omega.
 
