@@ -164,7 +164,9 @@ def cell(models: dict[str, pathlib.Path], output: str, timer_mode: str, *, runni
     harness = Cell(models[space], output, timer_mode, **parameters)
     try:
         if running:
-            assert harness.stream_until(harness.running), 'the generator never commanded'
+            assert harness.stream_until(harness.running), (
+                'the generator never commanded', harness.node.logic.state,
+                harness.node.logic.stop_detail, [len(r) for r in harness.received])
         yield harness
     finally:
         harness.close()

@@ -29,15 +29,19 @@ itself fails does the process end, with a non-zero exit code.
 from __future__ import annotations
 
 import functools
+import math
+import pathlib
 import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Path
+from rclpy.action.server import ActionServer, CancelResponse, GoalResponse
 from rclpy.duration import Duration
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.publisher import Publisher
@@ -50,6 +54,7 @@ from rclpy.qos import (
 )
 from rclpy.service import Service
 from rclpy.subscription import Subscription
+from rclpy.task import Future
 from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
@@ -64,6 +69,7 @@ from stable_vf_ros.ros.parameters import ParameterError, declare_settings, live_
 from stable_vf_ros.ros.process import spin_until_interrupted
 from stable_vf_ros.ros.topics import JOINT_TRAJECTORY_TOPIC, JOINT_VELOCITY_TOPIC
 from stable_vf_ros.runtime.config import GeneratorConfig, GeneratorConfigError
+from stable_vf_ros.runtime.execution import Outcome, outcome, preempted
 from stable_vf_ros.runtime.limits import finite
 from stable_vf_ros.runtime.supervisor import (
     Command,
@@ -72,8 +78,11 @@ from stable_vf_ros.runtime.supervisor import (
     StopReason,
     failure_text,
 )
+from stable_vf_ros_interfaces.action import Execute
 
 STOP_ACK_TIMEOUT_S = 2.0
+#: Rate of the execute action's feedback (and of judging its end), Hz.
+FEEDBACK_RATE_HZ = 20.0
 NODE_NAME = 'stable_vf_generator'
 OWN_TRUE_WINDOWS_KEPT = 8
 OWN_STAMP_SLACK_NS = 1_000_000
@@ -82,6 +91,15 @@ OWN_STAMP_SLACK_NS = 1_000_000
 def source_stamp(stamp: Any) -> float | None:
     """Return a header stamp in seconds; None for the zero stamp of unset headers."""
     return stamp.sec + stamp.nanosec * 1e-9 if stamp.sec or stamp.nanosec else None
+
+
+@dataclass
+class RunningGoal:
+    """The execute goal in progress and the future its execute callback awaits."""
+
+    handle: Any
+    done: Future
+    since: int  # the input serial once the goal was applied
 
 
 class GeneratorStartupError(RuntimeError):
@@ -125,6 +143,7 @@ class GeneratorNode(LifecycleNode):
         self._running = threading.Event()
         self._tick_timer: Any = None
         self._entities: list[Any] = []  # made by configure, destroyed by cleanup
+        self._active = False
         self._logic: GeneratorLogic | None = None
         self.fault = ''  # set when even the stop command failed: main() then exits non-zero
         #: Why the last configure failed ('' when it did not).
@@ -164,6 +183,7 @@ class GeneratorNode(LifecycleNode):
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Start the command loop (the ``inactive`` stop is lifted)."""
         logic = self.logic
+        self._active = True
         with self._lock:
             logic.activate()
             self._flush_events()
@@ -177,6 +197,7 @@ class GeneratorNode(LifecycleNode):
         """Send the stop command, then stop the command loop."""
         self.publish_stop(StopReason.INACTIVE, 'deactivated (lifecycle)')
         self._stop_ticking()
+        self._active = False
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -210,9 +231,15 @@ class GeneratorNode(LifecycleNode):
     def _release(self) -> None:
         """Destroy what configure made (timers, services, publishers, subscriptions)."""
         self._stop_ticking()
+        self._active = False
+        goal = getattr(self, '_goal', None)
+        if goal is not None and self._logic is not None:
+            self._finish(goal, outcome(self._logic, goal.since) or Outcome(
+                False, StopReason.INACTIVE.value, 'the generator was released', math.nan))
         destroyers: dict[type, Callable[[Any], object]] = {
             Subscription: self.destroy_subscription, Publisher: self.destroy_publisher,
-            Service: self.destroy_service, Timer: self.destroy_timer}
+            Service: self.destroy_service, Timer: self.destroy_timer,
+            ActionServer: ActionServer.destroy}
         for entity in reversed(self._entities):
             destroyers[type(entity)](entity)
         self._entities.clear()
@@ -326,6 +353,14 @@ class GeneratorNode(LifecycleNode):
         if config.path_rate_hz > 0.0 and not joint_space:
             self._track(self.create_timer(1.0 / config.path_rate_hz,
                                           self._guarded('planned path', self._publish_path)))
+        self._skill = pathlib.Path(config.model_path).stem
+        self._goal: RunningGoal | None = None
+        self._track(ActionServer(
+            self, Execute, '~/execute', execute_callback=self._execute,
+            goal_callback=self._accept_goal,
+            cancel_callback=lambda request: CancelResponse.ACCEPT))
+        self._track(self.create_timer(1.0 / FEEDBACK_RATE_HZ,
+                                      self._guarded('execute goal', self._follow_goal)))
         self.timer_mode = timer_mode
         with self._lock:
             self._flush_events()
@@ -519,6 +554,99 @@ class GeneratorNode(LifecycleNode):
         if not finite(values):
             raise ValueError(f'non-finite value in the {command.kind} message: {values}')
         return message
+
+    # ----------------------------------------------------------------------------- execute
+    def _accept_goal(self, request: Any) -> GoalResponse:
+        """Goals are taken only while active (an inactive generator commands nothing)."""
+        return GoalResponse.ACCEPT if self._active else GoalResponse.REJECT
+
+    async def _execute(self, goal_handle: Any) -> Any:
+        """Run one goal: preempt the running one, apply the goal, await its outcome."""
+        try:
+            with self._lock:
+                if self._goal is not None:
+                    self._finish(self._goal, preempted(self.logic))
+                problem = self._start_goal(goal_handle.request)
+                since = self.logic.input_serial
+                self._flush_events()
+        except Exception as error:  # every failure ends in the stop command
+            with self._lock:
+                self._fail(failure_text('execute goal', error))
+            problem = f'execute failed: {error!r}'
+        if problem:
+            goal_handle.abort()
+            return Execute.Result(reached=False, stop_reason='refused', message=problem,
+                                  final_distance=math.nan)
+        done: Future = Future()
+        self._goal = RunningGoal(goal_handle, done, since)
+        return await done
+
+    def _start_goal(self, request: Any) -> str:
+        """Apply a goal's skill, goal pose or joints and release a stop; return why not."""
+        logic = self.logic
+        if request.skill and request.skill != self._skill:
+            return f'unknown skill {request.skill!r}: this generator runs {self._skill!r}'
+        joint_goal = list(request.joint_goal)
+        if joint_goal:
+            if not logic.joint_space:
+                return 'joint_goal needs a joint-space model'
+            accepted, message = logic.on_joint_goal(logic.joint_names, joint_goal)
+            if not accepted:
+                return message
+        if request.use_goal:
+            if logic.joint_space:
+                return 'use_goal (a goal pose) needs a task-space model; give joint_goal'
+            position, orientation = request.goal.pose.position, request.goal.pose.orientation
+            accepted, message = logic.on_goal(
+                request.goal.header.frame_id, (position.x, position.y, position.z),
+                (orientation.x, orientation.y, orientation.z, orientation.w))
+            if not accepted:
+                return message
+        if logic.state is GeneratorState.STOPPED:
+            released, message = logic.reset(check=self._message)
+            if not released:
+                return message
+        return ''
+
+    def _follow_goal(self) -> None:
+        """Feedback of the running goal, and its end: reached, stopped or canceled."""
+        goal = self._goal
+        if goal is None:
+            return
+        with self._lock:
+            logic = self.logic
+            if goal.handle.is_cancel_requested:
+                command = logic.stop(StopReason.CANCELED, 'the execute goal was canceled')
+                if command is not None:
+                    self._cmd_pub.publish(self._message(command))
+                self._flush_events()
+                self._finish(goal, outcome(logic, goal.since) or Outcome(
+                    False, StopReason.CANCELED.value, 'canceled', logic.progress()[1]))
+                return
+            end = outcome(logic, goal.since)
+            if end is None:
+                value, distance = logic.progress()
+                goal.handle.publish_feedback(Execute.Feedback(
+                    stamp=self.get_clock().now().to_msg(), lyapunov_value=value,
+                    distance_to_goal=distance, state=logic.status()))
+                return
+            self._finish(goal, end)
+
+    def _finish(self, goal: RunningGoal, end: Outcome) -> None:
+        """Set the goal's terminal state and hand its result to the awaiting execute."""
+        handle = goal.handle
+        if handle.is_active:
+            if end.reached:
+                handle.succeed()
+            elif end.stop_reason == StopReason.CANCELED.value and handle.is_cancel_requested:
+                handle.canceled()
+            else:
+                handle.abort()
+        goal.done.set_result(Execute.Result(
+            reached=end.reached, stop_reason=end.stop_reason, message=end.message,
+            final_distance=end.final_distance))
+        if self._goal is goal:
+            self._goal = None
 
     def _flush_events(self) -> None:
         """Log the logic's events and publish the ``omega_exit`` values they ask for."""

@@ -35,6 +35,11 @@ class StopReason(StrEnum):
     FAULT = 'fault'
     INVALID_COMMAND = 'invalid_command'
     INACTIVE = 'inactive'
+    CANCELED = 'canceled'
+
+
+#: Stops somebody asked for (logged as warnings, not errors).
+REQUESTED_STOPS = (StopReason.DISABLED, StopReason.INACTIVE, StopReason.CANCELED)
 
 
 @dataclass(frozen=True)
@@ -86,7 +91,7 @@ class StateMachine:
         self.stop_reason = reason
         self.stop_detail = detail
         self.stop_command_pending = True
-        level = 'warn' if reason in (StopReason.DISABLED, StopReason.INACTIVE) else 'error'
+        level = 'warn' if reason in REQUESTED_STOPS else 'error'
         self.emit(level, f'stopped ({reason.value}): {detail}', omega_exit=omega_exit)
 
     def stop_unless_stopped(self, reason: StopReason, detail: str, *,
@@ -141,4 +146,4 @@ class StateMachine:
         return events
 
 
-__all__ = ['Event', 'GeneratorState', 'StateMachine', 'StopReason']
+__all__ = ['REQUESTED_STOPS', 'Event', 'GeneratorState', 'StateMachine', 'StopReason']

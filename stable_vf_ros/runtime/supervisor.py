@@ -191,6 +191,7 @@ class GeneratorLogic:
         self._wrong_frame_count = 0
         self._last_wrong_frame_warning = -math.inf
         self._computed_serial = -1  # input serial the current command was computed from
+        self._commanded_serial = -1  # the same, of the latest field command (never reset)
         # stale_pose resume: fresh poses in a row, and whether a jump latched the stop
         self._fresh_poses = 0
         self._resume_blocked = False
@@ -624,7 +625,7 @@ class GeneratorLogic:
                     f'the model gave a non-finite {command.kind} command {values} at '
                     f'state {self.tracked.model_state().tolist()}'))
                 return self._stop_command()
-            self._computed_serial = serial
+            self._computed_serial = self._commanded_serial = serial
         return self.law.command
 
     def _dry_tick(self, check: Callable[[Command], object] | None) -> str:
@@ -673,6 +674,30 @@ class GeneratorLogic:
     def planned_path_from(self, snapshot: PathSnapshot) -> FloatArray:
         """Integrate the planned path from a snapshot (see :meth:`CommandLaw.planned_path`)."""
         return self.law.planned_path(snapshot)
+
+    def progress(self) -> tuple[float, float]:
+        """Return L at the latest state (the model's frame) and its distance to the goal.
+
+        ``L`` is the model's Lyapunov candidate (``nan`` for a model without one); both are
+        ``nan`` without a valid state.
+        """
+        tracked = self.tracked
+        if not (tracked.have_pose and tracked.pose_valid):
+            return math.nan, math.nan
+        x = tracked.model_state()
+        distance = norm(x - tracked.goal)
+        value = getattr(self.model, 'lyapunov_value', None)
+        return (math.nan if value is None else float(value(x - tracked.offset))), distance
+
+    @property
+    def input_serial(self) -> int:
+        """Count of the poses and goals taken so far."""
+        return self.tracked.serial
+
+    @property
+    def commanded_serial(self) -> int:
+        """The input serial the latest published field command was computed from."""
+        return self._commanded_serial
 
     def status(self) -> str:
         """Return ``waiting``, ``running``, ``reached`` or ``stopped``."""
