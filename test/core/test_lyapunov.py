@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.testing as npt
 import pytest
+from tolerances import relative_difference
 
 from stable_vf_ros.core.lyapunov import QuadraticLyapunov, fit_quadratic_lyapunov, violation
 
@@ -68,8 +69,13 @@ def test_fit_is_scale_invariant_and_reproducible() -> None:
     npt.assert_allclose(info_large['violation_fitted_normalised'],
                         info_small['violation_fitted_normalised'], rtol=1e-4, atol=1e-9)
     npt.assert_allclose(info_large['violation_identity'], 1e6 * info_small['violation_identity'])
+    # Repeated with its seed: the same P up to rounding. Measured (test/benchmarks/
+    # numeric_spread.py, OPENBLAS_CORETYPE native/Haswell/SkylakeX/Sandybridge x
+    # OPENBLAS_NUM_THREADS 1/2): 0 within one process, 6.5e-7 between settings (the optimiser
+    # amplifies rounding); 1e-5 is 15x the latter and 30x below what another seed gives
+    # (seeds 0, 4, 5: 3e-4 to 1.4e-3).
     again, _ = fit_quadratic_lyapunov(x, v, np.zeros(2), seed=3)
-    npt.assert_array_equal(again.P, small.P)
+    assert relative_difference(again.P, small.P) <= 1e-5
 
 
 def test_fit_works_in_seven_dimensions() -> None:

@@ -11,8 +11,16 @@ import numpy as np
 import numpy.testing as npt
 import pytest
 from lasa_demos import lasa_demos, lasa_stacked
+from tolerances import relative_difference
 
-from stable_vf_ros import FitOptions, ModelFileError, Workspace, fit, load_model
+from stable_vf_ros import (
+    FitOptions,
+    ModelFileError,
+    StableVectorField,
+    Workspace,
+    fit,
+    load_model,
+)
 from stable_vf_ros.core.certificate import certify_candidate, certify_field
 from stable_vf_ros.core.certificate.bounds import Network
 from stable_vf_ros.core.certificate.general import general_box_bounds
@@ -282,24 +290,83 @@ def test_auto_tries_its_fallback_stage_when_no_pool_stage_is_certified() -> None
     assert model.lyapunov.kind == 'neural'
 
 
-QUADRATIC_DIGEST = '813d5521b4263cb3ab5ea04187d376acba72056ebfa189acce004857361234f4'
-"""Field digest of this fixed-seed quadratic fit, as computed before the candidates, the
-safety filter and auto became the default (commit 83d0742): the paper's candidate is kept
-bit-identical (with the pinned numpy / scipy / DAQP of .ci/requirements.txt)."""
+PROBE_POINTS = np.stack(np.meshgrid(np.linspace(-0.45, 0.04, 5), np.linspace(-0.06, 0.16, 5),
+                                  indexing='ij'), -1).reshape(-1, 2)
+"""25 fixed points (dm) spanning the workspace of :func:`small_bended_line_fit`."""
+
+QUADRATIC_FIELD = np.array([
+    [-0.020348272461131647, 0.09636771795417166],
+    [0.004578783004549114, 0.13488045262957904],
+    [0.09765206063535423, 0.1381205675555109],
+    [0.20727668004901142, 0.08976074655543682],
+    [0.2837619650024953, 0.003377227046627164],
+    [-0.1846423188721911, 0.09067819755296254],
+    [-0.07216537878271728, 0.08363271112409473],
+    [0.06551299301693245, 0.06817783311324586],
+    [0.16819076017263068, 0.03718119537568271],
+    [0.22383769413646595, -0.016848397870311407],
+    [-0.21852814968494574, 0.09010964475954039],
+    [-0.05881881045847018, 0.06159300610029021],
+    [0.10616310157681005, 0.015394962699777658],
+    [0.21275131907341022, -0.040667447042025344],
+    [0.25190978034306544, -0.09212512445561355],
+    [-0.1293260903592434, 0.051438176446179026],
+    [0.014641127036553542, -0.0033501084602821155],
+    [0.12542281752191847, -0.06033953390238018],
+    [0.173260921855579, -0.10499741170955086],
+    [0.17165230361153536, -0.13448882151917285],
+    [-0.13655702174386405, 0.0933275205726615],
+    [-0.04909555311777028, 0.027640816800586124],
+    [-0.001367675336110763, -0.03439421285643367],
+    [0.004493184979744727, -0.07807933066254019],
+    [-0.012954989041693593, -0.10337380950888446],
+])
+"""v at ``PROBE_POINTS`` (dm/s) of the quadratic fit of :func:`small_bended_line_fit`, stored
+from the fit as computed before the candidates, the safety filter and auto became the default
+(commit 83d0742, field digest 813d5521...; numpy / scipy / DAQP pinned as in
+.ci/requirements.txt)."""
+QUADRATIC_P = np.array([[0.10970393890516801, 0.09294825756503435],
+                        [0.09294825756503435, 0.990296061094832]])
+"""Its fitted P, stored with the field."""
+QUADRATIC_TOLERANCE = 2e-8
+"""Largest allowed max |v - stored| / max |stored| (and the same for P). Measured spread over
+OPENBLAS_CORETYPE native/Haswell/SkylakeX/Sandybridge x OPENBLAS_NUM_THREADS 1/2
+(test/benchmarks/numeric_spread.py): 2.2e-10 for v, 6.0e-11 for P, with the same Alg. 1
+choices (n_U1 52, n_U2 26, 6 iterations) everywhere. 2e-8 is ~100x that; the smallest option
+changes tried move v far more (regularization 1 -> 1.00001: 2.8e-6; input_gain 6 -> 6.0001:
+2.3e-5; seed 3 -> 4: 0.13)."""
+AUTO_DEFAULT_TOLERANCE = 1e-10
+"""Largest allowed max |v_default - v_auto| / max |v_auto| at ``PROBE_POINTS``: measured 0 in
+the same process in all 8 settings, 4.8e-13 for the auto fit across them; 1e-10 is 200x the
+latter, and far below a fit with other options (see ``QUADRATIC_TOLERANCE``)."""
 
 
-def test_the_quadratic_candidate_is_unchanged_and_auto_is_the_default() -> None:
+def small_bended_line_fit(**options: object) -> StableVectorField:
+    """The fixed-seed fit of BendedLine demos 1-2 in dm (seed 3) with the given options."""
     train = bended_line((0, 1))
     x = np.vstack([p for p, _ in train]) / 100.0
     v = np.vstack([q for _, q in train]) / 100.0
-    quadratic = fit(x, v, np.zeros(2), seed=3, evaluation_starts=0, lyapunov='quadratic')
-    assert quadratic.field_digest() == QUADRATIC_DIGEST and quadratic.certified
+    return fit(x, v, np.zeros(2), seed=3, evaluation_starts=0, **options)
+
+
+def test_the_quadratic_candidate_is_unchanged_and_auto_is_the_default() -> None:
+    """The paper's candidate gives the field it gave before the other candidates came, up to
+    the rounding spread of the CPU's BLAS kernels; the default fit is the auto one."""
+    quadratic = small_bended_line_fit(lyapunov='quadratic')
+    assert quadratic.certified, quadratic.certificate_statement()
+    field = quadratic.velocity(PROBE_POINTS)
+    assert relative_difference(field, QUADRATIC_FIELD) <= QUADRATIC_TOLERANCE, field.tolist()
+    assert relative_difference(quadratic.lyapunov_matrix, QUADRATIC_P) <= QUADRATIC_TOLERANCE
     assert quadratic.to_content()['lyapunov'] == {'type': 'quadratic',
                                                   'P': quadratic.lyapunov_matrix.tolist()}
-    default = fit(x, v, np.zeros(2), seed=3, evaluation_starts=0)
-    explicit = fit(x, v, np.zeros(2), seed=3, evaluation_starts=0, lyapunov='auto')
-    assert default.field_digest() == explicit.field_digest()
+    assert FitOptions().lyapunov == 'auto'
+    default = small_bended_line_fit()
+    explicit = small_bended_line_fit(lyapunov='auto')
     assert default.report['auto']['chosen'] == explicit.report['auto']['chosen']
+    assert default.lyapunov.kind == explicit.lyapunov.kind
+    assert default.certified == explicit.certified
+    assert relative_difference(default.velocity(PROBE_POINTS),
+                               explicit.velocity(PROBE_POINTS)) <= AUTO_DEFAULT_TOLERANCE
 
 
 def test_neural_model_file_round_trip_and_edits(tmp_path: pathlib.Path) -> None:

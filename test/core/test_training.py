@@ -6,6 +6,7 @@ import numpy as np
 import numpy.testing as npt
 import pytest
 from lasa_demos import lasa_stacked
+from tolerances import relative_difference
 
 import stable_vf_ros
 from stable_vf_ros import FitOptions, TrainingError, Workspace, fit
@@ -84,9 +85,19 @@ def test_same_data_in_millimetres_and_metres_gives_the_same_field(
                         rtol=1e-5, atol=1e-6 * sshape_model.report['speed_scale'])
     npt.assert_allclose(in_metres.lyapunov_matrix, sshape_model.lyapunov_matrix, rtol=1e-5,
                         atol=1e-8)
+    # The same Alg. 1 choices in both units: measured the same (27, 27) under every
+    # OPENBLAS_CORETYPE native/Haswell/SkylakeX/Sandybridge x OPENBLAS_NUM_THREADS 1/2
+    # (test/benchmarks/numeric_spread.py), where the fields differ by at most 6.8e-9 relative.
     assert in_metres.report['n_U1'] == sshape_model.report['n_U1']
     assert in_metres.report['n_U2'] == sshape_model.report['n_U2']
     npt.assert_allclose(in_metres.workspace_low * 1000.0, sshape_model.workspace_low)
+
+
+SEED_REPEAT_TOLERANCE = 1e-6
+"""Largest allowed max |W_again - W| / max |W| of the output weights of a fit repeated with
+its seed. Measured (test/benchmarks/numeric_spread.py, OPENBLAS_CORETYPE native/Haswell/SkylakeX/
+Sandybridge x OPENBLAS_NUM_THREADS 1/2): 0 within one process in every setting, 1.6e-8 between
+settings; 1e-6 is 60x the latter, while another seed draws another network (W differs by O(1))."""
 
 
 def test_training_is_reproducible_from_the_seed(
@@ -95,7 +106,13 @@ def test_training_is_reproducible_from_the_seed(
     x, v = sshape
     again = fit(x, v, np.zeros(2), certify=False, seed=0, evaluation_starts=0,
                 lyapunov='quadratic')
-    npt.assert_array_equal(again.elm.output_weights, sshape_model.elm.output_weights)
+    # the same Alg. 1 choices (the same constraints) and the same weights up to rounding
+    assert [again.report[key] for key in ('n_U1', 'n_U2', 'iterations')] == [
+        sshape_model.report[key] for key in ('n_U1', 'n_U2', 'iterations')]
+    # drawn from the seeded generator, no BLAS work: the same bits
+    npt.assert_array_equal(again.elm.input_weights, sshape_model.elm.input_weights)
+    assert relative_difference(again.elm.output_weights,
+                               sshape_model.elm.output_weights) <= SEED_REPEAT_TOLERANCE
     other = fit(x, v, np.zeros(2), certify=False, seed=1, evaluation_starts=0,
                 lyapunov='quadratic')
     assert not np.array_equal(other.elm.input_weights, sshape_model.elm.input_weights)
