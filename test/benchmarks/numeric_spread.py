@@ -117,6 +117,10 @@ def quantities() -> dict[str, Any]:
     for label, (px, pv, seed) in {'BendedLine seed 0': (bx, bv, 0),
                                   'WShape seed 4': (*lasa_stacked('WShape'), 4)}.items():
         model = fit(px, pv, np.zeros(2), seed=seed, evaluation_starts=0)
+        grid = np.stack(np.meshgrid(*np.linspace(model.workspace_low, model.workspace_high,
+                                                 5).T, indexing='ij'), -1).reshape(-1, 2)
+        out[f'array: {label}, auto fit, field at a 5 x 5 grid of Omega'] = model.velocity(
+            grid).tolist()
         stages = model.report['auto']['stages']
         out[f'discrete: {label}, auto stages (certified) and chosen'] = [
             [stage['name'], stage['certified']] for stage in stages] + [
