@@ -321,10 +321,10 @@ QUADRATIC_FIELD = np.array([
     [0.004493184979744727, -0.07807933066254019],
     [-0.012954989041693593, -0.10337380950888446],
 ])
-"""v at ``PROBE_POINTS`` (dm/s) of the quadratic fit of :func:`small_bended_line_fit`, stored
-from the fit as computed before the candidates, the safety filter and auto became the default
-(commit 83d0742, field digest 813d5521...; numpy / scipy / DAQP pinned as in
-.ci/requirements.txt)."""
+"""v at ``PROBE_POINTS`` (dm/s) of the quadratic fit of :func:`small_bended_line_fit`, as it was
+before the candidates, the safety filter and auto became the default: computed (Intel Xeon,
+SkylakeX kernels, the pins of .ci/requirements.txt) from a fit whose field digest, 813d5521...,
+is the one pinned on that fit at commit 83d0742."""
 QUADRATIC_P = np.array([[0.10970393890516801, 0.09294825756503435],
                         [0.09294825756503435, 0.990296061094832]])
 """Its fitted P, stored with the field."""
