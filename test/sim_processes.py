@@ -6,6 +6,7 @@ Shared by the sim_arm node tests, the closed-loop test and the closed-loop bench
 from __future__ import annotations
 
 import contextlib
+import json
 import pathlib
 import signal
 import subprocess
@@ -24,8 +25,9 @@ def ros_arguments(parameters: dict[str, object], remaps: Sequence[str] = ()) -> 
     for name, value in parameters.items():
         if isinstance(value, bool):
             text = str(value).lower()
-        elif isinstance(value, list | tuple | np.ndarray):
-            text = '[' + ', '.join(repr(float(v)) for v in value) + ']'
+        elif isinstance(value, list | tuple | np.ndarray):  # of numbers or of strings
+            text = '[' + ', '.join(json.dumps(v) if isinstance(v, str) else repr(float(v))
+                                   for v in value) + ']'
         else:
             text = str(value)
         arguments += ['-p', f'{name}:={text}']

@@ -48,14 +48,16 @@ def _package_xml() -> ET.Element:
     return ET.parse(REPO_ROOT / 'package.xml').getroot()
 
 
-# Imported only by the shipped launch files: declared in package.xml, not installable as wheels.
+# Imported only by the shipped launch files and the module that turns the launch tables into
+# actions for them: declared in package.xml, not installable as wheels.
 LAUNCH_ONLY = {'launch', 'launch_ros'}
+LAUNCH_ACTIONS = REPO_ROOT / 'stable_vf_ros' / 'ros' / 'launch_actions.py'
 
 
 def _third_party_imports(*, launch_files: bool = True) -> set[str]:
     names: set[str] = set()
     for path in (REPO_ROOT / 'stable_vf_ros').rglob('*.py'):
-        if path.name.endswith('.launch.py') and not launch_files:
+        if (path.name.endswith('.launch.py') or path == LAUNCH_ACTIONS) and not launch_files:
             continue
         for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
             if isinstance(node, ast.Import):
