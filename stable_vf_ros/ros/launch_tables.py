@@ -28,8 +28,8 @@ from typing import Any
 import yaml
 
 from stable_vf_ros.core.settings import SettingError, SettingSpec, specs
-from stable_vf_ros.runtime.config import OUTPUT_MODES, GeneratorConfig
 from stable_vf_ros.ros.topics import JOINT_TRAJECTORY_TOPIC, JOINT_VELOCITY_TOPIC
+from stable_vf_ros.runtime.config import OUTPUT_MODES, GeneratorConfig
 from stable_vf_ros.sim.config import SimArmConfig
 from stable_vf_ros.trainer.config import TrainerConfig
 
@@ -301,7 +301,7 @@ def should_train(mode: str, model: pathlib.Path, bags: Sequence[pathlib.Path], *
 
 
 def training_needed(values: Values) -> bool:
-    """The trainer's condition in :data:`TRAIN_AND_RUN` (:func:`should_train` on the arguments)."""
+    """Return :func:`should_train` of the arguments: the trainer's condition in train_and_run."""
     bags = parameter_value(TrainerConfig, 'bags', values['bags'], 'bags')
     overwrite = parameter_value(TrainerConfig, 'overwrite', values['overwrite'], 'overwrite')
     return should_train(values['train'], pathlib.Path(values['model']),

@@ -97,12 +97,16 @@ def test_a_table_names_real_executables_nodes_parameters_and_files(name: str) ->
 
 
 def test_every_topic_of_the_generator_can_be_remapped() -> None:
-    source = (REPO_ROOT / 'stable_vf_ros' / 'ros' / 'generator_node.py').read_text()
-    relative = set(re.findall(r"create_(?:subscription|publisher)\(\s*\w+,\s*'([a-z_]+)'",
-                              source))
-    relative |= set(re.findall(r"state_topic = '(\w+)' if joint_space else '(\w+)'", source)[0])
-    topics = {remap.topic for remap in GENERATOR_REMAPS}
-    assert relative | {JOINT_VELOCITY_TOPIC, JOINT_TRAJECTORY_TOPIC} <= topics, relative
+    """Every topic of the generator's interface table in the README has a remap argument
+    (its private names, the services and the ROS-wide /diagnostics and /tf excepted)."""
+    readme = (REPO_ROOT / 'README.md').read_text()
+    table = readme.split('#### Topics and services', 1)[1].split('\n#', 1)[0]
+    rows = re.findall(r'^\| `([^`]+)` \| [^|]+ \| ([^|]+) \|', table, flags=re.MULTILINE)
+    topics = {name for name, direction in rows
+              if direction.strip() in ('in', 'out', 'in + out') and not name.startswith('~/')
+              and name not in ('/diagnostics', '/tf', '/tf_static')}
+    assert {'current_pose', 'cmd_twist', JOINT_VELOCITY_TOPIC, JOINT_TRAJECTORY_TOPIC} <= topics
+    assert topics <= {remap.topic for remap in GENERATOR_REMAPS}, topics
     generator = next(p for p in TRAIN_AND_RUN.processes if p.executable == 'generator')
     assert generator.remaps == GENERATOR_REMAPS
 

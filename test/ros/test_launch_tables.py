@@ -43,7 +43,7 @@ def files(tmp_path: pathlib.Path) -> dict[str, pathlib.Path]:
 def test_a_bag_directory_counts_by_its_newest_file(files: dict[str, pathlib.Path]) -> None:
     assert newest_mtime(files['dir']) == 200 * SECOND
     assert newest_mtime(files['file']) == 100 * SECOND
-    with pytest.raises(LaunchTableError, match='missing.mcap does not exist'):
+    with pytest.raises(LaunchTableError, match=r'missing\.mcap does not exist'):
         newest_mtime(files['dir'].parent / 'missing.mcap')
     (files['dir'].parent / 'empty').mkdir()
     with pytest.raises(LaunchTableError, match='empty is an empty directory'):
@@ -77,8 +77,8 @@ def test_always_and_never(files: dict[str, pathlib.Path]) -> None:
     assert not should_train('never', files['model'], bags, overwrite=False)
     _touch(files['model'], 300)
     assert should_train('always', files['model'], bags, overwrite=True)
-    with pytest.raises(LaunchTableError, match='train:=always and .*model.json exists: add '
-                                               'overwrite:=true'):
+    with pytest.raises(LaunchTableError, match=r'train:=always and .*model\.json exists: add '
+                                               r'overwrite:=true'):
         should_train('always', files['model'], bags, overwrite=False)
     assert not should_train('never', files['model'], bags, overwrite=True)
 
@@ -89,10 +89,10 @@ def test_bad_modes_and_nothing_to_train_from_are_clear_errors(
         with pytest.raises(LaunchTableError, match=rf"train:='{old}': expected one of auto, "
                                                    'always, never'):
             should_train(old, files['model'], [files['dir']], overwrite=False)
-    with pytest.raises(LaunchTableError, match='no model at .*model.json and bags is empty'):
+    with pytest.raises(LaunchTableError, match=r'no model at .*model\.json and bags is empty'):
         should_train('auto', files['model'], [], overwrite=False)
     _touch(files['model'], 300)
-    with pytest.raises(LaunchTableError, match='gone.mcap does not exist'):
+    with pytest.raises(LaunchTableError, match=r'gone\.mcap does not exist'):
         should_train('auto', files['model'], [files['dir'].parent / 'gone.mcap'],
                      overwrite=False)
 
