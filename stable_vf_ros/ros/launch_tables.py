@@ -274,14 +274,17 @@ def should_train(mode: str, model: pathlib.Path, bags: Sequence[pathlib.Path], *
     Raises
     ------
     LaunchTableError
-        Unknown mode, a missing recording, nothing to train from, or a model to replace
-        without ``overwrite``.
+        Unknown mode, a model path that is a directory, a missing recording, nothing to train
+        from, or a model to replace without ``overwrite``.
     """
     if mode not in TRAIN_MODES:
         raise LaunchTableError(f'launch argument train:={mode!r}: expected one of '
                                f'{", ".join(TRAIN_MODES)}')
     if mode == 'never':
         return False
+    if model.is_dir():
+        raise LaunchTableError(f'launch argument model:={str(model)!r} is a directory, not a '
+                               'model file')
     if not model.exists():
         if not bags:
             raise LaunchTableError(f'no model at {model} and bags is empty: give the '
@@ -302,6 +305,9 @@ def should_train(mode: str, model: pathlib.Path, bags: Sequence[pathlib.Path], *
 
 def training_needed(values: Values) -> bool:
     """Return :func:`should_train` of the arguments: the trainer's condition in train_and_run."""
+    if not values['model']:
+        raise LaunchTableError('launch argument model is empty: give the model file to write '
+                               'and run')
     bags = parameter_value(TrainerConfig, 'bags', values['bags'], 'bags')
     overwrite = parameter_value(TrainerConfig, 'overwrite', values['overwrite'], 'overwrite')
     return should_train(values['train'], pathlib.Path(values['model']),

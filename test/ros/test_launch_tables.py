@@ -91,6 +91,10 @@ def test_bad_modes_and_nothing_to_train_from_are_clear_errors(
             should_train(old, files['model'], [files['dir']], overwrite=False)
     with pytest.raises(LaunchTableError, match=r'no model at .*model\.json and bags is empty'):
         should_train('auto', files['model'], [], overwrite=False)
+    with pytest.raises(LaunchTableError, match=r"model:='.*bag' is a directory"):
+        should_train('always', files['dir'], [files['file']], overwrite=True)
+    with pytest.raises(LaunchTableError, match='argument model is empty'):
+        plan(TRAIN_AND_RUN, _train_and_run(model=''))
     _touch(files['model'], 300)
     with pytest.raises(LaunchTableError, match=r'gone\.mcap does not exist'):
         should_train('auto', files['model'], [files['dir'].parent / 'gone.mcap'],
