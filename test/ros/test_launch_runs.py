@@ -19,6 +19,7 @@ from sim_loop import (
     Run,
     distance_to_goal,
     omega_diagonal,
+    position_part,
     record_and_train,
 )
 from sim_processes import ArmWatcher
@@ -26,6 +27,7 @@ from sim_processes import ArmWatcher
 import stable_vf_ros
 from stable_vf_ros.recordings.example_bag import TOOL_DOWN
 from stable_vf_ros.ros.launch_tables import SIM_LOOP, TRAIN_AND_RUN
+from stable_vf_ros.sim import SimulatedArm
 
 pytestmark = pytest.mark.ros
 
@@ -122,6 +124,20 @@ def test_a_failed_training_never_starts_the_generator(tmp_path: pathlib.Path) ->
     assert not model.exists()
 
 
+def node_parameters(ros: Any, node: str, names: list[str]) -> dict[str, Any]:
+    """Values of a running node's parameters (its ``get_parameters`` service)."""
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.parameter import parameter_value_to_python
+
+    client = ros.create_node(f'parameter_reader_{time.monotonic_ns()}').create_client(
+        GetParameters, f'/{node}/get_parameters')
+    assert ros.spin_until(client.service_is_ready, 30.0), f'{node} has no get_parameters'
+    future = client.call_async(GetParameters.Request(names=names))
+    assert ros.spin_until(future.done, 10.0), f'{node}/get_parameters did not answer'
+    return {name: parameter_value_to_python(value)
+            for name, value in zip(names, future.result().values, strict=True)}
+
+
 def test_sim_loop_drives_the_arm_to_the_goal(ros: Any, tmp_path: pathlib.Path) -> None:
     model_path, model, log = record_and_train(tmp_path, '-p', 'plot:=false')
     assert model.certified, log
@@ -131,15 +147,23 @@ def test_sim_loop_drives_the_arm_to_the_goal(ros: Any, tmp_path: pathlib.Path) -
         {GENERATOR: {'ros__parameters': GENERATOR_PARAMETERS}}))
     start = NEW_STARTS[0]
     tolerance = 0.01 * omega_diagonal(model)
+    start_position, _ = SimulatedArm(start).ee_pose()
+    assert np.linalg.norm(start_position - position_part(model)[0]) > 10 * tolerance  # a reach
     watcher = ArmWatcher(ros, name='sim_loop_watcher')
     with launched(SIM_LOOP, tmp_path, model=str(model_path), generator_params=str(
             generator_params), initial_positions=str([float(q) for q in start])) as run:
         assert [step.node for step in run.steps] == ['stable_vf_sim_arm', GENERATOR]
         watcher.wait_ready(run.processes['stable_vf_sim_arm'])
+        # The arguments and the parameters file reached the nodes (the arm may have moved
+        # before the watcher heard it: its parameter says where it started).
+        arm = node_parameters(ros, 'stable_vf_sim_arm', ['initial_positions', 'frame_id'])
+        np.testing.assert_allclose(arm['initial_positions'], start, rtol=0, atol=1e-12)
+        assert arm['frame_id'] == 'base'  # from config/sim_arm.yaml
+        generator = node_parameters(ros, GENERATOR, ['model_path', *GENERATOR_PARAMETERS])
+        assert generator == {'model_path': str(model_path), **GENERATOR_PARAMETERS}
         loop = Run(watcher)
-        assert np.linalg.norm(watcher.joints[0][1] - start) < 0.02  # the argument's start
-        assert distance_to_goal(loop, model) > 10 * tolerance
         reached = ros.spin_until(lambda: distance_to_goal(loop, model) < tolerance
                                  or run.processes[GENERATOR].poll() is not None, 40.0)
         assert reached and run.processes[GENERATOR].poll() is None, run.logs()
+        ros.spin_for(0.5)  # it stays there
         assert distance_to_goal(loop, model) < tolerance
