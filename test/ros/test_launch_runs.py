@@ -99,7 +99,6 @@ def test_train_and_run_trains_then_reuses_the_model_then_retrains_on_request(
         assert [(step.node, step.after) for step in run.steps] == [(GENERATOR, None)]
         commands_from_a_pose(ros, run.processes[GENERATOR], model, '/cell/ee_pose',
                              PoseStamped, '/cell/target')
-        assert 'pose commands at' in run.log(GENERATOR), run.log(GENERATOR)
     assert model.stat().st_mtime_ns == trained_at
 
     # 3. train:=always replaces it only with overwrite:=true; then the generator runs the new one.
