@@ -24,6 +24,7 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
   <!-- the ~/execute action; stable_vf_ros_interfaces/ in this repository (README, "With a ROS 2 install") -->
   <exec_depend>stable_vf_ros_interfaces</exec_depend>
   <!-- the end-effector pose from /tf and /tf_static -->

@@ -13,7 +13,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
-        (f'share/{PACKAGE}/config', sorted(glob('config/*.yaml') + glob('config/*.xml'))),
+        (f'share/{PACKAGE}/config', sorted(glob('config/*.yaml') + glob('config/*.xml')
+                                           + glob('config/*.rviz') + glob('config/*.json'))),
         (f'share/{PACKAGE}/launch', sorted(glob(f'{PACKAGE}/ros/launch/*.launch.py'))),
     ],
     # Only what pip may install safely next to an apt-installed ROS; the ROS wheels and the

@@ -41,6 +41,8 @@ stable_vf_generator:
     off_axis_gain: 1.0
     # Rate of ~/planned_path, Hz (0: off). Allowed: 0 to 1000.
     path_rate_hz: 2.0
+    # Rate of ~/markers (Omega, goal, a sparse arrow field, the state), Hz (0: off). Allowed: 0 to 100.
+    markers_rate_hz: 2.0
     # Time covered by ~/planned_path, s. Allowed: > 0 and <= 3600.
     path_horizon: 5.0
     # Integration steps of ~/planned_path. Allowed: 1 to 100000.

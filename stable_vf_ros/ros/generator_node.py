@@ -39,7 +39,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped, TwistStamped
+from geometry_msgs.msg import Point, PoseStamped, TwistStamped
 from nav_msgs.msg import Path
 from rclpy.action.server import ActionServer, CancelResponse, GoalResponse
 from rclpy.duration import Duration
@@ -60,6 +60,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
 
 from stable_vf_ros.core.model import load_model
 from stable_vf_ros.core.settings import SettingError, from_values
@@ -71,6 +72,7 @@ from stable_vf_ros.ros.topics import JOINT_TRAJECTORY_TOPIC, JOINT_VELOCITY_TOPI
 from stable_vf_ros.runtime.config import GeneratorConfig, GeneratorConfigError
 from stable_vf_ros.runtime.execution import Outcome, outcome, preempted
 from stable_vf_ros.runtime.limits import finite
+from stable_vf_ros.runtime.markers import scene
 from stable_vf_ros.runtime.supervisor import (
     Command,
     GeneratorLogic,
@@ -353,6 +355,10 @@ class GeneratorNode(LifecycleNode):
         if config.path_rate_hz > 0.0 and not joint_space:
             self._track(self.create_timer(1.0 / config.path_rate_hz,
                                           self._guarded('planned path', self._publish_path)))
+        if config.markers_rate_hz > 0.0:
+            self._markers_pub = self._track(self.create_publisher(MarkerArray, '~/markers', 1))
+            self._track(self.create_timer(1.0 / config.markers_rate_hz,
+                                          self._guarded('markers', self._publish_markers)))
         self._skill = pathlib.Path(config.model_path).stem
         self._goal: RunningGoal | None = None
         self._track(ActionServer(
@@ -693,6 +699,34 @@ class GeneratorNode(LifecycleNode):
             poses.append(pose)
         path.poses = poses
         self._path_pub.publish(path)
+
+    def _publish_markers(self) -> None:
+        """Omega, goal, arrow field and state as a MarkerArray (see runtime/markers)."""
+        with self._lock:
+            shapes = scene(self.logic)
+            frame = self.logic.frame_id
+        stamp = self.get_clock().now().to_msg()
+        markers = []
+        for index, shape in enumerate(shapes):
+            marker = Marker()
+            marker.header.frame_id, marker.header.stamp = frame, stamp
+            marker.ns, marker.id, marker.action = shape.namespace, index, Marker.ADD
+            marker.pose.orientation.w = 1.0
+            marker.color.r, marker.color.g, marker.color.b, marker.color.a = shape.colour
+            if shape.kind == 'arrows':
+                marker.type = Marker.LINE_LIST
+                marker.scale.x = float(shape.scale[0])
+                marker.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+                                 for p in shape.segments.reshape(-1, 3)]
+            else:
+                marker.type = {'cube': Marker.CUBE, 'sphere': Marker.SPHERE,
+                               'text': Marker.TEXT_VIEW_FACING}[shape.kind]
+                position = marker.pose.position
+                position.x, position.y, position.z = shape.position.tolist()
+                marker.scale.x, marker.scale.y, marker.scale.z = shape.scale.tolist()
+                marker.text = shape.text
+            markers.append(marker)
+        self._markers_pub.publish(MarkerArray(markers=markers))
 
     def _publish_diagnostics(self) -> None:
         with self._lock:

@@ -119,6 +119,10 @@ class GeneratorConfig:
     path_rate_hz: float = setting(
         2.0, 'Rate of ~/planned_path, Hz (0: off).', low=0.0, high=1000.0, read_only=True
     )
+    markers_rate_hz: float = setting(
+        2.0, 'Rate of ~/markers (Omega, goal, a sparse arrow field, the state), Hz (0: off).',
+        low=0.0, high=100.0, read_only=True
+    )
     path_horizon: float = setting(
         5.0, 'Time covered by ~/planned_path, s.', low=0.0, low_inclusive=False, high=3600.0,
     )
