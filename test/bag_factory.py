@@ -215,12 +215,9 @@ def _serialize(store: Typestore, record: BagRecord, ros1: bool) -> bytes:
     return bytes(store.serialize_cdr(message, record.msgtype))
 
 
-def _topic_types(records: Sequence[BagRecord]) -> dict[str, str]:
-    """Return topic -> msgtype in first-seen order (one type per topic)."""
-    topics: dict[str, str] = {}
-    for record in records:
-        topics.setdefault(record.topic, record.msgtype)
-    return topics
+def _connections(records: Sequence[BagRecord]) -> list[tuple[str, str]]:
+    """Return the (topic, msgtype) pairs in first-seen order: a topic may carry several types."""
+    return list(dict.fromkeys((record.topic, record.msgtype) for record in records))
 
 
 def _write_rosbag2(path: Path, records: Sequence[BagRecord], plugin: StoragePlugin,
@@ -237,10 +234,10 @@ def _write_rosbag2(path: Path, records: Sequence[BagRecord], plugin: StoragePlug
         raise ValueError(f'rosbag2 directories take compression none/zstd/zstd_message/zstd_file, '
                          f'not {compression!r}')
     with writer:
-        connections = {topic: writer.add_connection(topic, msgtype, typestore=store)
-                       for topic, msgtype in _topic_types(records).items()}
+        connections = {key: writer.add_connection(*key, typestore=store)
+                       for key in _connections(records)}
         for record in records:
-            writer.write(connections[record.topic], record.receive_ns,
+            writer.write(connections[record.topic, record.msgtype], record.receive_ns,
                          _serialize(store, record, ros1=False))
 
 
@@ -259,14 +256,14 @@ def _write_mcap_file(path: Path, records: Sequence[BagRecord], compression: str,
                             **mcap_options)
         writer.start(profile='ros2', library='stable_vf_ros-test-bag_factory')
         schemas: dict[str, int] = {}
-        channels: dict[str, int] = {}
-        for topic, msgtype in _topic_types(records).items():
+        channels: dict[tuple[str, str], int] = {}
+        for topic, msgtype in _connections(records):
             if msgtype not in schemas:
                 msgdef, _ = store.generate_msgdef(msgtype, ros_version=2)
                 schemas[msgtype] = writer.register_schema(msgtype, 'ros2msg', msgdef.encode())
-            channels[topic] = writer.register_channel(topic, 'cdr', schemas[msgtype])
+            channels[topic, msgtype] = writer.register_channel(topic, 'cdr', schemas[msgtype])
         for sequence, record in enumerate(records):
-            writer.add_message(channels[record.topic], record.receive_ns,
+            writer.add_message(channels[record.topic, record.msgtype], record.receive_ns,
                                _serialize(store, record, ros1=False), record.receive_ns,
                                sequence)
         writer.finish()
@@ -275,12 +272,12 @@ def _write_mcap_file(path: Path, records: Sequence[BagRecord], compression: str,
 def _write_ros1(path: Path, records: Sequence[BagRecord]) -> None:
     store = ros1_typestore()
     with Writer1(path) as writer:
-        connections = {topic: writer.add_connection(topic, msgtype, typestore=store)
-                       for topic, msgtype in _topic_types(records).items()}
+        connections = {key: writer.add_connection(*key, typestore=store)
+                       for key in _connections(records)}
         for record in records:
             if isinstance(record.message, RawMsg):
                 raise ValueError('RawMsg payloads are CDR: not for ROS 1 bags')
-            writer.write(connections[record.topic], record.receive_ns,
+            writer.write(connections[record.topic, record.msgtype], record.receive_ns,
                          _serialize(store, record, ros1=True))
 
 

@@ -507,11 +507,14 @@ class ScanResult:
         asked for.
     messages : dict
         ``{topic: [(log_time, payload), ...]}`` in file order when payloads were kept.
+    counts : dict
+        ``{(topic, schema name): number of messages}`` of every channel record seen.
     """
 
     topics: dict[str, set[tuple[str, str]]] = field(default_factory=dict)
     digests: dict[str, list[tuple[int, int]]] = field(default_factory=dict)
     messages: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict)
+    counts: dict[tuple[str, str], int] = field(default_factory=dict)
 
 
 class _Scanner(_Definitions):
@@ -641,8 +644,10 @@ def scan_messages(path: Path, topics: set[str] | None = None, *,
                     f'channel {channel_id}, the data section holds '
                     f'{scanner.counts.get(channel_id, 0)}: records lost or the summary is damaged')
     result = scanner.result
-    for topic, schema_name, encoding in scanner.channels.values():
+    for channel_id, (topic, schema_name, encoding) in scanner.channels.items():
         result.topics.setdefault(topic, set()).add((schema_name, encoding))
+        result.counts[topic, schema_name] = (result.counts.get((topic, schema_name), 0)
+                                             + scanner.counts.get(channel_id, 0))
     return result
 
 

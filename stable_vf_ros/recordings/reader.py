@@ -200,27 +200,66 @@ def _describe(pose_like: list[tuple[str, str]]) -> str:
     return 'pose-like topics: ' + ', '.join(f'{topic} [{msgtype}]' for topic, msgtype in pose_like)
 
 
-def _resolve_topic(path: Path, types: dict[str, set[str]], topic: str | None) -> tuple[str, str]:
+TypeCounts = Callable[[str], dict[str, int]]
+"""``counts(topic)``: ``{message type: number of messages}`` of one topic (see
+:func:`_type_counter`)."""
+
+
+def _type_counter(reader: AnyReader, storage: _McapStorage | None) -> TypeCounts:
+    """Return a function counting the messages of each type on a topic of this recording.
+
+    MCAP storage is walked (no index or summary trusted, and some channels are defined only in
+    the data section); the other storages count as rosbags reads them (database, bag index).
+    """
+    def counts(topic: str) -> dict[str, int]:
+        found: dict[str, int] = {}
+        if storage is not None:
+            for result in _scan(storage, set()):
+                for (name, msgtype), count in result.counts.items():
+                    if name == topic and msgtype:
+                        found[msgtype] = found.get(msgtype, 0) + count
+        else:
+            for connection in reader.connections:
+                if connection.topic == topic:
+                    found[connection.msgtype] = (found.get(connection.msgtype, 0)
+                                                 + connection.msgcount)
+        return found
+    return counts
+
+
+def _only_type(path: Path, topic: str, types: dict[str, set[str]], counts: TypeCounts) -> str:
+    """Return the one message type of ``topic``; several are an error naming each with its count.
+
+    Every reader here reads a topic as one type: messages of another type on it would be
+    decoded with the wrong layout.
+    """
+    msgtypes = sorted(types[topic])
+    if len(msgtypes) == 1:
+        return msgtypes[0]
+    found = counts(topic)
+    listing = ', '.join(f'{msgtype} ({found.get(msgtype, 0)} messages)' for msgtype in msgtypes)
+    raise RecordingError(f'{path}: topic {topic!r} carries {len(msgtypes)} message types: '
+                         f'{listing}; a topic must carry one type to be read')
+
+
+def _resolve_topic(path: Path, types: dict[str, set[str]], topic: str | None,
+                   counts: TypeCounts) -> tuple[str, str]:
     """Return ``(topic, msgtype)`` to read, or raise naming what exists."""
     pose_like = _pose_like(types)
     if topic is None:
         candidates = [(t, m) for t, m in pose_like if m in POSE_TYPES]
-        if len(candidates) == 1:
-            return candidates[0]
         if not candidates:
             hint = ('; it has TF: pass tf_parent and tf_child'
                     if any(m in TF_TYPES for _, m in pose_like) else '')
             raise RecordingError(f'{path}: no pose topic found ({_describe(pose_like)}){hint}')
-        raise RecordingError(f'{path}: several pose topics, choose one with topic: '
-                             + ', '.join(f'{t} [{m}]' for t, m in candidates))
+        if len({t for t, _ in candidates}) > 1:
+            raise RecordingError(f'{path}: several pose topics, choose one with topic: '
+                                 + ', '.join(f'{t} [{m}]' for t, m in candidates))
+        topic = candidates[0][0]
     if topic not in types:
         raise RecordingError(f'{path}: topic {topic!r} is not in the recording; '
                              f'{_describe(pose_like)}')
-    msgtypes = types[topic]
-    if len(msgtypes) != 1:
-        raise RecordingError(f'{path}: topic {topic!r} carries several message types '
-                             f'{sorted(msgtypes)}')
-    (msgtype,) = msgtypes
+    msgtype = _only_type(path, topic, types, counts)
     if msgtype in TF_TYPES:
         raise RecordingError(f'{path}: topic {topic!r} is {msgtype}: pass tf_parent and '
                              'tf_child to read a TF chain')
@@ -490,14 +529,12 @@ def _strip(frame: str) -> str:
 _LinkArrays = tuple['array[int]', 'array[float]']
 
 
-def _tf_topics(tf_topic: str, types: dict[str, set[str]]) -> dict[str, str]:
+def _tf_topics(path: Path, tf_topic: str, types: dict[str, set[str]],
+               counts: TypeCounts) -> dict[str, str]:
     """Return ``{topic: TF message type}`` of ``tf_topic`` and ``tf_topic + '_static'``."""
-    topics = {}
-    for topic in (tf_topic, f'{tf_topic}_static'):
-        kinds = sorted(set(TF_TYPES) & types.get(topic, set()))
-        if kinds:
-            topics[topic] = kinds[0]
-    return topics
+    return {topic: _only_type(path, topic, types, counts)
+            for topic in (tf_topic, f'{tf_topic}_static')
+            if set(TF_TYPES) & types.get(topic, set())}
 
 
 def _read_tf_links(messages: Iterable[Message], deserialize: Callable[[bytes, str], Any],
@@ -540,7 +577,7 @@ def _read_tf(path: Path, reader: AnyReader, storage: _McapStorage | None,
         raise RecordingError(f'{path}: no {TF_MESSAGE} on {tf_topic!r} for tf_parent/tf_child; '
                              f'{_describe(_pose_like(types))}')
     (samples, dynamic), read_notes = _read_verified(
-        path, reader, storage, _tf_topics(tf_topic, types),
+        path, reader, storage, _tf_topics(path, tf_topic, types, _type_counter(reader, storage)),
         lambda messages: _read_tf_links(messages, _deserializer(reader), tf_topic), str(path))
     raws = {key: _link_raw(link_samples, *key) for key, link_samples in samples.items()}
     # find_chain needs only the frame names: placeholders until the chain's links are cleaned.
@@ -643,7 +680,7 @@ def read_pose_track(path: str | Path, *, topic: str | None = None, tf_parent: st
         if (topic not in types) if topic else not any(
                 m in POSE_TYPES for _, m in _pose_like(types)):
             _add_scanned_types(storage, types)
-        topic, msgtype = _resolve_topic(path, types, topic)
+        topic, msgtype = _resolve_topic(path, types, topic, _type_counter(reader, storage))
         where = f'{path}: topic {topic!r}'
         raw = None
         if fast and msgtype == POSE_STAMPED and (files := _mcap_files(path)) is not None:
@@ -721,7 +758,8 @@ def read_pose_messages(path: str | Path, topic: str) -> PoseMessages:
     path = Path(path)
     with _open(path) as reader:
         storage = _mcap_storage(path)
-        topic, msgtype = _resolve_topic(path, _discover_types(path, reader, storage), topic)
+        topic, msgtype = _resolve_topic(path, _discover_types(path, reader, storage), topic,
+                                        _type_counter(reader, storage))
         where = f'{path}: topic {topic!r}'
         deserialize = _deserializer(reader)
 
@@ -751,24 +789,26 @@ def read_pose_messages(path: str | Path, topic: str) -> PoseMessages:
                         notes=notes)
 
 
-def _resolve_joint_topic(path: Path, types: dict[str, set[str]], topic: str | None) -> str:
+def _resolve_joint_topic(path: Path, types: dict[str, set[str]], topic: str | None,
+                         counts: TypeCounts) -> str:
     """Return the JointState topic to read, or raise naming what exists."""
     joint_topics = sorted(t for t, kinds in types.items() if JOINT_STATE in kinds)
     listing = ', '.join(joint_topics) or 'none'
     if topic is None:
-        if len(joint_topics) == 1:
-            return joint_topics[0]
         if not joint_topics:
             raise RecordingError(f'{path}: no {JOINT_STATE} topic found; '
                                  f'{_describe(_pose_like(types))} (space:=task reads poses)')
-        raise RecordingError(f'{path}: several {JOINT_STATE} topics, choose one with topic: '
-                             f'{listing}')
+        if len(joint_topics) > 1:
+            raise RecordingError(f'{path}: several {JOINT_STATE} topics, choose one with '
+                                 f'topic: {listing}')
+        topic = joint_topics[0]
     if topic not in types:
         raise RecordingError(f'{path}: topic {topic!r} is not in the recording; '
                              f'{JOINT_STATE} topics: {listing}')
-    if types[topic] != {JOINT_STATE}:
-        raise RecordingError(f'{path}: topic {topic!r} has type {sorted(types[topic])}; '
-                             f'joint space reads {JOINT_STATE} (topics: {listing})')
+    msgtype = _only_type(path, topic, types, counts)
+    if msgtype != JOINT_STATE:
+        raise RecordingError(f'{path}: topic {topic!r} has type {msgtype}; joint space reads '
+                             f'{JOINT_STATE} (topics: {listing})')
     return topic
 
 
@@ -867,7 +907,7 @@ def read_joint_track(path: str | Path, *, topic: str | None = None,
         if (topic not in types) if topic else not any(
                 JOINT_STATE in kinds for kinds in types.values()):
             _add_scanned_types(storage, types)
-        topic = _resolve_joint_topic(path, types, topic)
+        topic = _resolve_joint_topic(path, types, topic, _type_counter(reader, storage))
         where = f'{path}: topic {topic!r}'
         (raw, names), notes = _read_verified(
             path, reader, storage, {topic: JOINT_STATE},

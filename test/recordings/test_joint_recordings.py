@@ -6,7 +6,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from bag_factory import STORAGES, BagRecord, JointMsg, joint_records, stamps_at_rate, write_bag
+from bag_factory import (
+    STORAGES,
+    BagRecord,
+    JointMsg,
+    joint_records,
+    pose_records,
+    stamps_at_rate,
+    write_bag,
+)
 from demo_bags import JOINT_NAMES, joint_demonstrations, write_demo_bag, write_joint_bag
 from numpy.testing import assert_allclose, assert_array_equal
 
@@ -83,6 +91,19 @@ def test_missing_joints_names_twice_and_wrong_types_are_refused(tmp_path: Path) 
         read_joint_track(poses)
     with pytest.raises(RecordingError, match='joint space reads sensor_msgs/msg/JointState'):
         read_joint_track(poses, topic='/ee_pose')
+
+
+@pytest.mark.parametrize('topic', [None, '/joint_states'])
+@pytest.mark.parametrize('storage', STORAGES)
+def test_a_second_type_on_the_joint_topic_is_named_with_its_count(
+        tmp_path: Path, storage: str, topic: str | None) -> None:
+    stamps, records = _records()
+    poses = pose_records(np.zeros((4, 3)), stamps[:4], topic='/joint_states')
+    bag = write_bag(_path(tmp_path, storage), [*records, *poses], storage=storage)
+    with pytest.raises(RecordingError, match=r"topic '/joint_states' carries 2 message types: "
+                                             r'geometry_msgs/msg/PoseStamped \(4 messages\), '
+                                             r'sensor_msgs/msg/JointState \(20 messages\)'):
+        read_joint_track(bag, topic=topic)
 
 
 def test_zero_and_repeated_stamps_follow_the_pose_rules(tmp_path: Path) -> None:

@@ -204,6 +204,51 @@ def test_several_pose_topics_need_a_choice(tmp_path: Path) -> None:
     assert read_pose_track(path, topic='/target').msgtype == TRANSFORM_STAMPED
 
 
+def _on_topic(records: list[BagRecord], topic: str) -> list[BagRecord]:
+    return [BagRecord(topic, r.msgtype, r.receive_ns, r.message) for r in records]
+
+
+MIXED_TOPIC = (r"topic '/x' carries 2 message types: geometry_msgs/msg/PoseStamped "
+               r'\(12 messages\), tf2_msgs/msg/TFMessage \(5 messages\)')
+
+
+@pytest.mark.parametrize('topic', [None, '/x'])
+@pytest.mark.parametrize('storage', STORAGES)
+def test_two_message_types_on_one_topic_are_named_with_their_counts(
+        tmp_path: Path, storage: str, topic: str | None) -> None:
+    """Not reported as corruption: each type is named with its number of messages."""
+    positions, _ = _poses(12)
+    tf = _on_topic(write_tf_records(positions[:5]), '/x')
+    path = write_pose_bag(_bag(tmp_path, storage), positions, topic='/x', extra=tf,
+                          storage=storage)
+    with pytest.raises(RecordingError, match=MIXED_TOPIC):
+        read_pose_track(path, topic=topic)
+    with pytest.raises(RecordingError, match=MIXED_TOPIC):
+        recordings.read_pose_messages(path, '/x')
+
+
+def test_mixed_types_counted_by_walking_mcap_channels_only_the_data_section_defines(
+        tmp_path: Path) -> None:
+    positions, _ = _poses(12)
+    path = write_pose_bag(tmp_path / 'bag.mcap', positions, topic='/x', storage='mcap',
+                          extra=_on_topic(write_tf_records(positions[:5]), '/x'),
+                          mcap_options={'index_types': IndexType.NONE, 'repeat_channels': False,
+                                        'repeat_schemas': False})
+    with pytest.raises(RecordingError, match=MIXED_TOPIC):
+        read_pose_track(path)
+
+
+def test_a_tf_topic_with_a_second_type_is_named_not_corrupt(tmp_path: Path) -> None:
+    positions, _ = _poses(12)
+    extra = pose_records(positions[:3], stamps_at_rate(3, 10.0), topic='/tf')
+    path = write_tf_bag(tmp_path / 'bag', [TfLink('world', 'tool', stamps_at_rate(12, 10.0),
+                                                  positions)], extra=extra)
+    with pytest.raises(RecordingError, match=r"topic '/tf' carries 2 message types: geometry_"
+                                             r'msgs/msg/PoseStamped \(3 messages\), tf2_msgs/'
+                                             r'msg/TFMessage \(12 messages\)'):
+        read_pose_track(path, tf_parent='world', tf_child='tool')
+
+
 def test_topic_absent_lists_pose_topics(tmp_path: Path) -> None:
     positions, _ = _poses(4)
     path = write_pose_bag(tmp_path / 'bag', positions, topic='/ee_pose',
