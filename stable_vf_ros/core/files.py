@@ -84,6 +84,22 @@ def fsync_directory(path: pathlib.Path) -> None:
             os.close(descriptor)
 
 
+def refuse_dangling_symlink(path: str | os.PathLike[str]) -> None:
+    """Refuse an output path that is a symlink to nothing, whatever ``overwrite`` says.
+
+    Writing there would replace the link (or fail only at commit time); a link to nowhere is
+    most likely a mistake (a disk not mounted, a directory moved), and the link is the user's.
+
+    Raises
+    ------
+    FileExistsError
+        Naming the path and where it points.
+    """
+    if os.path.islink(path) and not os.path.exists(path):
+        raise FileExistsError(f'{path} is a dangling symlink (to {os.readlink(path)}); not '
+                              'replaced: remove it or choose another output')
+
+
 class StagedPath:
     """A temporary path beside ``target`` that becomes ``target`` on :meth:`commit`.
 
@@ -100,7 +116,8 @@ class StagedPath:
     Raises
     ------
     FileExistsError
-        ``target`` exists and ``overwrite`` is false.
+        ``target`` exists and ``overwrite`` is false, or it is a dangling symlink. A symlink
+        that is replaced (``overwrite``) is replaced itself; its target is left as it is.
     FileNotFoundError
         The directory of ``target`` does not exist.
 
@@ -121,7 +138,8 @@ class StagedPath:
         parent = self.target.parent
         if not parent.is_dir():
             raise FileNotFoundError(f'{parent}: output directory does not exist')
-        if self.target.exists() and not overwrite:
+        refuse_dangling_symlink(self.target)
+        if os.path.lexists(self.target) and not overwrite:
             raise FileExistsError(f'{self.target} exists (overwrite is false)')
         self._staging = pathlib.Path(tempfile.mkdtemp(
             prefix=f'{STAGING_PREFIX}{self.target.name}.', dir=parent))
@@ -155,7 +173,7 @@ class StagedPath:
         return self.target
 
     def _commit_directory(self) -> None:
-        if self.target.exists():
+        if os.path.lexists(self.target):
             if not self.overwrite:
                 raise FileExistsError(
                     f'{self.target} appeared meanwhile; not replaced (overwrite is false)')
@@ -204,4 +222,4 @@ def write_text_atomically(target: str | os.PathLike[str], text: str, *,
 
 
 __all__ = ['STAGING_PREFIX', 'StagedPath', 'file_mode', 'fsync_directory', 'fsync_tree',
-           'staged_path', 'to_plain', 'write_text_atomically']
+           'refuse_dangling_symlink', 'staged_path', 'to_plain', 'write_text_atomically']

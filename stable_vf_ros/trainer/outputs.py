@@ -150,12 +150,14 @@ def output_set(paths: OutputPaths, *, overwrite: bool
         _step(2)
         for path in order:
             backups[path] = None
-            if path.exists():
+            if os.path.lexists(path):
                 if not overwrite:
                     raise OutputError(f'{path} appeared while training; not replaced '
                                       '(overwrite is false)')
                 previous = stages[path] / f'previous.{path.name}'
-                os.link(path, previous)  # the previous file, kept until the set is complete
+                # The previous file (a symlink itself, not its target), kept until the set is
+                # complete.
+                os.link(path, previous, follow_symlinks=False)
                 backups[path] = previous
         journal = stages[paths.model] / JOURNAL
         journal.write_text(json.dumps([[str(staged[path]), str(path)] for path in order]),

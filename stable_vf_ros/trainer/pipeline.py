@@ -17,6 +17,7 @@ On any failure the temporary files are removed and nothing is left behind.
 from __future__ import annotations
 
 import hashlib
+import os
 import pathlib
 import time
 from collections.abc import Callable
@@ -26,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from stable_vf_ros.core import signing
+from stable_vf_ros.core.files import refuse_dangling_symlink
 from stable_vf_ros.core.training import fit
 from stable_vf_ros.trainer import outputs
 from stable_vf_ros.trainer import report as report_module
@@ -83,8 +85,9 @@ def resolve_outputs(config: TrainerConfig, log: LogFunction | None = None) -> Ou
     Raises
     ------
     ConfigError
-        ``output`` empty, its directory (or ``report_dir``) missing or not writable, or an
-        output that exists without ``overwrite``.
+        ``output`` empty, its directory (or ``report_dir``) missing or not writable, an
+        output that exists (a file or a symlink) without ``overwrite``, or one that is a
+        dangling symlink (with or without ``overwrite``).
     """
     if not config.output.strip():
         raise ConfigError('parameter output is empty: set the model file to write, '
@@ -105,11 +108,19 @@ def resolve_outputs(config: TrainerConfig, log: LogFunction | None = None) -> Ou
         raise ConfigError(str(error)) from None
     for note in outputs.recover(paths):
         (log or _silent)(f'note: {note}')
-    if not config.overwrite:
-        existing = [str(path) for path in paths.all() if path.exists()]
-        if existing:
-            raise ConfigError(f'{", ".join(existing)} already exist(s); set overwrite:=true '
-                              'to replace, or choose another output')
+    for path in paths.all():
+        try:
+            refuse_dangling_symlink(path)
+        except FileExistsError as error:
+            raise ConfigError(f'output {error}') from None
+    existing = [path for path in paths.all() if os.path.lexists(path)]
+    if existing and not config.overwrite:
+        raise ConfigError(f'{", ".join(map(str, existing))} already exist(s); set '
+                          'overwrite:=true to replace, or choose another output')
+    for path in existing:
+        if path.is_symlink():
+            (log or _silent)(f'note: {path} is a symlink to {os.readlink(path)}: the link is '
+                             'replaced by the new file, its target is left as it is')
     return paths
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import pathlib
 
 import numpy as np
@@ -54,6 +55,44 @@ def test_a_staged_directory_replaces_the_old_tree(tmp_path: pathlib.Path) -> Non
         (temp / 'new.mcap').write_text('new')
     assert [p.name for p in target.iterdir()] == ['new.mcap']
     assert sorted(p.name for p in tmp_path.iterdir()) == ['bag']
+
+
+def test_a_dangling_symlink_is_refused_even_with_overwrite(tmp_path: pathlib.Path) -> None:
+    for name, directory in (('out.txt', False), ('bag', True)):
+        link = tmp_path / name
+        link.symlink_to(tmp_path / f'missing_{name}')
+        for overwrite in (False, True):
+            with pytest.raises(FileExistsError, match=f'{name} is a dangling symlink .*missing'):
+                StagedPath(link, overwrite=overwrite, directory=directory)
+        assert os.readlink(link) == str(tmp_path / f'missing_{name}')
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['bag', 'out.txt']
+
+
+def test_a_live_symlink_is_kept_without_overwrite_and_replaced_itself_with_it(
+        tmp_path: pathlib.Path) -> None:
+    """The link is the output: overwrite replaces the link, never what it points to."""
+    theirs = tmp_path / 'theirs.txt'
+    theirs.write_text('theirs')
+    (tmp_path / 'theirs_bag').mkdir()
+    (tmp_path / 'theirs_bag' / 'old.mcap').write_text('old')
+    link, bag_link = tmp_path / 'out.txt', tmp_path / 'bag'
+    link.symlink_to(theirs)
+    bag_link.symlink_to(tmp_path / 'theirs_bag')
+    with pytest.raises(FileExistsError, match=r'out\.txt exists'):
+        write_text_atomically(link, 'mine')
+    with pytest.raises(FileExistsError, match='bag exists'):
+        StagedPath(bag_link, directory=True)
+    assert link.is_symlink() and bag_link.is_symlink()
+    write_text_atomically(link, 'mine', overwrite=True)
+    with staged_path(bag_link, overwrite=True, directory=True) as temp:
+        temp.mkdir()
+        (temp / 'new.mcap').write_text('new')
+    assert not link.is_symlink() and link.read_text() == 'mine'
+    assert not bag_link.is_symlink() and [p.name for p in bag_link.iterdir()] == ['new.mcap']
+    assert theirs.read_text() == 'theirs'
+    assert [p.name for p in (tmp_path / 'theirs_bag').iterdir()] == ['old.mcap']
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['bag', 'out.txt', 'theirs.txt',
+                                                          'theirs_bag']
 
 
 def test_to_plain_writes_non_finite_floats_as_null() -> None:

@@ -13,7 +13,15 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from bag_factory import BagRecord, FieldsMsg, truncate_file, write_bag, write_pose_bag
+from bag_factory import (
+    BagRecord,
+    FieldsMsg,
+    TfLink,
+    tf_records,
+    truncate_file,
+    write_bag,
+    write_pose_bag,
+)
 from conftest import (
     REPO_ROOT,
     install_prefix,
@@ -35,7 +43,8 @@ from stable_vf_ros.trainer.pipeline import (
 SMALL = ('-p', 'hidden_neurons:=40')
 BAD_CASES = ('missing path', 'empty bag', 'topic absent', 'wrong message type', 'single pose',
              'NaN poses', 'zero stamps, no receive times', 'demos ending apart',
-             'truncated MCAP', 'output exists')
+             'truncated MCAP', 'two types on one topic', 'output exists',
+             'output a dangling symlink')
 
 
 def yaml_parameters(path: pathlib.Path) -> dict[str, object]:
@@ -190,7 +199,16 @@ def _bad_cases(root: pathlib.Path) -> dict[str, tuple[list[str], tuple[str, ...]
         'demos ending apart': (write_demo_bag(root / 'apart', ends=apart), (),
                                ('end at different places', 'align_goals')),
         'truncated MCAP': (truncated, (), ('truncated',)),
+        'two types on one topic': (
+            write_pose_bag(root / 'mixed', positions, stamps=stamps, topic='/ee_pose',
+                           extra=[BagRecord('/ee_pose', r.msgtype, r.receive_ns, r.message)
+                                  for r in tf_records([TfLink('world', 'tool', stamps[:5],
+                                                              positions[:5])])]), (),
+            ("'/ee_pose' carries 2 message types", f'PoseStamped ({len(stamps)} messages)',
+             'TFMessage (5 messages)')),
         'output exists': (write_demo_bag(root / 'fine'), (), ('already exist', 'overwrite')),
+        'output a dangling symlink': (root / 'fine', ('overwrite:=true',),
+                                      ('model.json is a dangling symlink', 'unmounted')),
     }
     return {case: ([f'bags:=[{bag}]', *extra], words)
             for case, (bag, extra, words) in bags.items()}
@@ -209,6 +227,8 @@ def bad_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, ob
         out.mkdir()
         if case == 'output exists':
             (out / 'model.json').write_text('precious model')
+        if case == 'output a dangling symlink':
+            (out / 'model.json').symlink_to(root / 'unmounted' / 'model.json')
         command = [str(executable), '--ros-args', '-p', f'output:={out / "model.json"}']
         for arg in args:
             command += ['-p', arg]
@@ -241,6 +261,10 @@ def test_bad_input_gives_one_clear_error_exit_2_and_no_file(
     if case == 'output exists':
         assert sorted(p.name for p in out.iterdir()) == ['model.json']
         assert (out / 'model.json').read_text() == 'precious model'
+    elif case == 'output a dangling symlink':  # refused before reading, the link kept
+        assert 'demonstration(s)' not in log
+        assert sorted(p.name for p in out.iterdir()) == ['model.json']
+        assert os.readlink(out / 'model.json') == str(out.parent / 'unmounted' / 'model.json')
     else:
         assert list(out.iterdir()) == [], log
 

@@ -72,6 +72,36 @@ def test_a_failure_during_the_renames_puts_the_previous_set_back(
     assert contents(tmp_path) == OLD
 
 
+def test_a_failed_overwrite_puts_a_symlinked_output_back_as_the_link(
+        tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The backup is the link itself: undoing restores the link, and its target is untouched."""
+    out, theirs = tmp_path / 'out', tmp_path / 'theirs'
+    out.mkdir()
+    theirs.mkdir()
+    for name, text in OLD.items():
+        (theirs / name).write_text(text)
+        (out / name).symlink_to(theirs / name)
+    real_replace = os.replace
+    calls: list[object] = []
+
+    def replace_then_fail(source: object, target: object) -> None:
+        calls.append(target)
+        if len(calls) == 3:  # report and PNG are in place when the model fails
+            raise OSError('disk full')
+        real_replace(source, target)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(outputs.os, 'replace', replace_then_fail)
+    with pytest.raises(OSError, match='disk full'):
+        write_set(output_paths(out), NEW, overwrite=True)
+    monkeypatch.undo()
+    assert {p.name: os.readlink(p) for p in out.iterdir()} == {
+        name: str(theirs / name) for name in OLD}
+    assert contents(theirs) == OLD
+    write_set(output_paths(out), NEW, overwrite=True)  # the links are replaced, not followed
+    assert not any(p.is_symlink() for p in out.iterdir())
+    assert contents(out) == NEW and contents(theirs) == OLD
+
+
 def test_without_overwrite_nothing_is_replaced(tmp_path: pathlib.Path) -> None:
     (tmp_path / 'model_report.yaml').write_text('theirs')
     with pytest.raises(outputs.OutputError, match='appeared while training'):

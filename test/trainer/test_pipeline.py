@@ -93,6 +93,36 @@ def test_an_existing_report_also_blocks_without_overwrite(demo_bag: pathlib.Path
     assert sorted(p.name for p in tmp_path.iterdir()) == ['model_report.yaml']
 
 
+@pytest.mark.parametrize('overwrite', [False, True])
+def test_a_dangling_symlink_as_output_is_refused_before_any_recording_is_read(
+        tmp_path: pathlib.Path, overwrite: bool) -> None:
+    """Refused at once with its reason (not after training as 'appeared while training')."""
+    for name in ('model.json', 'model_report.yaml'):
+        output = tmp_path / name
+        output.symlink_to(tmp_path / 'unmounted' / name)
+        with pytest.raises(ConfigError, match=f'output {output} is a dangling symlink '
+                                              rf'\(to {tmp_path}/unmounted/{name}\)'):
+            train(tmp_path / 'no_such_bag', tmp_path / 'model.json', overwrite=overwrite)
+        output.unlink()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_live_symlink_as_output_needs_overwrite_and_its_target_is_kept(
+        demo_bag: pathlib.Path, tmp_path: pathlib.Path) -> None:
+    theirs = tmp_path / 'theirs.json'
+    theirs.write_text('precious')
+    output = tmp_path / 'model.json'
+    output.symlink_to(theirs)
+    with pytest.raises(ConfigError, match=r'model\.json already exist'):
+        train(tmp_path / 'no_such_bag', output)
+    lines: list[str] = []
+    train_from_recordings(TrainerConfig(bags=(str(demo_bag),), output=str(output),
+                                        overwrite=True, **FAST), log=lines.append)
+    assert any(f'{output} is a symlink to {theirs}' in line for line in lines)
+    assert not output.is_symlink() and stable_vf_ros.load_model(output).n_dims == 3
+    assert theirs.read_text() == 'precious'
+
+
 def test_a_failure_while_writing_leaves_nothing_behind(demo_bag: pathlib.Path,
                                                        tmp_path: pathlib.Path,
                                                        monkeypatch: pytest.MonkeyPatch) -> None:
