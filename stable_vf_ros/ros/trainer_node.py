@@ -11,25 +11,31 @@ when it is killed.
 Exit codes: 0 model written; 2 bad parameters or unusable recordings (one error line says
 which); 3 training finished but the stability certificate failed (nothing written); 1 anything
 else (the traceback is logged at debug level); 130 interrupted.
+
+Interrupts: the handler of :mod:`~stable_vf_ros.trainer.interrupts` is installed before the
+first log line (``started (pid N)``), which comes before the learner (numpy, scipy) loads. From
+that line on, every SIGINT / SIGTERM ends the run with exit 130 and nothing written, until the
+outputs are committed; one that arrives later is ignored (exit 0, the model is written). A
+SIGINT before the handler exists is lost when the process inherited SIGINT ignored (a
+background job of a non-interactive shell): the kernel discards it.
 """
 
 from __future__ import annotations
 
+import os
+import signal
 import sys
 import traceback
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import rclpy
 
-from stable_vf_ros.ros.parameters import ParameterError, command_line_parameters
 from stable_vf_ros.ros.process import RosStartError, ros_process
-from stable_vf_ros.trainer.pipeline import (
-    CertificateError,
-    ConfigError,
-    TrainerConfig,
-    parameter_defaults,
-    train_from_recordings,
-)
+from stable_vf_ros.trainer import interrupts
+
+if TYPE_CHECKING:
+    from stable_vf_ros.trainer.pipeline import TrainerConfig
 
 NODE_NAME = 'stable_vf_trainer'
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT, EXIT_NOT_CERTIFIED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
@@ -53,6 +59,9 @@ class Trainer:
 
     def read_config(self) -> TrainerConfig:
         """Return the parameters as a checked config (raises ConfigError naming a bad one)."""
+        from stable_vf_ros.ros.parameters import ParameterError, command_line_parameters
+        from stable_vf_ros.trainer.pipeline import ConfigError, TrainerConfig, parameter_defaults
+
         try:
             values = command_line_parameters(self._argv, NODE_NAME)
         except ParameterError as error:
@@ -68,6 +77,9 @@ class Trainer:
 
     def run(self) -> int:
         """Train once; log one clear line on failure. Returns the process exit code."""
+        # Here, not at the top: the first log line comes before the learner loads.
+        from stable_vf_ros.trainer.pipeline import CertificateError, train_from_recordings
+
         logger = self.logger
         try:
             outcome = train_from_recordings(self.read_config(), log=logger.info)
@@ -106,17 +118,24 @@ def main(args: Sequence[str] | None = None) -> int:
         See the module docstring.
     """
     # Training runs in this thread: an interrupt raises KeyboardInterrupt here, and staged
-    # outputs are removed on the way out.
+    # outputs are removed on the way out (trainer.interrupts: later interrupts wait for that).
     try:
         with ros_process(args):
+            logger = rclpy.logging.get_logger(NODE_NAME)
             try:
+                for number in (signal.SIGINT, signal.SIGTERM):
+                    signal.signal(number, interrupts.handler)
+                logger.info(f'started (pid {os.getpid()})')
                 return Trainer(sys.argv if args is None else args).run()
             except KeyboardInterrupt:
-                rclpy.logging.get_logger(NODE_NAME).warning('interrupted: no model written')
+                logger.warning('interrupted: no model written')
                 return EXIT_INTERRUPTED
     except RosStartError as error:
         print(f'[{NODE_NAME}] cannot start: {error}', file=sys.stderr)
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt:  # while rclpy starts or stops, before the first log line
+        print(f'[{NODE_NAME}] interrupted: no model written', file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == '__main__':

@@ -28,6 +28,7 @@ import signal
 from collections.abc import Iterator
 
 from stable_vf_ros.core.files import STAGING_PREFIX, file_mode, fsync_directory, fsync_tree
+from stable_vf_ros.trainer import interrupts
 from stable_vf_ros.trainer.data import OutputPaths
 
 JOURNAL = 'COMMIT'
@@ -61,8 +62,9 @@ def check_writable(paths: OutputPaths) -> None:
     for directory in {path.parent for path in paths.all()}:
         probe = directory / f'{STAGING_PREFIX}probe.{os.getpid()}'
         try:
-            probe.mkdir()
-            probe.rmdir()
+            with interrupts.held():  # never leave the probe behind
+                probe.mkdir()
+                probe.rmdir()
         except OSError as error:
             raise OutputError(f'output directory {directory} is not writable: '
                               f'{error.strerror or error}') from None
@@ -72,8 +74,14 @@ def recover(paths: OutputPaths) -> list[str]:
     """Finish or undo what a killed run left for these outputs; return what was done.
 
     A staging directory with a journal is rolled forward (its renames are completed, so the
-    new set wins); one without is removed (the previous set was never touched).
+    new set wins); one without is removed (the previous set was never touched). An interrupt
+    waits until this is done.
     """
+    with interrupts.held():
+        return _recover(paths)
+
+
+def _recover(paths: OutputPaths) -> list[str]:
     done: list[str] = []
     directories = sorted({path.parent for path in paths.all()})
     stages = [_staging_dir(directory, paths.model) for directory in directories]
@@ -107,6 +115,11 @@ def output_set(paths: OutputPaths, *, overwrite: bool
     as it was, so the previous set stays whole; if the process is killed during the renames,
     the next run completes them (:func:`recover`).
 
+    Interrupts (:mod:`~stable_vf_ros.trainer.interrupts`): only the writing into the staging
+    paths (the block) can be interrupted. Making and removing the staging directories and
+    putting the previous set back wait for their end; an interrupt during the commit (journal
+    and renames) is ignored, as is any later one: the set is written, the run ends normally.
+
     Parameters
     ----------
     paths : OutputPaths
@@ -131,65 +144,83 @@ def output_set(paths: OutputPaths, *, overwrite: bool
     backups: dict[pathlib.Path, pathlib.Path | None] = {}
     placed: list[pathlib.Path] = []
     try:
-        for path in order:
-            stage = _staging_dir(path.parent, paths.model)
-            if stage not in stages.values():
-                try:
-                    stage.mkdir()
-                except FileExistsError:
-                    raise OutputError(f'{stage} exists: another trainer is writing '
-                                      f'{paths.model} right now') from None
-            stages[path] = stage
+        with interrupts.held():  # a staging directory is made and known, or not made
+            for path in order:
+                stage = _staging_dir(path.parent, paths.model)
+                if stage not in stages.values():
+                    try:
+                        stage.mkdir()
+                    except FileExistsError:
+                        raise OutputError(f'{stage} exists: another trainer is writing '
+                                          f'{paths.model} right now') from None
+                stages[path] = stage
         staged = {path: stages[path] / path.name for path in order}
         yield staged
-        _step(1)
-        mode = file_mode()
-        for temporary in staged.values():
-            os.chmod(temporary, mode)  # the permissions open() would have given
-            fsync_tree(temporary)
-        _step(2)
-        for path in order:
-            backups[path] = None
-            if os.path.lexists(path):
-                if not overwrite:
-                    raise OutputError(f'{path} appeared while training; not replaced '
-                                      '(overwrite is false)')
-                previous = stages[path] / f'previous.{path.name}'
-                # The previous file (a symlink itself, not its target), kept until the set is
-                # complete.
-                os.link(path, previous, follow_symlinks=False)
-                backups[path] = previous
-        journal = stages[paths.model] / JOURNAL
-        journal.write_text(json.dumps([[str(staged[path]), str(path)] for path in order]),
-                           encoding='utf-8')
-        fsync_tree(journal)
-        fsync_directory(journal.parent)
-        for number, path in enumerate(order, start=3):
-            _step(number)
-            if overwrite:
-                os.replace(staged[path], path)
-            else:
-                try:
-                    os.link(staged[path], path)  # fails instead of clobbering a new file
-                except FileExistsError:
-                    raise OutputError(f'{path} appeared while training; not replaced '
-                                      '(overwrite is false)') from None
-                os.unlink(staged[path])
-            placed.append(path)
-        for directory in {path.parent for path in order}:
-            fsync_directory(directory)
-        _step(3 + len(order))
+        with interrupts.held():
+            _commit(paths, order, stages, staged, backups, placed, overwrite=overwrite)
     except BaseException:
-        for path in placed:  # undo in this process: the previous set comes back whole
-            backup = backups.get(path)
-            if backup is not None:
-                os.replace(backup, path)
-            else:
-                path.unlink(missing_ok=True)
+        with interrupts.held():
+            for path in placed:  # undo in this process: the previous set comes back whole
+                backup = backups.get(path)
+                if backup is not None:
+                    os.replace(backup, path)
+                else:
+                    path.unlink(missing_ok=True)
         raise
     finally:
-        for stage in set(stages.values()):
-            shutil.rmtree(stage, ignore_errors=True)
+        with interrupts.held():
+            for stage in set(stages.values()):
+                shutil.rmtree(stage, ignore_errors=True)
+
+
+def _commit(paths: OutputPaths, order: list[pathlib.Path],
+            stages: dict[pathlib.Path, pathlib.Path], staged: dict[pathlib.Path, pathlib.Path],
+            backups: dict[pathlib.Path, pathlib.Path | None], placed: list[pathlib.Path], *,
+            overwrite: bool) -> None:
+    """Run steps 1-4 of the protocol, recording what to undo in ``backups`` and ``placed``.
+
+    The staged outputs are complete: the commit runs to its end, and an interrupt from now on
+    is ignored (:func:`interrupts.finish`), as a run killed after the journal is completed by
+    the next one. A failure still puts the previous set back (the caller undoes ``placed``).
+    """
+    interrupts.finish()
+    _step(1)
+    mode = file_mode()
+    for temporary in staged.values():
+        os.chmod(temporary, mode)  # the permissions open() would have given
+        fsync_tree(temporary)
+    _step(2)
+    for path in order:
+        backups[path] = None
+        if os.path.lexists(path):
+            if not overwrite:
+                raise OutputError(f'{path} appeared while training; not replaced '
+                                  '(overwrite is false)')
+            previous = stages[path] / f'previous.{path.name}'
+            # The previous file (a symlink itself, not its target), kept until the set is
+            # complete.
+            os.link(path, previous, follow_symlinks=False)
+            backups[path] = previous
+    journal = stages[paths.model] / JOURNAL
+    journal.write_text(json.dumps([[str(staged[path]), str(path)] for path in order]),
+                       encoding='utf-8')
+    fsync_tree(journal)
+    fsync_directory(journal.parent)
+    for number, path in enumerate(order, start=3):
+        _step(number)
+        if overwrite:
+            os.replace(staged[path], path)
+        else:
+            try:
+                os.link(staged[path], path)  # fails instead of clobbering a new file
+            except FileExistsError:
+                raise OutputError(f'{path} appeared while training; not replaced '
+                                  '(overwrite is false)') from None
+            os.unlink(staged[path])
+        placed.append(path)
+    for directory in {path.parent for path in order}:
+        fsync_directory(directory)
+    _step(3 + len(order))
 
 
 __all__ = ['KILL_AT_STEP_VARIABLE', 'OutputError', 'check_writable', 'output_set', 'recover']

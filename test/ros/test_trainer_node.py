@@ -351,6 +351,12 @@ def test_console_scripts_install_interrupt_handlers_before_the_heavy_imports() -
                             text=True, timeout=60, check=True)
     for name in ('trainer', 'generator', 'replay'):
         assert f'{name}=stable_vf_ros.ros.entry_points:{name}' in result.stdout, result.stdout
+    # The trainer logs its first line (its handler installed) before the learner loads.
+    code = ('import sys; from stable_vf_ros.ros import trainer_node; '
+            'print(sorted(m for m in ("numpy", "scipy", "rosbags") if m in sys.modules))')
+    result = subprocess.run([sys.executable, '-c', code], env=ros_env(), capture_output=True,
+                            text=True, timeout=60, check=True)
+    assert result.stdout.strip() == '[]'
 
 
 def _catches(pid: int, number: int) -> bool:
@@ -382,3 +388,71 @@ def test_sigint_inherited_as_ignored_still_interrupts_early(tmp_path: pathlib.Pa
     assert process.returncode == 130, log
     assert 'interrupted' in log
     assert list(out.iterdir()) == []
+
+
+# Events of a run, in order, that an interrupt is sent right after (judged by the log lines,
+# not by the clock): the first log line (the learner still loading), the recording read, the
+# fit begun, Alg. 1 done (the certificate next), the fit done (the outputs being staged: the
+# model and report are written and the PNG drawn before anything is committed).
+INTERRUPT_POINTS = (': started (pid ', ' poses on ', ' learning from ',
+                    ' constrained read-out solved', ' learned in ')
+RUNS_PER_POINT = 10
+# Runs at once: two cores, and each run spends most of its time loading the learner.
+PARALLEL_RUNS = 3
+
+
+def _interrupted_run(bag: pathlib.Path, out: pathlib.Path, point: str) -> dict[str, Any]:
+    """Start the installed trainer as a background job would (SIGINT ignored when it starts),
+    send SIGINT right after the log line containing ``point``; return its log and exit code."""
+    command = [str(installed_executable('trainer')), '--ros-args', '-p', f'bags:=[{bag}]',
+               '-p', f'output:={out / "model.json"}', '-p', 'overwrite:=true',
+               '-p', 'axes:=xy', '-p', 'hidden_neurons:=20', '-p', 'lyapunov:=quadratic']
+    process = subprocess.Popen(
+        command, env=ros_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    lines: list[str] = []
+    try:
+        assert process.stdout is not None
+        for line in process.stdout:
+            lines.append(line)
+            if point in line:
+                process.send_signal(signal.SIGINT)
+                break
+        rest, _ = process.communicate(timeout=120)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    return {'log': ''.join(lines) + rest, 'returncode': process.returncode,
+            'signalled': any(point in line for line in lines)}
+
+
+def test_every_sigint_after_the_first_log_line_exits_130_and_writes_nothing(
+        tmp_path: pathlib.Path) -> None:
+    """The README's promise, as a background job gets it: SIGINT inherited as ignored, then
+    an interrupt right after the first log line or after any later event up to the commit:
+    exit 130, and the output directory exactly as before (the old model and an unrelated file
+    kept, nothing new, no staging leftovers)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    bag = write_demo_bag(tmp_path / 'demos')
+    before = {'model.json': 'old model', 'notes.txt': 'keep me'}
+    runs = []
+    for number, point in enumerate(point for point in INTERRUPT_POINTS
+                                   for _ in range(RUNS_PER_POINT)):
+        out = tmp_path / f'out{number}'
+        out.mkdir()
+        for name, text in before.items():
+            (out / name).write_text(text)
+        runs.append((out, point))
+    with ThreadPoolExecutor(max_workers=PARALLEL_RUNS) as pool:
+        results = list(pool.map(lambda run: _interrupted_run(bag, *run), runs))
+    failures = []
+    for (out, point), result in zip(runs, results, strict=True):
+        log = str(result['log'])
+        after = {path.name: path.read_bytes().decode(errors="replace") for path in out.iterdir()}
+        if not (result['signalled'] and result['returncode'] == 130 and after == before
+                and 'interrupted: no model written' in log and ' wrote ' not in log):
+            failures.append(f'{out.name} at {point!r}: exit {result["returncode"]}, '
+                            f'{sorted(after)}\n{log}')
+    assert not failures, f'{len(failures)} of {len(runs)} runs:\n' + '\n'.join(failures[:3])
