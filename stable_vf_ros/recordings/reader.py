@@ -237,7 +237,8 @@ def _only_type(path: Path, topic: str, types: dict[str, set[str]], counts: TypeC
     if len(msgtypes) == 1:
         return msgtypes[0]
     found = counts(topic)
-    listing = ', '.join(f'{msgtype} ({found.get(msgtype, 0)} messages)' for msgtype in msgtypes)
+    listing = ', '.join(f'{msgtype} ({count} message{"" if count == 1 else "s"})'
+                        for msgtype, count in ((m, found.get(m, 0)) for m in msgtypes))
     raise RecordingError(f'{path}: topic {topic!r} carries {len(msgtypes)} message types: '
                          f'{listing}; a topic must carry one type to be read')
 
