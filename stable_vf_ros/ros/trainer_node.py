@@ -15,7 +15,7 @@ else (the traceback is logged at debug level); 130 interrupted.
 Interrupts: the handler of :mod:`~stable_vf_ros.trainer.interrupts` is installed before the
 first log line (``started (pid N)``), which comes before the learner (numpy, scipy) loads. From
 that line on, every SIGINT / SIGTERM ends the run with exit 130 and nothing written, until the
-outputs are committed; one that arrives later is ignored (exit 0, the model is written). A
+commit of the staged outputs begins; one from then on is ignored (exit 0, the model written). A
 SIGINT before the handler exists is lost when the process inherited SIGINT ignored (a
 background job of a non-interactive shell): the kernel discards it.
 """
