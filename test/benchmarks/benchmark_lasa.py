@@ -26,6 +26,16 @@ dtwd
     test Vrmse and e_dot, and ``fit(certify=True)`` with its default options timed whole
     (certificate and S/N_s evaluation included). Anchors (Figueroa & Billard 2018, Tab. 2):
     LPV-DS 5.19 / 0.062 / 1749, SEDS 6.34 / 0.099 / 3954 (Vrmse / e_dot / DTWD).
+dtwd with ``--embedding tilted`` (issue 18)
+    The same protocol with each shape rigidly rotated into a plane of 3-D: [x, y, 0] is mapped
+    by ``--rotations`` seeded random rotations whose plane normal is at least 20 deg away from
+    every coordinate axis (a rotation about one axis is still the 2-D problem), plus a seeded
+    translation of length ``--translation`` mm (default 0); goal = the image of the origin.
+    Distances are unchanged, so an ideal method scores as in 2-D. Omega is the box ``fit``
+    builds from the data (no workspace is passed), so a rotated set gets a bigger box. The 2-D
+    figure of the same shapes, seeds and candidates is run in the same run; the table gives the
+    ratio, the frame-independence line the mean DTWD per rotation and its largest relative
+    deviation from their mean (issue 18's target: within 10 %).
 
 Every model is trained with ``certify=False`` and timed; the ridge fit of the same ELM (hidden
 layer + Eq. 4) is timed in the same run; the rigorous certificate (``certify_field``) and the
@@ -39,6 +49,8 @@ Usage::
     python test/benchmark_lasa.py --quick              # 2 shapes, 2 seeds, eps 1e-4 only
     python test/benchmark_lasa.py --protocols lpv --shapes Sshape Angle --seeds 3
     python test/benchmark_lasa.py --protocols dtwd --seeds 1 --candidates quadratic auto
+    python test/benchmarks/benchmark_lasa.py --protocols dtwd --embedding tilted --rotations 3 \
+        --seeds 1 --candidates auto quadratic      # 3-D tilted planes beside 2-D
 
 The table is printed and written to ``--output`` (default
 ``benchmark_results/lasa_<UTC time>.md``, with the raw records next to it as ``.json``).
@@ -79,6 +91,8 @@ from stable_vf_ros.core.evaluation import (  # noqa: E402
     fidelity,
     training_error,
 )
+from stable_vf_ros.core.quaternion import rotate  # noqa: E402
+from stable_vf_ros.core.training import LYAPUNOV_CHOICES  # noqa: E402
 
 EPSILONS = (1e-8, 1e-6, 1e-4, 1e-2)
 PAPER_TABLE_1 = {
@@ -97,6 +111,14 @@ SEDS = {'rmse': 6.34, 'e_dot': 0.099, 'dtwd': 3954.0, 'dtwd_std': 7411.0}
 SHAPE_DTWD_LIMIT = 2500.0
 """Issue 9's bound on each shape's mean held-out DTWD [mm] (the table counts shapes above)."""
 CANDIDATES = ('quadratic', 'neural', 'wsaqf', 'auto')
+"""Default candidates of the dtwd protocol (``--candidates`` takes any ``lyapunov`` of fit)."""
+EMBEDDINGS = ('plane', 'tilted')
+MIN_NORMAL_AXIS_ANGLE_DEG = 20.0
+"""Smallest angle between a tilted plane's normal and each coordinate axis (issue 18)."""
+ROTATION_SEED = 18
+"""Seed of the tilted planes' rotations and translations (the same planes in every run)."""
+FRAME_DEVIATION_TARGET = 0.10
+"""Issue 18: the mean DTWD over the shapes within 10 % across rotations."""
 DTWD_START_SAMPLE = 19  # the 20th subsampled sample
 N_STARTS = 100
 
@@ -117,7 +139,7 @@ def single_pattern_shapes() -> list[str]:
 
 @dataclass(frozen=True)
 class Demos:
-    """Positions and velocities of a shape's demonstrations, each array (n_samples, 2)."""
+    """Positions and velocities of a shape's demonstrations, each array (n_samples, d)."""
 
     positions: list[np.ndarray]
     velocities: list[np.ndarray]
@@ -133,6 +155,75 @@ def load_demos(name: str, every: int, scale: float) -> Demos:
     data = getattr(lasa.DataSet, name)
     return Demos([demo.pos[:, ::every].T * scale for demo in data.demos],
                  [demo.vel[:, ::every].T * scale for demo in data.demos])
+
+
+@dataclass(frozen=True)
+class Embedding:
+    """A rigid map of the LASA plane into 3-D: p -> R [p, 0] + t (``--embedding tilted``).
+
+    Attributes
+    ----------
+    index : int
+        Which of the run's rotations (0, 1, ...).
+    rotation : ndarray, shape (4,)
+        Unit quaternion ``(x, y, z, w)`` of R.
+    translation : ndarray, shape (3,)
+        t, mm; the goal (the image of LASA's origin).
+    """
+
+    index: int
+    rotation: np.ndarray
+    translation: np.ndarray
+
+    @property
+    def normal(self) -> np.ndarray:
+        """Unit normal of the plane, R e_z, shape (3,)."""
+        return rotate(self.rotation, np.array([0.0, 0.0, 1.0]))
+
+    def points(self, planar: np.ndarray) -> np.ndarray:
+        """Map positions (n, 2) into 3-D, (n, 3)."""
+        return self.vectors(planar) + self.translation
+
+    def vectors(self, planar: np.ndarray) -> np.ndarray:
+        """Map velocities (n, 2) into 3-D (rotation only), (n, 3)."""
+        return rotate(self.rotation, np.column_stack([planar, np.zeros(len(planar))]))
+
+    def demos(self, demos: Demos) -> Demos:
+        """Every demonstration of ``demos`` mapped into 3-D."""
+        return Demos([self.points(p) for p in demos.positions],
+                     [self.vectors(v) for v in demos.velocities])
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-ready description: rotation, normal, its smallest angle to an axis, t."""
+        return {'rotation': self.index, 'quaternion': self.rotation.tolist(),
+                'normal': self.normal.tolist(), 'normal_axis_angle_deg': normal_axis_angle(
+                    self.normal), 'translation': self.translation.tolist()}
+
+
+def normal_axis_angle(normal: np.ndarray) -> float:
+    """Smallest angle in degrees between the line of a unit ``normal`` (3,) and an axis."""
+    return float(np.degrees(np.arccos(min(1.0, float(np.max(np.abs(normal)))))))
+
+
+def tilted_embeddings(count: int, translation: float = 0.0, seed: int = ROTATION_SEED,
+                      min_angle_deg: float = MIN_NORMAL_AXIS_ANGLE_DEG) -> list[Embedding]:
+    """``count`` seeded random rigid maps whose plane normal is ``min_angle_deg`` off every axis.
+
+    Rotations are uniform on SO(3) (a normalised 4-D Gaussian), redrawn while the normal is
+    closer than ``min_angle_deg`` to a coordinate axis; each translation is a uniform direction
+    times ``translation`` (mm).
+    """
+    rng = np.random.default_rng(seed)
+    embeddings: list[Embedding] = []
+    while len(embeddings) < count:
+        quaternion = rng.normal(size=4)
+        quaternion /= np.linalg.norm(quaternion)
+        direction = rng.normal(size=3)
+        candidate = Embedding(len(embeddings), quaternion,
+                              translation * direction / np.linalg.norm(direction))
+        if normal_axis_angle(candidate.normal) >= min_angle_deg:
+            embeddings.append(candidate)
+    return embeddings
 
 
 @dataclass(frozen=True)
@@ -281,12 +372,21 @@ def lpv_record(shape: str, demos: Demos, seed: int) -> dict[str, Any]:
     return record
 
 
-def dtwd_record(shape: str, demos: Demos, seed: int, candidate: str) -> dict[str, Any]:
-    """One DTWD-protocol model (see the module docstring) for one Lyapunov candidate."""
+def dtwd_record(shape: str, demos: Demos, seed: int, candidate: str,
+                embedding: Embedding | None = None) -> dict[str, Any]:
+    """One DTWD-protocol model (see the module docstring) for one Lyapunov candidate.
+
+    With ``embedding`` the demonstrations are first mapped into its tilted plane of 3-D and
+    the goal with them; Omega is the box ``fit`` builds from the mapped data.
+    """
+    goal = np.zeros(2)
+    if embedding is not None:
+        demos = embedding.demos(demos)
+        goal = embedding.translation.copy()
     x, v = demos.stacked([0, 1, 2, 3])
     x_test, v_test = demos.stacked([4, 5, 6])
     tick = time.perf_counter()
-    model = stable_vf_ros.fit(x, v, np.zeros(2), seed=seed, certify=True, lyapunov=candidate)
+    model = stable_vf_ros.fit(x, v, goal, seed=seed, certify=True, lyapunov=candidate)
     fit_seconds = time.perf_counter() - tick
     test = lpv_errors(model.velocity, x_test, v_test)
     held_out = [demos.positions[i] for i in (4, 5, 6)]
@@ -295,8 +395,13 @@ def dtwd_record(shape: str, demos: Demos, seed: int, candidate: str) -> dict[str
     scores = [fidelity(paths[k], demo) for k, demo in enumerate(held_out)]
     outside = np.any((paths < model.workspace_low) | (paths > model.workspace_high), axis=(1, 2))
     auto = model.report.get('auto', {})
+    certificate = model.certificate
     return {
         'protocol': 'dtwd', 'shape': shape, 'seed': seed, 'candidate': candidate,
+        **embedding_key(embedding),
+        'omega_low': model.workspace_low.tolist(), 'omega_high': model.workspace_high.tolist(),
+        'proof': getattr(certificate, 'proof', None) if model.certified else None,
+        **filter_activity(model.report),
         'chosen': auto.get('chosen', model.lyapunov.kind), 'lyapunov': model.lyapunov.kind,
         'auto_stages': [(stage['name'], stage['outcome']) for stage in auto.get('stages', [])],
         'fit_seconds': fit_seconds, 'certified': model.certified,
@@ -313,8 +418,30 @@ def dtwd_record(shape: str, demos: Demos, seed: int, candidate: str) -> dict[str
     }
 
 
+def embedding_key(embedding: Embedding | None) -> dict[str, Any]:
+    """The record fields that name a model's embedding ('plane': LASA's own 2-D data)."""
+    if embedding is None:
+        return {'embedding': 'plane', 'rotation': None}
+    return {'embedding': 'tilted', 'rotation': embedding.index}
+
+
+def filter_activity(report: dict[str, Any]) -> dict[str, float]:
+    """Fractions of the demonstration points and of Omega's sample where the safety filter acts.
+
+    Empty when the model has no filter (the grid proved it) or its report does not say.
+    """
+    activity = report.get('safety_filter')
+    try:
+        return {'filter_demos': float(activity['on_demonstrations']['active_fraction']),
+                'filter_omega': float(activity['on_omega']['active_fraction'])}
+    except (KeyError, TypeError):
+        return {}
+
+
 def _describe(record: dict[str, Any]) -> str:
     head = f'{record["protocol"]} {record["shape"]} seed={record["seed"]}' + (
+        f' tilted rotation {record["rotation"]}' if record.get('embedding') == 'tilted'
+        else '') + (
         f' eps={record["eps"]:g}' if 'eps' in record else '') + (
         f' L={record["candidate"]}' if 'candidate' in record else '')
     if 'error' in record:
@@ -369,17 +496,23 @@ def lpv_tasks(shapes: Sequence[str], seeds: Sequence[int]
     return tasks
 
 
-def dtwd_tasks(shapes: Sequence[str], seeds: Sequence[int], candidates: Sequence[str]
+def dtwd_tasks(shapes: Sequence[str], seeds: Sequence[int], candidates: Sequence[str],
+               embeddings: Sequence[Embedding | None] = (None,)
                ) -> list[tuple[dict[str, Any], Callable[[], dict[str, Any]]]]:
-    """DTWD protocol: every 2nd sample, raw mm, per (candidate, shape, seed)."""
+    """DTWD protocol: every 2nd sample, raw mm, per (candidate, embedding, shape, seed).
+
+    ``None`` in ``embeddings`` is the 2-D data itself.
+    """
     tasks = []
     for candidate in candidates:
-        for shape in shapes:
-            demos = load_demos(shape, every=2, scale=1.0)
-            for seed in seeds:
-                key = {'protocol': 'dtwd', 'shape': shape, 'seed': seed, 'candidate': candidate}
-                tasks.append((key, functools.partial(dtwd_record, shape, demos, seed,
-                                                     candidate)))
+        for embedding in embeddings:
+            for shape in shapes:
+                demos = load_demos(shape, every=2, scale=1.0)
+                for seed in seeds:
+                    key = {'protocol': 'dtwd', 'shape': shape, 'seed': seed,
+                           'candidate': candidate, **embedding_key(embedding)}
+                    tasks.append((key, functools.partial(dtwd_record, shape, demos, seed,
+                                                         candidate, embedding)))
     return tasks
 
 
@@ -547,9 +680,10 @@ def lpv_tables(records: list[dict[str, Any]]) -> list[str]:
 
 def dtwd_tables(records: list[dict[str, Any]]) -> list[str]:
     """Per-candidate summary with the LPV-DS / SEDS anchors, and DTWD per shape."""
+    records = [r for r in records if r.get('embedding', 'plane') == 'plane']
     if not records:
         return []
-    candidates = [c for c in CANDIDATES if any(r['candidate'] == c for r in records)]
+    candidates = list(dict.fromkeys(r['candidate'] for r in records))  # in the run's order
     shapes = sorted({r['shape'] for r in records})
     n_seeds = len({r['seed'] for r in records})
 
@@ -604,6 +738,139 @@ def dtwd_tables(records: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def _shape_means(rows: Sequence[dict[str, Any]], key: str = 'dtwd') -> dict[str, float]:
+    """Per shape, the mean of ``key`` over its records (seeds, rotations)."""
+    shapes = sorted({r['shape'] for r in rows})
+    return {shape: float(np.mean([r[key] for r in rows if r['shape'] == shape]))
+            for shape in shapes}
+
+
+def frame_independence(rows: Sequence[dict[str, Any]]) -> tuple[list[float], float]:
+    """Mean DTWD over the shapes per rotation, and the largest relative deviation from their mean.
+
+    Only shapes trained under every rotation count, so each mean is over the same shapes.
+    """
+    rotations = sorted({r['rotation'] for r in rows})
+    common = set.intersection(*({r['shape'] for r in rows if r['rotation'] == k}
+                                for k in rotations))
+    means = [float(np.mean(list(_shape_means(
+        [r for r in rows if r['rotation'] == k and r['shape'] in common]).values())))
+        for k in rotations]
+    overall = float(np.mean(means))
+    return means, float(np.max(np.abs(np.array(means) - overall)) / overall)
+
+
+def embedding_tables(records: list[dict[str, Any]], failures: Sequence[dict[str, Any]] = (),
+                     embeddings: Sequence[Embedding] = ()) -> list[str]:
+    """Tilted planes in 3-D beside the 2-D figure of the same shapes and seeds, per candidate.
+
+    The 2-D figure is the mean over the shapes trained in both embeddings; ``failures`` are
+    the records of models that could not be trained (counted, not scored).
+    """
+    tilted = [r for r in records if r.get('embedding') == 'tilted']
+    if not tilted:
+        return []
+    planar = [r for r in records if r.get('embedding', 'plane') == 'plane']
+    candidates = list(dict.fromkeys(r['candidate'] for r in tilted))
+    shapes = sorted({r['shape'] for r in tilted})
+    n_seeds = len({r['seed'] for r in tilted})
+    n_rotations = len({r['rotation'] for r in tilted})
+    lines = [f'## Tilted planes in 3-D (DTWD protocol), {len(shapes)} shapes × {n_seeds} '
+             f'seed(s) × {n_rotations} rotation(s), beside 2-D', '',
+             ('Each shape mapped by p -> R [p, 0] + t; Ω: the box fit builds around the mapped '
+              'data. DTWD per shape: mean over seeds (and rotations); "ratio": tilted / 2-D '
+              'mean over the shapes trained in both; fit: `fit(certify=True)` with default '
+              'options, whole; "× quadratic": fit median over the quadratic candidate\'s in '
+              'this run.'), '']
+    for embedding in embeddings:
+        lines.append(f'- rotation {embedding.index}: normal '
+                     f'{np.round(embedding.normal, 3).tolist()} '
+                     f'({normal_axis_angle(embedding.normal):.1f}° from the nearest axis), '
+                     f't = {(np.round(embedding.translation, 1) + 0.0).tolist()} mm')
+    if embeddings:
+        lines.append('')
+    lines += [('| candidate | tilted DTWD mean ± std (shapes) | 2-D DTWD mean | ratio | '
+               f'worst shape (tilted) | shapes > {SHAPE_DTWD_LIMIT:.0f} tilted / 2-D | '
+               f'shape × rotation > {SHAPE_DTWD_LIMIT:.0f} | trained | certified (proof) | '
+               'filter active: demos / Ω (mean, max) | fit median / max [s] tilted | '
+               '× quadratic | fit median [s] 2-D | chosen (tilted) |'), '|' + '---|' * 14]
+    quadratic_fit = [r['fit_seconds'] for r in tilted if r['candidate'] == 'quadratic']
+    frame_lines = []
+    for candidate in candidates:
+        rows = [r for r in tilted if r['candidate'] == candidate]
+        flat = [r for r in planar if r['candidate'] == candidate]
+        per_shape = _shape_means(rows)
+        flat_shape = _shape_means(flat)
+        both = [shape for shape in per_shape if shape in flat_shape]
+        values = np.array(list(per_shape.values()))
+        worst = max(per_shape, key=lambda shape: per_shape[shape])
+        tilted_mean = float(np.mean([per_shape[shape] for shape in both])) if both else np.nan
+        flat_mean = float(np.mean([flat_shape[shape] for shape in both])) if both else np.nan
+        pair_means = [np.mean([r['dtwd'] for r in rows if (r['shape'], r['rotation']) == pair])
+                      for pair in sorted({(r['shape'], r['rotation']) for r in rows})]
+        failed = sum(1 for r in failures if r.get('embedding') == 'tilted'
+                     and r.get('candidate') == candidate)
+        proofs: dict[str, int] = {}
+        for r in rows:
+            if r['certified']:
+                proofs[str(r.get('proof'))] = proofs.get(str(r.get('proof')), 0) + 1
+        filtered = [r for r in rows if 'filter_demos' in r]
+        activity = ('-' if not filtered else
+                    f'{np.mean([r["filter_demos"] for r in filtered]):.2%} '
+                    f'(max {np.max([r["filter_demos"] for r in filtered]):.2%}) / '
+                    f'{np.mean([r["filter_omega"] for r in filtered]):.3%} '
+                    f'(max {np.max([r["filter_omega"] for r in filtered]):.3%})')
+        fit = [r['fit_seconds'] for r in rows]
+        chosen: dict[str, int] = {}
+        for r in rows:
+            chosen[r['chosen']] = chosen.get(r['chosen'], 0) + 1
+        lines.append('| ' + ' | '.join([
+            candidate,
+            f'{values.mean():.0f} ± {values.std(ddof=1) if len(values) > 1 else 0.0:.0f}',
+            f'{flat_mean:.0f}' if both else 'n/a',
+            f'{tilted_mean / flat_mean:.2f}' if both else 'n/a',
+            f'{worst} ({per_shape[worst]:.0f})',
+            f'{int(np.count_nonzero(values > SHAPE_DTWD_LIMIT))} / '
+            + (str(sum(value > SHAPE_DTWD_LIMIT for value in flat_shape.values()))
+               if flat_shape else 'n/a'),
+            f'{sum(value > SHAPE_DTWD_LIMIT for value in pair_means)}/{len(pair_means)}',
+            f'{len(rows)}/{len(rows) + failed}',
+            f'{sum(r["certified"] for r in rows)}/{len(rows)}'
+            + (f' ({", ".join(f"{k} {n}" for k, n in sorted(proofs.items()))})'
+               if proofs else ''),
+            activity,
+            f'{np.median(fit):.2f} / {np.max(fit):.2f}',
+            f'{np.median(fit) / np.median(quadratic_fit):.2f}' if quadratic_fit else 'n/a',
+            f'{np.median([r["fit_seconds"] for r in flat]):.2f}' if flat else 'n/a',
+            ', '.join(f'{name} {count}' for name, count in sorted(chosen.items()))]) + ' |')
+        if n_rotations > 1:
+            means, deviation = frame_independence(rows)
+            frame_lines.append(
+                f'- {candidate}: mean DTWD per rotation '
+                f'{" / ".join(f"{m:.0f}" for m in means)}; largest relative deviation from '
+                f'their mean {deviation:.1%} (target ≤ {FRAME_DEVIATION_TARGET:.0%}: '
+                f'{"met" if deviation <= FRAME_DEVIATION_TARGET else "missed"})')
+    for name, anchor in (('LPV-DS (Figueroa & Billard 2018, 2-D)', LPV_DS_BEST),
+                         ('SEDS (as reported there, 2-D)', SEDS)):
+        lines.append(f'| {name} | | {anchor["dtwd"]:.0f} ± {anchor["dtwd_std"]:.0f} | |'
+                     + ' |' * 9 + f' Vrmse {anchor["rmse"]}, ė {anchor["e_dot"]} |')
+    if frame_lines:
+        lines += ['', 'Frame independence (mean over the shapes trained under every rotation):',
+                  '', *frame_lines]
+    lines += ['', '| shape | ' + ' | '.join(f'{c} tilted | {c} 2-D' for c in candidates)
+              + ' |', '|' + '---|' * (2 * len(candidates) + 1)]
+    tables = {c: (_shape_means([r for r in tilted if r['candidate'] == c]),
+                  _shape_means([r for r in planar if r['candidate'] == c])) for c in candidates}
+    for shape in shapes:
+        cells = []
+        for candidate in candidates:
+            for table in tables[candidate]:
+                cells.append(f'{table[shape]:.0f}' if shape in table else 'n/a')
+        lines.append(f'| {shape} | ' + ' | '.join(cells) + ' |')
+    lines.append('')
+    return lines
+
+
 def timing_table(records: list[dict[str, Any]], point_seconds: float | None) -> list[str]:
     """Fit time vs ridge, certificate time, certified and dense-check counts, per protocol."""
     if not any(r['protocol'] in ('paper', 'lpv') for r in records):
@@ -652,7 +919,8 @@ def timing_table(records: list[dict[str, Any]], point_seconds: float | None) -> 
 
 def render(records: list[dict[str, Any]], arguments: argparse.Namespace,
            point_seconds: float | None, elapsed: float,
-           invariance: dict[str, Any] | None = None) -> str:
+           invariance: dict[str, Any] | None = None,
+           failures: Sequence[dict[str, Any]] = ()) -> str:
     """The whole report as markdown."""
     now = datetime.datetime.now(datetime.UTC).strftime('%Y-%m-%d %H:%M UTC')
     lines = [f'# LASA benchmark of stable_vf_ros ({now})', '',
@@ -671,6 +939,8 @@ def render(records: list[dict[str, Any]], arguments: argparse.Namespace,
     lines += paper_tables([r for r in records if r['protocol'] == 'paper'])
     lines += lpv_tables([r for r in records if r['protocol'] == 'lpv'])
     lines += dtwd_tables([r for r in records if r['protocol'] == 'dtwd'])
+    lines += embedding_tables([r for r in records if r['protocol'] == 'dtwd'], failures,
+                              getattr(arguments, 'embeddings', ()))
     return '\n'.join(lines) + '\n'
 
 
@@ -690,8 +960,17 @@ def parse_arguments(argv: Sequence[str] | None) -> argparse.Namespace:
                              'Sshape (default: --seeds)')
     parser.add_argument('--protocols', nargs='+', choices=('paper', 'lpv', 'dtwd'),
                         default=None, help='default: all three (--quick: paper and lpv)')
-    parser.add_argument('--candidates', nargs='+', choices=CANDIDATES, default=list(CANDIDATES),
-                        help='Lyapunov candidates of the dtwd protocol (default: all)')
+    parser.add_argument('--candidates', nargs='+', choices=LYAPUNOV_CHOICES,
+                        default=list(CANDIDATES),
+                        help=f'Lyapunov candidates of the dtwd protocol, any of fit\'s '
+                             f'(default: {" ".join(CANDIDATES)})')
+    parser.add_argument('--embedding', choices=EMBEDDINGS, default='plane',
+                        help='dtwd protocol: LASA\'s plane (default), or tilted planes of 3-D '
+                             '(beside the 2-D figure, run in the same run)')
+    parser.add_argument('--rotations', type=int, default=3,
+                        help='tilted planes (seeded rotations) of --embedding tilted (default 3)')
+    parser.add_argument('--translation', type=float, default=0.0,
+                        help='length [mm] of each tilted plane\'s seeded translation (default 0)')
     parser.add_argument('--quick', action='store_true',
                         help='small run: Sshape and Angle, 2 seeds, eps 1e-4')
     parser.add_argument('--output', type=pathlib.Path, default=None,
@@ -715,6 +994,10 @@ def parse_arguments(argv: Sequence[str] | None) -> argparse.Namespace:
         arguments.shape_eps = list(arguments.eps)
     if arguments.shape_seeds is None:
         arguments.shape_seeds = arguments.seeds
+    if arguments.rotations < 1 or not np.isfinite(arguments.translation):
+        parser.error('--rotations must be >= 1 and --translation finite')
+    arguments.embeddings = (tilted_embeddings(arguments.rotations, arguments.translation)
+                            if arguments.embedding == 'tilted' else [])
     if arguments.output is None:
         stamp = datetime.datetime.now(datetime.UTC).strftime('%Y%m%dT%H%M%SZ')
         arguments.output = REPO_ROOT / 'benchmark_results' / f'lasa_{stamp}.md'
@@ -749,7 +1032,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if 'lpv' in arguments.protocols:
         tasks += lpv_tasks(arguments.shapes, seeds)
     if 'dtwd' in arguments.protocols:
-        tasks += dtwd_tasks(arguments.shapes, seeds, arguments.candidates)
+        tasks += dtwd_tasks(arguments.shapes, seeds, arguments.candidates,
+                            [None, *arguments.embeddings])
     run(tasks, keep, log)
     records = [r for r in everything if 'error' not in r]
     failures = [r for r in everything if 'error' in r]
@@ -761,7 +1045,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             invariance = {'shape': arguments.shapes[0], **scale_invariance(arguments.shapes[0])}
         except (stable_vf_ros.TrainingError, ValueError) as error:
             log(f'scale invariance check failed: {error}')
-    text = render(records, arguments, point_seconds, time.perf_counter() - started, invariance)
+    text = render(records, arguments, point_seconds, time.perf_counter() - started, invariance,
+                  failures)
     if failures:
         text += '\n## Models that could not be trained\n\n' + '\n'.join(
             f'- {_describe(r)}' for r in failures) + '\n'
