@@ -195,8 +195,9 @@ def joints_away(n_reaches: int = 7, rate: float = 100.0, every: int = 2,
     for _ in range(n_reaches):
         offset = mean_offset * rng.uniform(0.85, 1.15, mean_offset.size)
         bulge = offset * mean_bulge * rng.uniform(0.9, 1.1, mean_offset.size)
-        duration = float(rng.uniform(4.0, 5.0))
-        time_s = np.arange(0.0, duration + 0.5 / rate, 1.0 / rate)[::every]
+        period = every / rate  # the kept samples; the last one on the goal
+        time_s = period * np.arange(round(float(rng.uniform(4.0, 5.0)) / period) + 1)
+        duration = float(time_s[-1])
         phase, rate_of_phase = minimum_jerk(time_s / duration)
         positions.append(JOINT_GOAL + np.outer(1.0 - phase, offset)
                          + np.outer(np.sin(np.pi * phase), bulge))

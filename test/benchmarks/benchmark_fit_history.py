@@ -12,12 +12,14 @@ load drifts hit both; each worker warms up with one untimed fit per call.
 Data: the LPV-DS protocol of ``benchmark_lasa.py`` (every 2nd sample, demos 1-4, raw mm,
 goal 0). Calls, per shape and seed:
 
-* ``evaluation_starts=0``: ``fit(x, v, 0, seed=s, certify=False, evaluation_starts=0)``, the
-  LASA benchmark's timed call before the candidates (its 0.081 / 0.092 s median), today with
-  ``lyapunov='quadratic'``;
-* ``defaults``: ``fit(x, v, 0, seed=s, certify=False)`` (today with ``lyapunov='quadratic'``):
-  what a user who only turns the proof off gets, the S/N_s evaluation included if it is on by
-  default.
+* ``evaluation_starts=0``: ``fit(x, v, 0, seed=s, certify=False, evaluation_starts=0,
+  lyapunov='quadratic')``, the LASA benchmark's timed call before the candidates (its 0.081 /
+  0.092 s median);
+* ``defaults``: ``fit(x, v, 0, seed=s, certify=False, lyapunov='quadratic')``: what a user who
+  only turns the proof off gets, the S/N_s evaluation included if it is on by default.
+
+A code whose ``FitOptions`` has no ``lyapunov`` (before the candidates there was only the
+quadratic one) is called without it.
 
 BLAS runs on one thread in both workers (``OPENBLAS_NUM_THREADS=1`` and the like; today's fit
 limits itself to one anyway), so the older code is not slowed by thread contention on a busy
@@ -37,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import io
 import json
 import os
@@ -55,14 +58,12 @@ REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent.parent
 BEFORE_CANDIDATES = '56354ad'
 """The commit before the Lyapunov candidates landed (first parent of merge dec98ae)."""
 CODES = ('before', 'today')
-CALLS: dict[str, dict[str, dict[str, Any]]] = {
-    'before': {'evaluation_starts=0': {'certify': False, 'evaluation_starts': 0},
-               'defaults': {'certify': False}},
-    'today': {'evaluation_starts=0': {'certify': False, 'evaluation_starts': 0,
-                                      'lyapunov': 'quadratic'},
-              'defaults': {'certify': False, 'lyapunov': 'quadratic'}},
+CALLS: dict[str, dict[str, Any]] = {
+    'evaluation_starts=0': {'certify': False, 'evaluation_starts': 0, 'lyapunov': 'quadratic'},
+    'defaults': {'certify': False, 'lyapunov': 'quadratic'},
 }
-"""Keyword arguments of ``fit`` per code and call (the older code has no ``lyapunov``)."""
+"""Keyword arguments of ``fit`` per call; a code without the ``lyapunov`` option (before the
+candidates: only the quadratic one) is called without it."""
 BASELINE = ('before', 'evaluation_starts=0')
 SINGLE_THREAD = {name: '1' for name in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS',
                                         'MKL_NUM_THREADS')}
@@ -124,7 +125,10 @@ def worker(data_path: str, calls_path: str, out_path: str, root: str, seeds: int
     found = pathlib.Path(stable_vf_ros.__file__).resolve()
     if not found.is_relative_to(pathlib.Path(root).resolve()):
         raise SystemExit(f'benchmark_fit_history worker: imported {found}, not from {root}')
-    calls = json.loads(pathlib.Path(calls_path).read_text())
+    known = {field.name for field in dataclasses.fields(stable_vf_ros.FitOptions)}
+    calls = {name: {key: value for key, value in options.items()
+                    if key != 'lyapunov' or 'lyapunov' in known}
+             for name, options in json.loads(pathlib.Path(calls_path).read_text()).items()}
     with np.load(data_path) as data:
         arrays = {key: data[key] for key in data.files}
     n_shapes = sum(key.startswith('x_') for key in arrays)
@@ -156,7 +160,7 @@ def render(shapes: Sequence[str], seeds: int, blocks: int, before: str, today: s
              '| code | call | fits | median [s] | max [s] | × before, same call | '
              '× before, evaluation_starts=0 | per-shape ratio to before, same call (median) |',
              '|---|---|---|---|---|---|---|---|']
-    for call in CALLS['today']:
+    for call in CALLS:
         for code in CODES:
             seconds = times[(code, call)]
             same = times[('before', call)]
@@ -198,7 +202,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     today = subprocess.run(['git', '-C', str(REPO_ROOT), 'describe', '--always', '--dirty'],
                            capture_output=True, text=True).stdout.strip() or 'unknown'
     times: dict[tuple[str, str], list[np.ndarray]] = {
-        (code, call): [] for code in CODES for call in CALLS[code]}
+        (code, call): [] for code in CODES for call in CALLS}
     fields: dict[str, dict[str, np.ndarray]] = {}
     with tempfile.TemporaryDirectory(prefix='fit_history_') as scratch_name:
         scratch = pathlib.Path(scratch_name)
@@ -209,16 +213,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         np.savez(data, **lpv_data(arguments.shapes))
         for block in range(arguments.blocks):
             for code in (CODES if block % 2 == 0 else CODES[::-1]):
-                result = run_worker(roots[code], data, CALLS[code], arguments.seeds, scratch)
-                for call in CALLS[code]:
+                result = run_worker(roots[code], data, CALLS, arguments.seeds, scratch)
+                for call in CALLS:
                     times[(code, call)].append(result[f'times|{call}'])
                 fields.setdefault(code, {key: value for key, value in result.items()
                                          if key.startswith('velocity|')})
                 print(f'block {block + 1}/{arguments.blocks} {code}: median '
                       + ', '.join(f'{call} {np.median(result[f"times|{call}"]):.3f} s'
-                                  for call in CALLS[code]), file=sys.stderr, flush=True)
+                                  for call in CALLS), file=sys.stderr, flush=True)
     agreement = {}
-    for call in CALLS['today']:
+    for call in CALLS:
         keys = [key for key in fields['today'] if key.startswith(f'velocity|{call}|')]
         agreement[call] = max(
             float(np.max(np.abs(fields['today'][key] - fields['before'][key]))

@@ -45,3 +45,44 @@ def test_above_four_dimensions_the_filter_proves(capsys) -> None:
     assert row['filter']['on_omega']['points'] == 100_000
     table = benchmark_dimensions.render([row], [], ['--sets', 'lasa5'])
     assert 'certified (filter)' in table and ' / ' in table.splitlines()[-1]
+
+
+def test_the_fidelity_sets_keep_demonstrations_apart_and_consistent() -> None:
+    stacked = benchmark_dimensions.fidelity_set('stacked3')
+    assert len(stacked.positions) == 7 and stacked.positions[0].shape == (500, 3)
+    joints = benchmark_dimensions.fidelity_set('joints7_away')
+    assert len(joints.positions) == 7 and joints.positions[0].shape[1] == 7
+    for demos in (stacked, joints):
+        for positions, velocities in zip(demos.positions, demos.velocities, strict=True):
+            # v points along the path (one clock for every coordinate of the stacked shapes)
+            steps = np.gradient(positions, axis=0)[3:-3]
+            moving = velocities[3:-3]
+            keep = np.linalg.norm(moving, axis=1) > 0.05 * np.abs(moving).max()
+            cosine = np.sum(steps[keep] * moving[keep], axis=1) / (
+                np.linalg.norm(steps[keep], axis=1) * np.linalg.norm(moving[keep], axis=1))
+            assert np.percentile(cosine, 5) > 0.999  # one clock each: 0.95 without
+    # joint velocities in rad/s at 50 Hz (every 2nd sample of 100 Hz)
+    derivative = np.gradient(joints.positions[0], 0.02, axis=0)
+    assert_allclose(derivative[2:-2], joints.velocities[0][2:-2], atol=1e-3)
+    for positions in joints.positions:
+        offset = positions[0] - joints.goal
+        # every joint first moves away from its goal value, then ends on it
+        assert np.all(np.sign(positions[10] - positions[0]) == np.sign(offset))
+        assert_allclose(positions[-1], joints.goal, atol=1e-9)
+    nearest = benchmark_dimensions.nearest_training_dtwd(stacked)
+    assert len(nearest) == 3 and all(np.isfinite(nearest)) and min(nearest) > 0
+
+
+def test_fidelity_table_is_printed_with_finite_figures(tmp_path) -> None:
+    output = tmp_path / 'fidelity.md'
+    assert benchmark_dimensions.main(['--fidelity', 'stacked2', '--candidates', 'quadratic',
+                                      '--quiet', '--output', str(output)]) == 0
+    table = output.read_text()
+    assert '| set | d | samples |' not in table  # --fidelity alone: no Alg. 1 table
+    (row,) = [line for line in table.splitlines() if line.startswith('| stacked2 |')]
+    cells = [cell.strip() for cell in row.split('|')[1:-1]]
+    assert cells[:4] == ['stacked2', '2', '2000', 'quadratic']
+    dtwd, nearest, ratio = (float(cells[k]) for k in (4, 5, 6))
+    assert all(np.isfinite([dtwd, nearest, ratio])) and dtwd > 0 and nearest > 0
+    assert abs(ratio - dtwd / nearest) < 0.02 * ratio + 0.01
+    assert cells[7].startswith('1/1') and cells[10] == '1.00'

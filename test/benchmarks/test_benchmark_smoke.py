@@ -114,3 +114,57 @@ def test_dtwd_protocol_runs_per_candidate(tmp_path):
     assert record['dtwd'] < 1000  # mm: Line is easy for every candidate (~240)
     assert f"| quadratic | {record['dtwd']:.0f} ± 0 | Line ({record['dtwd']:.0f}) | 0 |" in table
     assert '| 1/1 | 1/1 | 0 |' in table  # certified, S/N_s = 1, no start left Omega
+
+
+def test_tilted_planes_are_rigid_seeded_and_off_every_axis():
+    first = benchmark_lasa.tilted_embeddings(5, translation=300.0)
+    again = benchmark_lasa.tilted_embeddings(5, translation=300.0)
+    assert [e.rotation.tolist() for e in first] == [e.rotation.tolist() for e in again]
+    rng = np.random.default_rng(1)
+    planar = rng.normal(size=(20, 2)) * 100.0
+    for embedding in first:
+        normal = embedding.normal
+        # the plane's normal is >= 20 deg from every coordinate axis, so no rotation is about one
+        assert np.degrees(np.arccos(np.max(np.abs(normal)))) >= 20.0 - 1e-9
+        assert_allclose(np.linalg.norm(embedding.translation), 300.0)
+        mapped = embedding.points(planar)
+        assert_allclose(np.linalg.norm(mapped[:, None] - mapped[None], axis=-1),
+                        np.linalg.norm(planar[:, None] - planar[None], axis=-1), atol=1e-9)
+        assert_allclose((mapped - embedding.translation) @ normal, 0.0, atol=1e-9)
+        assert_allclose(embedding.vectors(planar), mapped - embedding.translation, atol=1e-9)
+
+
+def test_tilted_embedding_prints_the_table_beside_2d(tmp_path):
+    output = tmp_path / 'tilted.md'
+    assert benchmark_lasa.main(['--protocols', 'dtwd', '--embedding', 'tilted', '--rotations',
+                                '2', '--shapes', 'Line', '--seeds', '1', '--candidates',
+                                'quadratic', '--translation', '100', '--quiet',
+                                '--output', str(output)]) == 0
+    table = output.read_text()
+    assert '## Tilted planes in 3-D (DTWD protocol), 1 shapes × 1 seed(s) × 2 rotation(s)' in table
+    records = json.loads(output.with_suffix('.json').read_text())
+    planar = [r for r in records if r['embedding'] == 'plane']
+    tilted = [r for r in records if r['embedding'] == 'tilted']
+    assert len(planar) == 1 and sorted(r['rotation'] for r in tilted) == [0, 1]
+    for record in tilted:
+        assert len(record['omega_low']) == 3 and np.isfinite(record['dtwd'])
+        assert 0 < record['dtwd'] < 2000  # mm: Line stays easy in a tilted plane (~250)
+    # Omega is the box fit builds around the rotated training data (none is passed to fit)
+    embeddings = benchmark_lasa.tilted_embeddings(2, translation=100.0)
+    demos = benchmark_lasa.load_demos('Line', every=2, scale=1.0)
+    for record in tilted:
+        embedding = embeddings[record['rotation']]
+        x, _ = embedding.demos(demos).stacked([0, 1, 2, 3])
+        omega = stable_vf_ros.Workspace.around(x, embedding.translation)
+        assert_allclose(record['omega_low'], omega.low, rtol=1e-12)
+        assert_allclose(record['omega_high'], omega.high, rtol=1e-12)
+    ratio = np.mean([r['dtwd'] for r in tilted]) / planar[0]['dtwd']
+    section = table.split('## Tilted planes in 3-D')[1]
+    row = next(line for line in section.splitlines() if line.startswith('| quadratic |'))
+    cells = [cell.strip() for cell in row.split('|')[1:-1]]
+    assert cells[2] == f"{planar[0]['dtwd']:.0f}" and cells[3] == f'{ratio:.2f}'
+    assert cells[11] == '1.00'  # the quadratic candidate is its own timing baseline
+    assert '| LPV-DS (Figueroa & Billard 2018, 2-D) | | 1749 ± 1608 |' in table
+    frame = next(line for line in table.splitlines() if line.startswith('- quadratic: mean DTWD'))
+    assert 'largest relative deviation from their mean' in frame
+    assert '| Line |' in table
