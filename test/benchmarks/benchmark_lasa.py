@@ -499,16 +499,17 @@ def lpv_tasks(shapes: Sequence[str], seeds: Sequence[int]
 def dtwd_tasks(shapes: Sequence[str], seeds: Sequence[int], candidates: Sequence[str],
                embeddings: Sequence[Embedding | None] = (None,)
                ) -> list[tuple[dict[str, Any], Callable[[], dict[str, Any]]]]:
-    """DTWD protocol: every 2nd sample, raw mm, per (candidate, embedding, shape, seed).
+    """DTWD protocol: every 2nd sample, raw mm, per (embedding, shape, seed, candidate).
 
-    ``None`` in ``embeddings`` is the 2-D data itself.
+    ``None`` in ``embeddings`` is the 2-D data itself. The candidates of one data set run one
+    after the other, so a load change hits them alike (the tables compare their fit times).
     """
     tasks = []
-    for candidate in candidates:
-        for embedding in embeddings:
-            for shape in shapes:
-                demos = load_demos(shape, every=2, scale=1.0)
-                for seed in seeds:
+    for embedding in embeddings:
+        for shape in shapes:
+            demos = load_demos(shape, every=2, scale=1.0)
+            for seed in seeds:
+                for candidate in candidates:
                     key = {'protocol': 'dtwd', 'shape': shape, 'seed': seed,
                            'candidate': candidate, **embedding_key(embedding)}
                     tasks.append((key, functools.partial(dtwd_record, shape, demos, seed,
