@@ -26,7 +26,10 @@ Fidelity sets (``--fidelity``, issue 18)
     Demo i of each of Sshape, Angle, CShape, NShape side by side (coordinates concatenated,
     the first d kept), every 2nd sample (500 per demo), raw mm, goal at the origin; each
     shape's velocities put on the first shape's clock (times the ratio of the demos' sample
-    periods) so that v is the time derivative of the stacked x. Demos 1-4 train, 5-7 are held out.
+    periods) so that v is the time derivative of the stacked x (``--raw-clocks``: LASA's
+    velocities as they are, each coordinate pair on its own shape's clock, so v is not tangent
+    to the stacked path: how issue 18's first table was measured). Demos 1-4 train, 5-7 are
+    held out.
 ``joints7_away``
     Seven minimum-jerk reaches of a 7-joint arm to ``JOINT_GOAL`` (4-5 s, 100 Hz, every 2nd
     sample), whose joints all first move away from their goal values (a bulge along each
@@ -156,11 +159,13 @@ class DemoSet:
                 np.vstack([self.velocities[i] for i in indices]))
 
 
-def stacked_demos(n_dims: int, every: int = 2) -> DemoSet:
+def stacked_demos(n_dims: int, every: int = 2, one_clock: bool = True) -> DemoSet:
     """Demo i of each of ``FIDELITY_SHAPES`` side by side, the first ``n_dims`` coordinates (mm).
 
     Each shape's velocities are put on the first shape's clock (demo i's sample periods
-    differ between shapes) so that v stays the time derivative of the stacked positions.
+    differ between shapes) so that v stays the time derivative of the stacked positions;
+    ``one_clock=False`` keeps LASA's velocities as they are (then v is not tangent to the
+    stacked path: issue 18's first table was measured so).
     """
     if not 1 <= n_dims <= 2 * len(FIDELITY_SHAPES):
         raise ValueError(f'stacked_demos: 1 <= d <= {2 * len(FIDELITY_SHAPES)}, got {n_dims}')
@@ -174,7 +179,8 @@ def stacked_demos(n_dims: int, every: int = 2) -> DemoSet:
         positions.append(np.hstack([demos[index].pos[:, ::every].T
                                     for demos in shapes])[:, :n_dims])
         velocities.append(np.hstack([demos[index].vel[:, ::every].T
-                                     * (float(demos[index].dt[0, 0]) / clock)
+                                     * (float(demos[index].dt[0, 0]) / clock
+                                        if one_clock else 1.0)
                                      for demos in shapes])[:, :n_dims])
     return DemoSet(positions, velocities, np.zeros(n_dims), still_speed=0.1)
 
@@ -207,12 +213,12 @@ def joints_away(n_reaches: int = 7, rate: float = 100.0, every: int = 2,
     return DemoSet(positions, velocities, JOINT_GOAL.copy(), still_speed=1e-3)
 
 
-def fidelity_set(name: str) -> DemoSet:
-    """One named fidelity set (see the module docstring)."""
+def fidelity_set(name: str, one_clock: bool = True) -> DemoSet:
+    """One named fidelity set (see the module docstring; ``one_clock``: :func:`stacked_demos`)."""
     if name == 'joints7_away':
         return joints_away()
     if name.startswith('stacked') and name[7:].isdigit():
-        return stacked_demos(int(name[7:]))
+        return stacked_demos(int(name[7:]), one_clock=one_clock)
     raise ValueError(f'unknown fidelity set {name!r}; choose from {FIDELITY_SETS}')
 
 
@@ -256,11 +262,11 @@ def fidelity_record(name: str, candidate: str, seed: int, demos: DemoSet,
 
 
 def fidelity_rows(names: Sequence[str], candidates: Sequence[str], seeds: int,
-                  log: Any = None) -> list[dict[str, Any]]:
+                  log: Any = None, one_clock: bool = True) -> list[dict[str, Any]]:
     """:func:`fidelity_record` of every set, candidate and seed 0..seeds-1, sets in turn."""
     rows = []
     for name in names:
-        demos = fidelity_set(name)
+        demos = fidelity_set(name, one_clock)
         nearest = nearest_training_dtwd(demos)
         for candidate in candidates:
             for seed in range(seeds):
@@ -515,6 +521,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help='Lyapunov candidates of the fidelity sets (default: auto '
                              'quadratic; quadratic is the timing baseline)')
     parser.add_argument('--seeds', type=int, default=1, help='fidelity sets: seeds 0..N-1')
+    parser.add_argument('--raw-clocks', action='store_true',
+                        help='stacked sets: LASA\'s velocities as they are, each shape on its '
+                             'own clock (v not tangent to the path; issue 18\'s first table)')
     parser.add_argument('--quiet', action='store_true', help='no progress lines')
     parser.add_argument('--output', type=pathlib.Path)
     arguments = parser.parse_args(argv)
@@ -535,7 +544,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                   file=sys.stderr, flush=True)
 
     fidelity = ([] if fidelity_names is None else
-                fidelity_rows(fidelity_names, arguments.candidates, arguments.seeds, progress))
+                fidelity_rows(fidelity_names, arguments.candidates, arguments.seeds, progress,
+                              one_clock=not arguments.raw_clocks))
     comparison = solver_comparison(arguments.solvers) if arguments.solvers else []
     ticks = tick_cost(arguments.ticks) if arguments.ticks else []
     table = render(rows, comparison, argv, ticks, fidelity)

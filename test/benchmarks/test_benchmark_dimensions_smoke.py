@@ -86,3 +86,15 @@ def test_fidelity_table_is_printed_with_finite_figures(tmp_path) -> None:
     assert all(np.isfinite([dtwd, nearest, ratio])) and dtwd > 0 and nearest > 0
     assert abs(ratio - dtwd / nearest) < 0.02 * ratio + 0.01
     assert cells[7].startswith('1/1') and cells[10] == '1.00'
+
+
+def test_raw_clocks_keep_lasa_velocities_as_they_are() -> None:
+    one = benchmark_dimensions.stacked_demos(4)
+    raw = benchmark_dimensions.stacked_demos(4, one_clock=False)
+    for k in range(7):
+        assert_allclose(raw.positions[k], one.positions[k])
+        assert_allclose(raw.velocities[k][:, :2], one.velocities[k][:, :2])  # the first clock
+        ratio = one.velocities[k][:, 2:] / np.where(raw.velocities[k][:, 2:] == 0, np.nan,
+                                                    raw.velocities[k][:, 2:])
+        assert np.nanstd(ratio) < 1e-9 * np.nanmean(ratio)  # one factor: the periods' ratio
+    assert not np.allclose(raw.velocities[0], one.velocities[0])
