@@ -46,6 +46,8 @@ def to_plain(value: Any) -> Any:
     if isinstance(value, list | tuple):
         return [to_plain(item) for item in value]
     if isinstance(value, np.ndarray):
+        if value.dtype.kind in 'biu' or (value.dtype.kind == 'f' and np.all(np.isfinite(value))):
+            return value.tolist()  # already plain (bool, int, finite float): no walk per entry
         return to_plain(value.tolist())
     if isinstance(value, bool | np.bool_):
         return bool(value)

@@ -21,11 +21,14 @@ written before it existed read the RMS speed (``normalisation.output_scale``) in
 truncation is detected on load. No pickle anywhere.
 
 Loading refuses, with :class:`ModelFileError` only, anything that is not such a file: files
-over :data:`MAX_FILE_BYTES`, JSON nested deeper than :data:`MAX_JSON_DEPTH`, integers or floats
-longer than :data:`MAX_NUMBER_CHARS` characters, the non-standard constants ``NaN`` /
+over :data:`MAX_FILE_BYTES` (unread), JSON with more than :data:`MAX_JSON_ITEMS` items or nested
+deeper than :data:`MAX_JSON_DEPTH` or with integers or floats longer than
+:data:`MAX_NUMBER_CHARS` characters (checked in chunks before parsing:
+:mod:`~stable_vf_ros.core.json_bounds`), the non-standard constants ``NaN`` /
 ``Infinity``, arrays with non-finite, subnormal or too large entries and scales out of range
 (:mod:`~stable_vf_ros.core.content`, also for the Lyapunov candidate), and a field that is not
-finite at the goal, the workspace centre and the workspace corners.
+finite at the goal, the workspace centre and the workspace corners, or whose Jacobian bound is
+not finite. A ``MemoryError`` while loading becomes a :class:`ModelFileError` too.
 """
 
 from __future__ import annotations
@@ -34,7 +37,6 @@ import hashlib
 import json
 import os
 import pathlib
-import re
 from collections.abc import Sequence
 from typing import Any
 
@@ -49,6 +51,7 @@ from stable_vf_ros.core.content import (
 )
 from stable_vf_ros.core.elm import ExtremeLearningMachine
 from stable_vf_ros.core.files import to_plain, write_text_atomically
+from stable_vf_ros.core.json_bounds import JsonBoundsError, check_json_bounds
 from stable_vf_ros.core.lyapunov.candidates import (
     CertifiableCandidate,
     QuadraticLyapunov,
@@ -65,13 +68,23 @@ SPACES = ('task', 'joint', 'pose')
 READABLE_VERSIONS = (1, 2, 3)
 """Versions :func:`load_model` reads (1: quadratic candidate only; 2: no safety filter)."""
 DEFAULT_AXES = ('x', 'y', 'z')
-#: Limits applied when loading (a model file is a few hundred kB; its numbers are doubles).
-MAX_FILE_BYTES = 256 * 2**20
+# Limits applied when loading. A trained model file is tens of kB to a few MB; the largest
+# the trainer can write today (test/largest_model.py: R = 100 000 hidden neurons, the cap of
+# hidden_neurons, d = 10 = MAX_CORNER_DIMS, and the report's constraint points of 6 rounds x
+# 100 iterations of Alg. 1) is 47.9 MB with 2.33 million JSON items, 2.2 million of them the
+# network's R (2d + 1) weights, ~21 bytes each. The limits are that times a margin of 2,
+# rounded up (a d = 20 network at the R cap still fits); loading one at the limits takes at
+# most 10x its size + 200 MB of memory (test/core/test_model_memory.py).
+MAX_FILE_BYTES = 96 * 2**20
+"""Largest model file, bytes (2 x 47.9 MB, rounded up to 96 MiB); refused by its size."""
+MAX_JSON_ITEMS = 5_000_000
+"""Most JSON items (values and keys, counted by separators; 2 x 2.33 million, rounded up)."""
 MAX_JSON_DEPTH = 64
 MAX_NUMBER_CHARS = 40
 #: Corners are evaluated at load up to this dimension (2**d points).
 MAX_CORNER_DIMS = 10
-_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
+#: Hidden activations (points x neurons) evaluated at once by the load-time field check.
+EVALUATION_BATCH_VALUES = 2**22
 
 
 class ModelFileError(ValueError):
@@ -497,6 +510,10 @@ def load_model(path: str | os.PathLike[str], *,
                signature_key: bytes | None = None) -> StableVectorField:
     """Read a model file written by :meth:`StableVectorField.save`.
 
+    Memory is proportional to the content: a file over :data:`MAX_FILE_BYTES` is refused by
+    its size before it is read, the JSON bounds are checked in chunks before it is parsed,
+    and the field is evaluated in batches.
+
     Parameters
     ----------
     path : path
@@ -507,22 +524,21 @@ def load_model(path: str | os.PathLike[str], *,
     Raises
     ------
     ModelFileError
-        Naming the file, if it is missing, not JSON (e.g. truncated), not a stable_vf_ros model
-        file, of another version, fails its checksum or the required signature, or has
-        inconsistent fields or shapes.
+        Naming the file, if it is missing, too large, not JSON (e.g. truncated) or beyond the
+        JSON bounds, not a stable_vf_ros model file, of another version, fails its checksum or
+        the required signature, has inconsistent fields or shapes, or if the memory to load it
+        is lacking (``MemoryError``).
     """
     source = pathlib.Path(path)
     try:
-        size = source.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise ModelFileError(f'{source}: {size} bytes is too large for a model file '
-                                 f'(limit {MAX_FILE_BYTES})')
-        text = source.read_text(encoding='utf-8')
-    except FileNotFoundError:
-        raise ModelFileError(f'{source}: model file does not exist') from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise ModelFileError(f'{source}: cannot read model file: {error}') from None
-    document = _parse_json(text, source)
+        return _load_model(source, signature_key)
+    except MemoryError:
+        raise ModelFileError(f'{source}: out of memory while loading the model file') from None
+
+
+def _load_model(source: pathlib.Path, signature_key: bytes | None) -> StableVectorField:
+    """:func:`load_model` but for the translation of ``MemoryError``."""
+    document = _parse_json(_read_model_bytes(source), source)
     if not isinstance(document, dict) or document.get('format') != FORMAT_TAG:
         found = document.get('format') if isinstance(document, dict) else type(document).__name__
         raise ModelFileError(f'{source}: not a stable_vf_ros model file (format tag {found!r}, '
@@ -557,52 +573,65 @@ def load_model(path: str | os.PathLike[str], *,
     return model
 
 
-class _NumberTooLongError(ValueError):
-    """A JSON number literal longer than :data:`MAX_NUMBER_CHARS`."""
+def _read_model_bytes(source: pathlib.Path) -> bytes:
+    """Return the file's bytes; a file over :data:`MAX_FILE_BYTES` is refused unread."""
+    try:
+        size = source.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ModelFileError(f'{source}: {size} bytes is too large for a model file '
+                                 f'(limit {MAX_FILE_BYTES})')
+        with source.open('rb') as stream:
+            # Never more than the limit, also from a file that grew or a device (size 0).
+            data = stream.read(MAX_FILE_BYTES + 1)
+    except FileNotFoundError:
+        raise ModelFileError(f'{source}: model file does not exist') from None
+    except OSError as error:
+        raise ModelFileError(f'{source}: cannot read model file: {error}') from None
+    if len(data) > MAX_FILE_BYTES:
+        raise ModelFileError(f'{source}: more than {MAX_FILE_BYTES} bytes is too large for a '
+                             f'model file (limit {MAX_FILE_BYTES})')
+    return data
 
 
-def _bounded_int(literal: str) -> int:
-    if len(literal) > MAX_NUMBER_CHARS:
-        raise _NumberTooLongError(f'an integer of {len(literal)} digits')
-    return int(literal)
-
-
-def _bounded_float(literal: str) -> float:
-    if len(literal) > MAX_NUMBER_CHARS:
-        raise _NumberTooLongError(f'a number of {len(literal)} characters')
-    return float(literal)
+class _ConstantError(ValueError):
+    """A non-standard JSON constant (NaN, Infinity)."""
 
 
 def _no_constant(literal: str) -> Any:
-    raise _NumberTooLongError(f'{literal} is not JSON')
+    raise _ConstantError(f'{literal} is not JSON')
 
 
-def json_depth(text: str) -> int:
-    """Return the deepest nesting of ``[`` / ``{`` in JSON ``text`` (strings ignored)."""
-    bare = np.frombuffer(_JSON_STRING.sub('""', text).encode('utf-8'), dtype=np.uint8)
-    steps = (np.isin(bare, (ord('['), ord('{'))).astype(np.int64)
-             - np.isin(bare, (ord(']'), ord('}'))))
-    return int(np.cumsum(steps).max(initial=0))
+def _parse_json(data: bytes, source: pathlib.Path) -> Any:
+    """``json.loads`` of UTF-8 ``data`` within the JSON bounds; ModelFileError otherwise.
 
-
-def _parse_json(text: str, source: pathlib.Path) -> Any:
-    """``json.loads`` with nesting depth and number sizes bounded; ModelFileError otherwise."""
-    depth = json_depth(text)
-    if depth > MAX_JSON_DEPTH:
-        raise ModelFileError(f'{source}: not a model file: JSON nested {depth} deep '
-                             f'(limit {MAX_JSON_DEPTH})')
+    The caller passes its only reference to ``data``: it is freed once decoded.
+    """
     try:
-        return json.loads(text, parse_int=_bounded_int, parse_float=_bounded_float,
-                          parse_constant=_no_constant)
-    except _NumberTooLongError as error:
-        raise ModelFileError(f'{source}: not a model file: {error} (limit '
-                             f'{MAX_NUMBER_CHARS} characters)') from None
+        check_json_bounds(data, max_depth=MAX_JSON_DEPTH, max_number_chars=MAX_NUMBER_CHARS,
+                          max_items=MAX_JSON_ITEMS)
+        text = data.decode('utf-8')
+    except JsonBoundsError as error:
+        raise ModelFileError(f'{source}: not a model file: {error}') from None
+    except UnicodeDecodeError as error:
+        raise ModelFileError(f'{source}: cannot read model file: {error}') from None
+    del data
+    try:
+        return json.loads(text, parse_constant=_no_constant)
+    except _ConstantError as error:
+        raise ModelFileError(f'{source}: not a model file: {error}') from None
     except (json.JSONDecodeError, RecursionError, ValueError) as error:
         raise ModelFileError(f'{source}: not valid JSON (truncated or corrupt?): {error}') from None
 
 
 def _check_field_is_finite(model: StableVectorField, source: pathlib.Path) -> None:
-    """Evaluate v, its Jacobian and L_P at the goal, the workspace centre and corners."""
+    """Check v and L at the goal, the workspace centre and corners, and a bound of dv/dx.
+
+    The points are evaluated in batches of :data:`EVALUATION_BATCH_VALUES` hidden activations,
+    so memory does not grow with (points x neurons). The Jacobian is bounded everywhere at
+    once instead of evaluated at the points (that costs points x neurons x d^2):
+    ``|dv_i/dx_j| <= s / (4 l) sum_r |W_out[i, r]| |W_in[r, j]|``, the logistic's slope being at
+    most 1/4 (``s``: output scale, ``l``: input scale).
+    """
     low, high = model.workspace_low, model.workspace_high
     points = [model.goal, 0.5 * (low + high)]
     if model.n_dims <= MAX_CORNER_DIMS:
@@ -611,11 +640,19 @@ def _check_field_is_finite(model: StableVectorField, source: pathlib.Path) -> No
     else:
         points.extend((low, high))
     where = np.stack(points)
+    elm = model.elm
+    batch = max(1, EVALUATION_BATCH_VALUES // elm.n_hidden)
     with np.errstate(all='ignore'):
-        values = {'velocity': model.velocity(where), 'jacobian': model.jacobian(where),
-                  'lyapunov': model.lyapunov_value(where)}
-    for name, value in values.items():
-        if not np.all(np.isfinite(value)):
+        finite = {
+            'velocity': all(np.all(np.isfinite(model.velocity(where[first:first + batch])))
+                            for first in range(0, where.shape[0], batch)),
+            'jacobian': bool(np.all(np.isfinite(
+                elm.output_scale / (4.0 * elm.input_scale)
+                * (np.abs(elm.output_weights) @ np.abs(elm.input_weights))))),
+            'lyapunov': all(np.all(np.isfinite(model.lyapunov_value(where[first:first + batch])))
+                            for first in range(0, where.shape[0], batch))}
+    for name, is_finite in finite.items():
+        if not is_finite:
             raise ModelFileError(f'{source}: inconsistent model file: the field ({name}) is not '
                                  'finite at the goal / workspace centre / corners (fields '
                                  'normalisation, elm, lyapunov)')
