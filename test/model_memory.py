@@ -143,15 +143,19 @@ def write_densest_document(path: pathlib.Path, size: int = MAX_FILE_BYTES,
     return count
 
 
+# The peak is the process's VmHWM: its ru_maxrss (RUSAGE_SELF) starts at the parent's high-water
+# mark on Linux (inherited through fork and exec: a child of a 300 MiB parent reports 311 MiB
+# where its own peak is 11 MiB), so it would hide a load's peak below the test process's.
 _LOADER = """
 import json, resource, sys, time
 from stable_vf_ros import ModelFileError, load_model
-def peak(): return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+def status(field):
+    with open('/proc/self/status') as stream:
+        return int(stream.read().split(field + ':')[1].split()[0]) * 1024
 if len(sys.argv) > 2:  # cap the address space at what the process has now plus a headroom
-    status = open('/proc/self/status').read()
-    mapped = int(status.split('VmSize:')[1].split()[0]) * 1024
-    resource.setrlimit(resource.RLIMIT_AS, (mapped + int(sys.argv[2]), resource.RLIM_INFINITY))
-before = peak()
+    resource.setrlimit(resource.RLIMIT_AS, (status('VmSize') + int(sys.argv[2]),
+                                            resource.RLIM_INFINITY))
+before = status('VmHWM')
 start = time.perf_counter()
 try:
     load_model(sys.argv[1])
@@ -159,13 +163,14 @@ try:
 except ModelFileError as error:
     outcome = 'refused: ' + str(error)
 seconds = time.perf_counter() - start
-print(json.dumps({'outcome': outcome, 'peak_before': before, 'peak': peak(),
+print(json.dumps({'outcome': outcome, 'peak_before': before, 'peak': status('VmHWM'),
+                  'ru_maxrss': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
                   'seconds': seconds}))
 """
 
 
-def load_in_subprocess(path: pathlib.Path,
-                       address_space_headroom: int | None = None) -> dict[str, Any]:
+def load_in_subprocess(path: pathlib.Path, address_space_headroom: int | None = None,
+                       root: pathlib.Path | None = None) -> dict[str, Any]:
     """Load a model file in a fresh interpreter.
 
     Parameters
@@ -175,19 +180,24 @@ def load_in_subprocess(path: pathlib.Path,
     address_space_headroom : int, optional
         Limit the process's address space (``RLIMIT_AS``) to what it maps after the imports
         plus this many bytes, so that a larger allocation raises ``MemoryError``.
+    root : path, optional
+        The checkout whose ``stable_vf_ros`` loads (default: this one; the benchmark compares
+        with another).
 
     Returns
     -------
     dict
         ``outcome`` ('loaded' or 'refused: <message>'), ``peak_before`` and ``peak`` (bytes:
-        the process's ru_maxrss after the imports and after loading), ``seconds``.
+        the process's peak resident set, VmHWM, after the imports and after loading),
+        ``ru_maxrss`` (bytes; includes the parent's high-water mark), ``seconds``.
     """
-    root = pathlib.Path(__file__).resolve().parent.parent
+    root = root or pathlib.Path(__file__).resolve().parent.parent
     env = {**os.environ, 'PYTHONPATH': os.pathsep.join(
         [str(root), os.environ.get('PYTHONPATH', '')])}
     extra = [] if address_space_headroom is None else [str(address_space_headroom)]
     result = subprocess.run([sys.executable, '-c', _LOADER, str(path), *extra],
-                            capture_output=True, text=True, env=env, timeout=600, check=False)
+                            capture_output=True, text=True, env=env, cwd=root, timeout=600,
+                            check=False)
     assert result.returncode == 0, result.stdout + result.stderr
     report: dict[str, Any] = json.loads(result.stdout.strip().splitlines()[-1])
     return report

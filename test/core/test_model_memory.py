@@ -1,12 +1,13 @@
 """Loading a model file takes memory proportional to its content (issue 17, item 4).
 
-Each file is loaded in a fresh interpreter that reports its peak RSS (``ru_maxrss``, imports
-included); the bound is 10x the file size + 200 MB. The files are at the real limits of
-:mod:`stable_vf_ros.core.model` (none is lowered for the test): a file one byte over
-``MAX_FILE_BYTES``, number-dense files of ``MAX_FILE_BYTES`` bytes (one with as many values as
-bytes allow, refused by the item count; one at ``MAX_JSON_ITEMS`` items, parsed and
-checksummed before it is refused) and the largest model the trainer can write today
-(:func:`model_memory.largest_model`). Times are in the benchmark
+Each file is loaded in a fresh interpreter that reports its peak resident set (VmHWM, the
+interpreter and imports included: its ``ru_maxrss`` would start at this test process's
+high-water mark, see :mod:`model_memory`); the bound is 10x the file size + 200 MB. The
+files are at the real limits of :mod:`stable_vf_ros.core.model` (none is lowered for the
+test): a file one byte over ``MAX_FILE_BYTES``, number-dense files of ``MAX_FILE_BYTES``
+bytes (one with as many values as bytes allow, refused by the item count; one at
+``MAX_JSON_ITEMS`` items, parsed and checksummed before it is refused) and the largest model
+the trainer can write today (:func:`model_memory.largest_model`). Times are in the benchmark
 (``test/benchmarks/benchmark_model_loading.py``), not asserted here.
 """
 
