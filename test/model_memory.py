@@ -156,16 +156,16 @@ if len(sys.argv) > 2:  # cap the address space at what the process has now plus 
     resource.setrlimit(resource.RLIMIT_AS, (status('VmSize') + int(sys.argv[2]),
                                             resource.RLIM_INFINITY))
 before = status('VmHWM')
-start = time.perf_counter()
+start, start_cpu = time.perf_counter(), time.process_time()
 try:
     load_model(sys.argv[1])
     outcome = 'loaded'
 except ModelFileError as error:
     outcome = 'refused: ' + str(error)
-seconds = time.perf_counter() - start
+seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - start_cpu
 print(json.dumps({'outcome': outcome, 'peak_before': before, 'peak': status('VmHWM'),
                   'ru_maxrss': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
-                  'seconds': seconds}))
+                  'seconds': seconds, 'cpu_seconds': cpu_seconds}))
 """
 
 
@@ -189,7 +189,8 @@ def load_in_subprocess(path: pathlib.Path, address_space_headroom: int | None = 
     dict
         ``outcome`` ('loaded' or 'refused: <message>'), ``peak_before`` and ``peak`` (bytes:
         the process's peak resident set, VmHWM, after the imports and after loading),
-        ``ru_maxrss`` (bytes; includes the parent's high-water mark), ``seconds``.
+        ``ru_maxrss`` (bytes; includes the parent's high-water mark), ``seconds`` (wall) and
+        ``cpu_seconds`` (the process's CPU time: the figure on a shared machine).
     """
     root = root or pathlib.Path(__file__).resolve().parent.parent
     env = {**os.environ, 'PYTHONPATH': os.pathsep.join(

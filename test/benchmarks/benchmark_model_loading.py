@@ -54,7 +54,8 @@ def describe(result: dict[str, Any]) -> str:
     if outcome.startswith('refused: '):
         reason = outcome.split(': ', 2)[-1]
         outcome = 'refused (' + (reason if len(reason) < 60 else reason[:57] + '...') + ')'
-    return (f'{result["seconds"]:7.2f} s  peak {result["peak"] / 2**20:7.0f} MiB '
+    return (f'{result["seconds"]:7.2f} s (CPU {result["cpu_seconds"]:6.2f} s)  '
+            f'peak {result["peak"] / 2**20:7.0f} MiB '
             f'(after imports {result["peak_before"] / 2**20:4.0f})  {outcome}')
 
 
@@ -108,8 +109,8 @@ def main() -> None:
             if arguments.baseline_root is not None:
                 baseline = load_in_subprocess(path, root=arguments.baseline_root)
                 print(f'  baseline:      {describe(baseline)}')
-                speedup = baseline['seconds'] / max(result['seconds'], 1e-3)
-                print(f'  ratio baseline / this: time {speedup:.1f} x, '
+                speedup = baseline['cpu_seconds'] / max(result['cpu_seconds'], 1e-3)
+                print(f'  ratio baseline / this: CPU time {speedup:.1f} x, '
                       f'peak {baseline["peak"] / result["peak"]:.1f} x')
 
 

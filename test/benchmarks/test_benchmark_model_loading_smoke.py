@@ -18,7 +18,7 @@ def test_benchmark_model_loading_runs_and_reports_figures() -> None:
         cwd=REPO_ROOT, capture_output=True, text=True, timeout=240, check=False)
     assert result.returncode == 0, result.stdout + result.stderr
     out = result.stdout
-    figures = r'\s+[\d.]+ s  peak\s+\d+ MiB \(after imports\s+\d+\)  '
+    figures = r'\s+[\d.]+ s \(CPU\s+[\d.]+ s\)  peak\s+\d+ MiB \(after imports\s+\d+\)  '
     assert re.search(r'over limit: .*\n  this checkout:' + figures + r'refused \(\d+ bytes is '
                      'too large', out), out
     assert re.search(r'largest model: .*\n  this checkout:' + figures + 'loaded', out), out
