@@ -69,7 +69,7 @@ READABLE_VERSIONS = (1, 2, 3)
 """Versions :func:`load_model` reads (1: quadratic candidate only; 2: no safety filter)."""
 DEFAULT_AXES = ('x', 'y', 'z')
 # Limits applied when loading. A trained model file is tens of kB to a few MB; the largest
-# the trainer can write today (test/largest_model.py: R = 100 000 hidden neurons, the cap of
+# the trainer can write today (test/model_memory.py: R = 100 000 hidden neurons, the cap of
 # hidden_neurons, d = 10 = MAX_CORNER_DIMS, and the report's constraint points of 6 rounds x
 # 100 iterations of Alg. 1) is 47.9 MB with 2.33 million JSON items, 2.2 million of them the
 # network's R (2d + 1) weights, ~21 bytes each. The limits are that times a margin of 2,
