@@ -1,4 +1,4 @@
-"""Bounds of a JSON text checked before it is parsed, in chunks, in memory of one chunk.
+"""Bounds of a JSON text checked before it is parsed, in chunks: memory of a few chunks.
 
 :func:`check_json_bounds` measures, outside strings, the nesting depth of ``[``/``{``, the
 length of every number literal and the count of items (values and keys, counted by their
