@@ -43,6 +43,7 @@ from stable_vf_ros.recordings import mcap_fast, ros1_scan, tf_chain
 from stable_vf_ros.recordings.samples import (
     CleanPoses,
     FieldNames,
+    PositionJump,
     RawPoses,
     RecordingError,
     choose_time_source,
@@ -106,6 +107,8 @@ class PoseTrack:
         sensor_msgs/JointState tracks (:func:`read_joint_track`): the joint of each position
         column (``positions`` then has shape (n, len(names)), radians or metres as recorded,
         and ``orientations`` shape (n, 0)); else ().
+    jumps : tuple of PositionJump
+        Position jumps kept when read with ``keep_jumps`` (in time order), else ().
     """
 
     source: str
@@ -119,6 +122,7 @@ class PoseTrack:
     msgtype: str = ''
     child_frame_id: str = ''
     names: tuple[str, ...] = ()
+    jumps: tuple[PositionJump, ...] = ()
 
     @property
     def duration(self) -> float:
@@ -510,15 +514,16 @@ def _read_fast(files: list[Path], topic: str, where: str) -> RawPoses | None:
 
 
 def _track(path: Path, topic: str, msgtype: str, raw: RawPoses, where: str,
-           read_notes: tuple[str, ...] = (), sample_rate: float = 0.0) -> PoseTrack:
+           read_notes: tuple[str, ...] = (), sample_rate: float = 0.0,
+           keep_jumps: bool = False) -> PoseTrack:
     if not len(raw):
         raise RecordingError(f'{where}: the topic has no messages')
     time_source, notes = choose_time_source([raw], where, sample_rate=sample_rate)
     poses: CleanPoses = clean(raw, time_source, where, FIELDS[msgtype],
-                              sample_rate=sample_rate)
+                              sample_rate=sample_rate, keep_jumps=keep_jumps)
     return PoseTrack(str(path), topic, raw.frame_id, poses.stamps, poses.positions,
                      poses.orientations, time_source, read_notes + notes + poses.notes, msgtype,
-                     raw.child_frame_id)
+                     raw.child_frame_id, jumps=poses.jumps)
 
 
 def _strip(frame: str) -> str:
@@ -571,7 +576,7 @@ def _link_raw(samples: _LinkArrays, parent: str, child: str) -> RawPoses:
 
 def _read_tf(path: Path, reader: AnyReader, storage: _McapStorage | None,
              types: dict[str, set[str]], tf_topic: str, tf_parent: str,
-             tf_child: str) -> PoseTrack:
+             tf_child: str, keep_jumps: bool = False) -> PoseTrack:
     parent, child = _strip(tf_parent), _strip(tf_child)
     name = f'{tf_topic}:{parent}->{child}'
     if not any(set(TF_TYPES) & types.get(t, set()) for t in (tf_topic, f'{tf_topic}_static')):
@@ -597,7 +602,8 @@ def _read_tf(path: Path, reader: AnyReader, storage: _McapStorage | None,
     where = f'{path}: {name}'
     time_source, notes = choose_time_source([raws[key] for key in dynamic_keys], where)
     cleaned = {key: clean(raws[key], time_source if key in dynamic else 'receive',
-                          f'{path}: link {key[0]}->{key[1]} of {name}', TF_FIELDS, min_poses=1)
+                          f'{path}: link {key[0]}->{key[1]} of {name}', TF_FIELDS, min_poses=1,
+                          keep_jumps=keep_jumps)
                for key in keys}
     # Interpolate on exact times relative to one origin (epoch float seconds resolve ~0.2 us).
     origin_ns = min(int(poses.stamps_ns[0]) for poses in cleaned.values())
@@ -621,14 +627,17 @@ def _read_tf(path: Path, reader: AnyReader, storage: _McapStorage | None,
         raise RecordingError(f'{where}: only {len(composed.stamps)} pose(s) after composing '
                              f'the chain; need at least 2 ({"; ".join(composed.notes)})')
     stamps = (origin_ns + np.round(composed.stamps * 1e9).astype(np.int64)) / 1e9
+    # A jump of any link of the chain is a jump of the composed pose (at the link's stamps).
+    jumps = tuple(sorted((jump for poses in cleaned.values() for jump in poses.jumps),
+                         key=lambda jump: jump.stamp))
     return PoseTrack(str(path), name, parent, stamps, composed.positions,
                      composed.orientations, time_source, read_notes + notes + composed.notes,
-                     TF_MESSAGE, child)
+                     TF_MESSAGE, child, jumps=jumps)
 
 
 def read_pose_track(path: str | Path, *, topic: str | None = None, tf_parent: str | None = None,
                     tf_child: str | None = None, fast: bool = True,
-                    sample_rate: float = 0.0) -> PoseTrack:
+                    sample_rate: float = 0.0, keep_jumps: bool = False) -> PoseTrack:
     """Read one pose track from a recording.
 
     Parameters
@@ -647,6 +656,9 @@ def read_pose_track(path: str | Path, *, topic: str | None = None, tf_parent: st
         Rate (Hz) the poses were taken at, for recordings without usable stamps: message #i
         (in receive order) gets the time ``i / sample_rate``. 0 (default): use the stamps.
         Pose topics only (not TF chains).
+    keep_jumps : bool
+        Keep position jumps in ``PoseTrack.jumps`` for the caller to judge instead of refusing
+        them (the trainer splits a paused recording there).
 
     Returns
     -------
@@ -677,7 +689,7 @@ def read_pose_track(path: str | Path, *, topic: str | None = None, tf_parent: st
             raise RecordingError(f'{path}: the recording contains no messages')
         if tf_parent is not None and tf_child is not None:
             return _read_tf(path, reader, storage, types, topic or DEFAULT_TF_TOPIC, tf_parent,
-                            tf_child)
+                            tf_child, keep_jumps)
         if (topic not in types) if topic else not any(
                 m in POSE_TYPES for _, m in _pose_like(types)):
             _add_scanned_types(storage, types)
@@ -687,11 +699,12 @@ def read_pose_track(path: str | Path, *, topic: str | None = None, tf_parent: st
         if fast and msgtype == POSE_STAMPED and (files := _mcap_files(path)) is not None:
             raw = _read_fast(files, topic, where)
         if raw is not None:
-            return _track(path, topic, msgtype, raw, where, sample_rate=sample_rate)
+            return _track(path, topic, msgtype, raw, where, sample_rate=sample_rate,
+                          keep_jumps=keep_jumps)
         generic, notes = _read_verified(
             path, reader, storage, {topic: msgtype},
             lambda messages: _read_generic(messages, _deserializer(reader), where), where)
-        return _track(path, topic, msgtype, generic, where, notes, sample_rate)
+        return _track(path, topic, msgtype, generic, where, notes, sample_rate, keep_jumps)
 
 
 @dataclass(frozen=True)
@@ -867,7 +880,8 @@ def _read_joint_messages(messages: Iterable[Message], deserialize: Callable[[byt
 
 
 def read_joint_track(path: str | Path, *, topic: str | None = None,
-                     joints: Iterable[str] = (), sample_rate: float = 0.0) -> PoseTrack:
+                     joints: Iterable[str] = (), sample_rate: float = 0.0,
+                     keep_jumps: bool = False) -> PoseTrack:
     """Read the joint positions of one sensor_msgs/JointState topic.
 
     The same verified reading (damaged indexes) and the same time, order, duplicate, NaN and
@@ -882,7 +896,7 @@ def read_joint_track(path: str | Path, *, topic: str | None = None,
         JointState topic. None: the recording's only one (several is an error listing them).
     joints : iterable of str
         Joints to read, in this order; empty: every joint of the messages, in message order.
-    sample_rate : float
+    sample_rate, keep_jumps : float, bool
         As in :func:`read_pose_track`.
 
     Returns
@@ -921,7 +935,8 @@ def read_joint_track(path: str | Path, *, topic: str | None = None,
     time_source, time_notes = choose_time_source([raw], where, sample_rate=sample_rate)
     labels = tuple(f'[{name!r}]' for name in names)
     cleaned = clean(raw, time_source, where, FieldNames('position', 'orientation', labels),
-                    sample_rate=sample_rate)
+                    sample_rate=sample_rate, keep_jumps=keep_jumps)
     return PoseTrack(str(path), topic, raw.frame_id, cleaned.stamps, cleaned.positions,
                      np.zeros((len(cleaned.stamps), 0)), time_source,
-                     notes + time_notes + cleaned.notes, JOINT_STATE, '', names)
+                     notes + time_notes + cleaned.notes, JOINT_STATE, '', names,
+                     jumps=cleaned.jumps)

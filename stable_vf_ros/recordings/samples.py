@@ -23,7 +23,10 @@ Rules (applied in this order):
    length exceed :data:`JUMP_FACTOR` times those of the recording's fast steps (the k-th
    largest, k = max(:data:`JUMP_REFERENCE_RANK`, 1 % of the steps)) and its length exceeds
    :data:`MIN_JUMP`. A single pose that jumps away and back (a tracking glitch) is dropped
-   (noted, with its index and stamp); any other jump is an error naming the pose and stamp.
+   (noted, with its index and stamp); any other jump is an error naming the pose and stamp,
+   unless the caller keeps the jumps (``keep_jumps``): the trainer then judges each one
+   (a jump between two rests is a paused recording, see
+   :mod:`stable_vf_ros.trainer.demonstrations`).
 8. At least two poses must remain.
 
 No rclpy here: numpy only.
@@ -52,6 +55,30 @@ AXES_XYZW = ('x', 'y', 'z', 'w')
 
 class RecordingError(ValueError):
     """A recording cannot be used; the message names the file and the topic or field."""
+
+
+@dataclass(frozen=True)
+class PositionJump:
+    """A step between two consecutive poses that rule 7 calls a jump (kept with ``keep_jumps``).
+
+    Attributes
+    ----------
+    stamp : float
+        Time (s) of the pose the jump lands on.
+    previous_stamp : float
+        Time (s) of the pose before it.
+    length : float
+        Distance jumped (the position's units).
+    """
+
+    stamp: float
+    previous_stamp: float
+    length: float
+
+    @property
+    def duration(self) -> float:
+        """Time between the two poses, s."""
+        return self.stamp - self.previous_stamp
 
 
 @dataclass(frozen=True)
@@ -104,6 +131,7 @@ class CleanPoses:
     positions: np.ndarray
     orientations: np.ndarray
     notes: tuple[str, ...]
+    jumps: tuple[PositionJump, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -217,19 +245,20 @@ def _check_degenerate(times_s: np.ndarray, time_source: str, where: str) -> None
 
 
 def _drop_glitches(times_s: np.ndarray, times_ns: np.ndarray, positions: np.ndarray,
-                   orientations: np.ndarray, where: str) -> tuple[
-                       np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
-    """Rule 7: drop single-pose glitches, refuse other position jumps."""
+                   orientations: np.ndarray, where: str, keep_jumps: bool = False) -> tuple[
+                       np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str],
+                       tuple[PositionJump, ...]]:
+    """Rule 7: drop single-pose glitches, refuse (or, ``keep_jumps``, return) other jumps."""
     n = len(times_s)
     if n < JUMP_MIN_POSES:
-        return times_s, times_ns, positions, orientations, []
+        return times_s, times_ns, positions, orientations, [], ()
     with np.errstate(all='ignore'):
         lengths = np.linalg.norm(np.diff(positions, axis=0), axis=1)
         speeds = lengths / np.diff(times_s)
     rank = max(JUMP_REFERENCE_RANK, (n - 1) // 100)
     jumps = _jump_steps(lengths, speeds, rank)
     if not jumps.any():
-        return times_s, times_ns, positions, orientations, []
+        return times_s, times_ns, positions, orientations, [], ()
     # A pose i + 1 reached by a jump and left by one, with i and i + 2 close: a glitch.
     glitch = np.zeros(n, dtype=bool)
     candidates = np.flatnonzero(jumps[:-1] & jumps[1:])
@@ -239,7 +268,11 @@ def _drop_glitches(times_s: np.ndarray, times_ns: np.ndarray, positions: np.ndar
         glitches = candidates[across <= JUMP_FACTOR * max(reference, MIN_JUMP)]
         glitch[glitches + 1] = True
         jumps[glitches] = jumps[glitches + 1] = False
-    if jumps.any():
+    kept: tuple[PositionJump, ...] = ()
+    if jumps.any() and keep_jumps:
+        kept = tuple(PositionJump(float(times_s[step + 1]), float(times_s[step]),
+                                  float(lengths[step])) for step in np.flatnonzero(jumps))
+    elif jumps.any():
         step = int(np.flatnonzero(jumps)[0])
         duration = times_s[step + 1] - times_s[step]
         raise RecordingError(
@@ -250,10 +283,10 @@ def _drop_glitches(times_s: np.ndarray, times_ns: np.ndarray, positions: np.ndar
             'repair the recording')
     dropped = np.flatnonzero(glitch)
     listing = ', '.join(f'#{i} (t = {times_s[i]:.6f} s)' for i in dropped[:5])
-    note = (f'dropped {len(dropped)} pose(s) that jump away and straight back (tracking '
-            f'glitches): {listing}{", ..." if len(dropped) > 5 else ""}')
+    notes = [f'dropped {len(dropped)} pose(s) that jump away and straight back (tracking '
+             f'glitches): {listing}{", ..." if len(dropped) > 5 else ""}'] if len(dropped) else []
     keep = ~glitch
-    return times_s[keep], times_ns[keep], positions[keep], orientations[keep], [note]
+    return times_s[keep], times_ns[keep], positions[keep], orientations[keep], notes, kept
 
 
 def _jump_steps(lengths: np.ndarray, speeds: np.ndarray, rank: int) -> np.ndarray:
@@ -267,7 +300,8 @@ def _jump_steps(lengths: np.ndarray, speeds: np.ndarray, rank: int) -> np.ndarra
 
 
 def clean(raw: RawPoses, time_source: str, where: str, fields: FieldNames,
-          *, min_poses: int = 2, sample_rate: float = 0.0) -> CleanPoses:
+          *, min_poses: int = 2, sample_rate: float = 0.0,
+          keep_jumps: bool = False) -> CleanPoses:
     """Apply the module's rules 3-8 to ``raw`` with the given time source.
 
     Parameters
@@ -284,6 +318,9 @@ def clean(raw: RawPoses, time_source: str, where: str, fields: FieldNames,
         Fewest poses accepted after de-duplication.
     sample_rate : float
         Rate (Hz) giving the times when ``time_source`` is ``'sample_rate'``.
+    keep_jumps : bool
+        Return the position jumps that are not glitches (``CleanPoses.jumps``) instead of
+        refusing them (rule 7).
 
     Returns
     -------
@@ -319,8 +356,8 @@ def clean(raw: RawPoses, time_source: str, where: str, fields: FieldNames,
                          'different pose: kept the first')
         times_s, positions, orientations = times_s[keep], positions[keep], orientations[keep]
         times_ns = times_ns[keep]
-    times_s, times_ns, positions, orientations, jump_notes = _drop_glitches(
-        times_s, times_ns, positions, orientations, where)
+    times_s, times_ns, positions, orientations, jump_notes, jumps = _drop_glitches(
+        times_s, times_ns, positions, orientations, where, keep_jumps)
     notes.extend(jump_notes)
     if len(times_s) < min_poses:
         raise RecordingError(
@@ -330,4 +367,4 @@ def clean(raw: RawPoses, time_source: str, where: str, fields: FieldNames,
     off_unit = int(np.count_nonzero(np.abs(norms - 1.0) > 1e-3))
     if off_unit:
         notes.append(f'{off_unit} orientations are not unit quaternions: kept as recorded')
-    return CleanPoses(times_s, times_ns, positions, orientations, tuple(notes))
+    return CleanPoses(times_s, times_ns, positions, orientations, tuple(notes), jumps)

@@ -181,14 +181,23 @@ class TrainerConfig:
     )
     goal_tolerance: float = setting(
         0.01,
-        'Largest allowed distance (m) of a demonstration end point from the mean goal.',
+        'Largest allowed distance (m) of a demonstration end point from the goal. A run '
+        'between rests that ends further away (a move back to a start in a teaching session) '
+        'is not a demonstration: it is dropped and listed in the report.',
         low=0.0,
+        read_only=True,
+    )
+    goal: tuple[float, ...] = setting(
+        (),
+        "The goal, one value per model axis (or joint), in the recordings' frame (empty: the "
+        'mean end point of the demonstrations, or when the runs end at different places the '
+        'end point most runs share within goal_tolerance, ties to the later run).',
         read_only=True,
     )
     align_goals: bool = setting(
         False,
-        'Translate demonstrations to end at the mean goal instead of failing when they '
-        'end further apart than goal_tolerance.',
+        'Keep every run between rests as a demonstration and translate each to end at the '
+        'goal (the mean end point, or goal) instead of dropping the runs that end elsewhere.',
         read_only=True,
     )
     hidden_neurons: int = setting(

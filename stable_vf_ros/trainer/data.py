@@ -26,7 +26,11 @@ class OutputPaths:
 
 @dataclass(frozen=True)
 class RecordingSummary:
-    """What was read from one recording (for the report)."""
+    """What was read from one recording (for the report).
+
+    ``n_runs`` counts the motions between rests found in it, ``n_demonstrations`` those that
+    end at the goal (the others are the goal estimate's dropped runs).
+    """
 
     path: str
     topic: str
@@ -36,6 +40,7 @@ class RecordingSummary:
     duration: float
     n_demonstrations: int
     notes: tuple[str, ...]
+    n_runs: int = 0
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,11 @@ The steps, in order, for every recording:
 
 1. **Pieces.** With explicit ``time_windows`` (seconds from the recording's first pose) each window
    is one piece; otherwise the track is cut wherever two consecutive poses are more than
-   ``split_gap`` seconds apart (a paused or restarted recorder).
+   ``split_gap`` seconds apart (a paused or restarted recorder). A position jump (rule 7 of
+   :mod:`stable_vf_ros.recordings.samples`) cuts the track as well when it is a paused
+   recording: the end effector rests before and after it and the stamps gap across it (more
+   than :data:`PAUSE_MIN_PERIODS` sample periods); noted. A jump while moving, or one without a
+   gap in the stamps, is an error naming the topic and the time.
 2. **Uniform grid.** Each piece is interpolated linearly onto a uniform time grid at
    ``resample_rate`` Hz, or at the piece's own median rate when ``resample_rate`` is 0 (the
    Savitzky-Golay differentiator assumes uniform spacing).
@@ -16,12 +20,23 @@ The steps, in order, for every recording:
    ``pause_duration`` seconds separates two demonstrations; rest at the start and at the end of
    every demonstration is trimmed (the end keeps its first rest sample, the point where the
    motion stopped). Demonstrations shorter than ``min_duration`` seconds are dropped (noted).
-   A demonstration's *end point* is where it settled: the median position of the rest that
-   follows it, or its last sample when the recording stops while moving.
+   A run's *end point* is where it settled: the median position of the rest that follows it,
+   or its last sample when the recording stops while moving.
 
-The goal x* is the mean of the demonstrations' end points; their spread (largest distance of an
-end point from x*) must stay within ``goal_tolerance`` unless ``align_goals`` translates every
-demonstration so that its end point is exactly x*.
+**Runs and demonstrations** (:func:`estimate_goal`). Every motion between rests is a *run*. In a
+teaching session the arm is also moved back to the next start between demonstrations; those
+runs end elsewhere. The runs of all recordings, in order, are judged together:
+
+- When every end point lies within ``goal_tolerance`` of their mean, every run is a
+  demonstration and x* is that mean (recordings of demonstrations only, as before).
+- Otherwise x* is the end point shared by most runs: the run whose end point has the most end
+  points within ``goal_tolerance`` (ties: the later run), refined to the mean of the end points
+  within ``goal_tolerance`` of it. A ``goal`` given by the user replaces this choice.
+- Runs ending further than ``goal_tolerance`` from x* are dropped (listed with their times
+  and why). If any is dropped and fewer than 2 demonstrations remain, that is an error
+  listing every run.
+- ``align_goals`` keeps every run and translates each so that its end point is exactly x*
+  (the mean end point, or the given ``goal``).
 """
 
 from __future__ import annotations
@@ -37,8 +52,12 @@ from stable_vf_ros.core.quaternion import hemisphere_continuous, normalized
 
 if TYPE_CHECKING:
     from stable_vf_ros.recordings.reader import PoseTrack
+    from stable_vf_ros.recordings.samples import PositionJump
 
 AXIS_NAMES = ('x', 'y', 'z')
+#: A jump between two rests is a paused recording when its stamps are more than this many
+#: median sample periods apart (at least one sample missing).
+PAUSE_MIN_PERIODS = 2.0
 
 
 class DemonstrationError(ValueError):
@@ -142,6 +161,8 @@ class Demonstration:
     orientations : ndarray or None, shape (n_samples, 4)
         Recorded orientations on the grid (signs made continuous, interpolated, normalised),
         None when the recording has none.
+    recording_start : float
+        Stamp (s) of the recording's first pose: ``start_time`` is counted from it.
     """
 
     source: str
@@ -152,6 +173,7 @@ class Demonstration:
     end_point: np.ndarray
     end_orientation: np.ndarray | None
     orientations: np.ndarray | None = None
+    recording_start: float = 0.0
 
     @property
     def n_samples(self) -> int:
@@ -163,6 +185,21 @@ class Demonstration:
         """Duration in seconds."""
         return (self.n_samples - 1) * self.dt
 
+    @property
+    def end_time(self) -> float:
+        """End (its first rest sample) in seconds from the recording's first pose."""
+        return self.start_time + self.duration
+
+    @property
+    def start_stamp(self) -> float:
+        """Stamp (s) of the first sample, as recorded."""
+        return self.recording_start + self.start_time
+
+    @property
+    def end_stamp(self) -> float:
+        """Stamp (s) of the last sample, as recorded."""
+        return self.recording_start + self.end_time
+
     def translated(self, offset: np.ndarray) -> Demonstration:
         """Return a copy shifted by ``offset`` (array, shape (n_dims,)); velocities unchanged."""
         return replace(self, positions=self.positions + offset,
@@ -170,21 +207,47 @@ class Demonstration:
 
 
 @dataclass(frozen=True)
+class DroppedRun:
+    """A run between rests that is not a demonstration (it ends away from the goal).
+
+    Attributes
+    ----------
+    run : Demonstration
+        The run as found (times, positions, end point).
+    number : int
+        Its number among all runs (time order, recordings in the order given).
+    distance : float
+        Distance of its end point from the goal.
+    reason : str
+        Why it was dropped, for the report and the log.
+    """
+
+    run: Demonstration
+    number: int
+    distance: float
+    reason: str
+
+
+@dataclass(frozen=True)
 class GoalEstimate:
-    """The goal and how well the demonstrations agree on it.
+    """The goal, the demonstrations that reach it and the runs dropped.
 
     Attributes
     ----------
     goal : ndarray, shape (n_dims,)
-        Mean of the end points.
+        Mean of the demonstrations' end points, or the ``goal`` the user gave.
     end_points : ndarray, shape (n_demos, n_dims)
         End point of each demonstration as recorded (before any alignment).
     spread : float
-        Largest distance of an end point from the goal.
+        Largest distance of a demonstration's end point from the goal.
     aligned : bool
         Whether the demonstrations were translated to end at the goal.
     demonstrations : tuple of Demonstration
         The demonstrations used for training (translated when ``aligned``).
+    dropped : tuple of DroppedRun
+        Runs that end elsewhere (moves back to a start), in time order.
+    chosen_by : str
+        How the goal was found, for the report.
     """
 
     goal: np.ndarray
@@ -192,6 +255,8 @@ class GoalEstimate:
     spread: float
     aligned: bool
     demonstrations: tuple[Demonstration, ...]
+    dropped: tuple[DroppedRun, ...] = ()
+    chosen_by: str = 'mean of the end points'
 
 
 @dataclass
@@ -398,7 +463,14 @@ def segment_track(track: PoseTrack, axes: Sequence[int], segmentation: Segmentat
     Returns
     -------
     SegmentationResult
-        The demonstrations, in time order, and notes on dropped pieces.
+        The runs between rests (demonstrations until :func:`estimate_goal` judges them), in
+        time order, and notes on dropped pieces and on splits at paused recordings.
+
+    Raises
+    ------
+    DemonstrationError
+        Too few poses, non-finite positions, no motion, or a position jump that is not a
+        paused recording (while moving, or without a gap in the stamps).
     """
     source = f'{track.source} ({track.topic})'
     stamps = np.asarray(track.stamps, dtype=np.float64)
@@ -419,10 +491,19 @@ def segment_track(track: PoseTrack, axes: Sequence[int], segmentation: Segmentat
         raise DemonstrationError(
             f'{source}: no time window / gap-free piece holds 2 poses or more '
             f'(recording spans {stamps[-1] - stamps[0]:.3f} s)')
-    for piece_start, piece_stop in pieces:
+    # Index of the pose each jump lands on; the pieces are cut there too.
+    jumps = {int(np.searchsorted(stamps, jump.stamp)): jump
+             for jump in track.jumps}
+    period = float(np.median(np.diff(stamps)))
+    for piece_start, piece_stop, jump_before, jump_after in _cut_at_jumps(pieces, jumps):
         piece_stamps = stamps[piece_start:piece_stop]
         times, grid = resample_uniform(piece_stamps, positions[piece_start:piece_stop, columns],
                                        differentiation.resample_rate)
+        if times.shape[0] < 3 and (jump_before or jump_after):
+            jump = jump_before or jump_after
+            assert jump is not None
+            raise _jump_error(source, jump, stamps[0], f'only {piece_stop - piece_start} '
+                              'pose(s) lie between it and the next jump, no rest')
         if times.shape[0] < 3:
             result.notes.append(
                 f'{source}: piece at {piece_stamps[0] - stamps[0]:.3f} s has {times.shape[0]} '
@@ -444,6 +525,25 @@ def segment_track(track: PoseTrack, axes: Sequence[int], segmentation: Segmentat
                                                axis=1)
                 speed = np.maximum(speed, angular * (segmentation.pause_speed
                                                      / segmentation.pause_angular_speed))
+        edge = max(1, round(differentiation.savgol_window / dt))
+        for jump, side, speeds in ((jump_before, 'after', speed[:edge]),
+                                   (jump_after, 'before', speed[-edge:])):
+            if jump is None:
+                continue
+            if not float(speeds.max()) < segmentation.pause_speed:
+                raise _jump_error(source, jump, stamps[0], (
+                    f'the end effector moves {side} it ({float(speeds.max()):.3g} m/s >= '
+                    f'pause_speed {segmentation.pause_speed:g} m/s): a jump inside a motion'))
+            if side == 'after':
+                if not jump.duration > PAUSE_MIN_PERIODS * period:
+                    raise _jump_error(source, jump, stamps[0], (
+                        f'between two rests but without a gap in the stamps ({jump.duration:.4g}'
+                        f' s, median period {period:.4g} s): not a paused recording'))
+                result.notes.append(
+                    f'{source}: the position jumps {jump.length:.4g} m across a '
+                    f'{jump.duration:.4g} s gap in the stamps at t = '
+                    f'{jump.stamp - stamps[0]:.3f} s (stamp {jump.stamp:.6f} s), between two '
+                    'rests: a paused recording, split there')
         for start, stop, rest_stop in motion_ranges(speed, dt, segmentation):
             relative_start = float(times[start] - stamps[0])
             duration = (stop - start - 1) * dt
@@ -461,7 +561,8 @@ def segment_track(track: PoseTrack, axes: Sequence[int], segmentation: Segmentat
                 positions=grid[start:stop].copy(), velocities=velocities[start:stop].copy(),
                 end_point=np.median(grid[stop - 1:max(rest_stop, stop)], axis=0),
                 end_orientation=end_orientation,
-                orientations=None if grid_q is None else grid_q[start:stop].copy()))
+                orientations=None if grid_q is None else grid_q[start:stop].copy(),
+                recording_start=float(stamps[0])))
     if not result.demonstrations:
         raise DemonstrationError(
             f'{source}: no motion found: the speed never stays above pause_speed '
@@ -469,45 +570,162 @@ def segment_track(track: PoseTrack, axes: Sequence[int], segmentation: Segmentat
     return result
 
 
-def estimate_goal(demonstrations: Sequence[Demonstration], tolerance: float,
-                  align: bool) -> GoalEstimate:
-    """Goal x* as the mean end point, with the spread checked against ``tolerance``.
+def _cut_at_jumps(pieces: list[tuple[int, int]], jumps: dict[int, PositionJump],
+                  ) -> list[tuple[int, int, PositionJump | None, PositionJump | None]]:
+    """Cut ``[start, stop)`` pieces at the poses jumps land on.
+
+    Returns ``(start, stop, jump_before, jump_after)``: the jump (if any) that the sub-piece
+    starts with and the one that follows it.
+    """
+    cut = []
+    for piece_start, piece_stop in pieces:
+        inner = sorted(index for index in jumps if piece_start < index < piece_stop)
+        bounds = [piece_start, *inner, piece_stop]
+        for start, stop in itertools.pairwise(bounds):
+            cut.append((start, stop, jumps.get(start) if start in inner else None,
+                        jumps.get(stop) if stop in inner else None))
+    return cut
+
+
+def _jump_error(source: str, jump: PositionJump, origin: float, why: str) -> DemonstrationError:
+    """The error for a position jump that is not a paused recording."""
+    return DemonstrationError(
+        f'{source}: the position jumps {jump.length:.4g} m in {jump.duration:.4g} s at t = '
+        f'{jump.stamp - origin:.3f} s (stamp {jump.stamp:.6f} s); {why}. Only a jump between '
+        'two rests with a gap in the stamps (a paused recording) splits demonstrations; a '
+        'tracking glitch or a clock jump? Leave it out with time_windows or repair the '
+        'recording')
+
+
+def estimate_goal(runs: Sequence[Demonstration], tolerance: float, align: bool,
+                  goal: Sequence[float] | np.ndarray | None = None) -> GoalEstimate:
+    """Find the goal x*, keep the runs that end there as demonstrations, drop the others.
+
+    The rules are in the module docstring (*Runs and demonstrations*).
 
     Parameters
     ----------
-    demonstrations : sequence of Demonstration
-        At least one, all with the same number of dimensions.
+    runs : sequence of Demonstration
+        Every run between rests, recordings in the order given, each in time order; all with
+        the same number of dimensions.
     tolerance : float
-        Largest allowed distance (m) of an end point from x* when not aligning.
+        Largest allowed distance of a demonstration's end point from x* (``goal_tolerance``).
     align : bool
-        Translate each demonstration to end at x* instead of failing on a large spread.
+        Keep every run and translate each to end at x* (``align_goals``).
+    goal : array, shape (n_dims,), optional
+        x* given by the user (``goal``); None or empty: decided from the end points.
 
     Returns
     -------
     GoalEstimate
-        Goal, end points, spread and the (possibly translated) demonstrations.
+        Goal, the demonstrations (translated when ``align``) with their end points, the
+        spread, and the dropped runs with the reason.
+
+    Raises
+    ------
+    DemonstrationError
+        No runs; a ``goal`` of the wrong length; runs dropped and fewer than 2 demonstrations
+        left (the message lists every run with its times and end point).
     """
-    if not demonstrations:
+    if not runs:
         raise DemonstrationError('no demonstrations to estimate a goal from')
-    end_points = np.stack([demo.end_point for demo in demonstrations])
-    goal = end_points.mean(axis=0)
-    distances = np.linalg.norm(end_points - goal, axis=1)
-    spread = float(distances.max())
-    if spread > tolerance and not align:
-        worst = int(np.argmax(distances))
-        listing = '; '.join(
-            f'#{i} {demo.source} at {demo.start_time:.2f} s ends at {_fmt(end)}'
-            for i, (demo, end) in enumerate(zip(demonstrations, end_points, strict=True)))
+    end_points = np.stack([run.end_point for run in runs])
+    given = None if goal is None or len(goal) == 0 else np.asarray(goal, dtype=np.float64)
+    if given is not None and not np.isfinite(given).all():
+        raise DemonstrationError(f'goal {_fmt(given)}: every value must be finite')
+    if given is not None and given.shape != end_points.shape[1:]:
         raise DemonstrationError(
-            f'the demonstrations end at different places: spread {spread:.4g} m > goal_tolerance '
-            f'{tolerance:.4g} m (worst #{worst}); mean goal {_fmt(goal)}; {listing}. '
-            'Set align_goals:=true to translate them onto the mean goal, or raise goal_tolerance')
-    used = tuple(demonstrations)
+            f'goal {_fmt(given)} has {given.size} value(s); the model has '
+            f'{end_points.shape[1]} axes: give one value per axis, or [] to find the goal in '
+            'the data')
+    mean = end_points.mean(axis=0)
     if align:
-        used = tuple(demo.translated(goal - end)
-                     for demo, end in zip(demonstrations, end_points, strict=True))
-    return GoalEstimate(goal=goal, end_points=end_points, spread=spread, aligned=align,
-                        demonstrations=used)
+        target = mean if given is None else given
+        distances = np.linalg.norm(end_points - target, axis=1)
+        return GoalEstimate(
+            goal=target, end_points=end_points, spread=float(distances.max()), aligned=True,
+            demonstrations=tuple(run.translated(target - end)
+                                 for run, end in zip(runs, end_points, strict=True)),
+            chosen_by='the goal parameter' if given is not None else 'mean of the end points')
+    if given is not None:
+        target, chosen_by = given, 'the goal parameter'
+        members = np.linalg.norm(end_points - target, axis=1) <= tolerance
+    elif float(np.linalg.norm(end_points - mean, axis=1).max()) <= tolerance:
+        target, chosen_by = mean, 'mean of the end points'
+        members = np.ones(len(runs), dtype=bool)
+    else:
+        target, members = _most_shared_end_point(end_points, tolerance)
+        chosen_by = (f'the end point shared by most runs: {int(members.sum())} of {len(runs)} '
+                     f'within goal_tolerance {tolerance:g}')
+    distances = np.linalg.norm(end_points - target, axis=1)
+    dropped = tuple(DroppedRun(
+        run=run, number=number, distance=float(distances[number]),
+        reason=(f'ends {distances[number]:.4g} from the goal {_fmt(target)} (more than '
+                f'goal_tolerance {tolerance:g}): not a demonstration (a move back to a start?)'))
+        for number, run in enumerate(runs) if not members[number])
+    if not members.any() or (dropped and int(members.sum()) < 2):
+        listing = '; '.join(describe_run(number, run) for number, run in enumerate(runs))
+        raise DemonstrationError(
+            f'the runs end at different places: fewer than 2 demonstrations left: '
+            f'{int(members.sum())} of the {len(runs)} runs between rests end within '
+            f'goal_tolerance {tolerance:g} of the goal {_fmt(target)} ({chosen_by}); runs: '
+            f'{listing}. Record more demonstrations to one goal, give the goal (goal:=[...]), '
+            'raise goal_tolerance, or set align_goals:=true to translate every run onto the '
+            'mean goal')
+    kept = tuple(run for run, member in zip(runs, members, strict=True) if member)
+    spread = float(distances[members].max())
+    if spread > tolerance:
+        worst = int(np.flatnonzero(members)[np.argmax(distances[members])])
+        listing = '; '.join(describe_run(number, run) for number, run in enumerate(runs)
+                            if members[number])
+        raise DemonstrationError(
+            f'the demonstrations end at different places: spread {spread:.4g} > goal_tolerance '
+            f'{tolerance:.4g} (worst #{worst}); goal {_fmt(target)}; {listing}. '
+            'Set align_goals:=true to translate them onto the mean goal, or raise goal_tolerance')
+    if given is None:
+        target = end_points[members].mean(axis=0)
+    return GoalEstimate(goal=target, end_points=end_points[members], spread=spread,
+                        aligned=False, demonstrations=kept, dropped=dropped,
+                        chosen_by=chosen_by)
+
+
+def _most_shared_end_point(end_points: np.ndarray,
+                           tolerance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Return the end point most runs share within ``tolerance`` and which runs share it.
+
+    The run with the most end points within ``tolerance`` of its own wins (ties: the later
+    run); the goal is then moved to the mean of the end points within ``tolerance`` of it
+    until that set no longer changes.
+
+    Parameters
+    ----------
+    end_points : ndarray, shape (n_runs, n_dims)
+        In run order.
+    tolerance : float
+        ``goal_tolerance``.
+
+    Returns
+    -------
+    goal : ndarray, shape (n_dims,)
+    members : ndarray of bool, shape (n_runs,)
+    """
+    apart = np.linalg.norm(end_points[:, None, :] - end_points[None, :, :], axis=2)
+    shared = np.count_nonzero(apart <= tolerance, axis=1)
+    best = int(np.flatnonzero(shared == shared.max())[-1])
+    members = apart[best] <= tolerance
+    for _ in range(len(end_points)):
+        goal = end_points[members].mean(axis=0)
+        moved = np.linalg.norm(end_points - goal, axis=1) <= tolerance
+        if not moved.any() or np.array_equal(moved, members):
+            break
+        members = moved
+    return end_points[members].mean(axis=0), members
+
+
+def describe_run(number: int, run: Demonstration) -> str:
+    """One run for a message: number, source, stamps, times and end point."""
+    return (f'#{number} {run.source} {run.start_stamp:.3f}-{run.end_stamp:.3f} s '
+            f'(t = {run.start_time:.2f}-{run.end_time:.2f} s) ends at {_fmt(run.end_point)}')
 
 
 def average_quaternion(quaternions: np.ndarray) -> np.ndarray:

@@ -46,6 +46,7 @@ from stable_vf_ros.trainer.demonstrations import (
     estimate_goal,
     parse_axes,
     segment_track,
+    describe_run,
     stack_training_data,
     time_windows_from_flat,
 )
@@ -156,31 +157,47 @@ def load_training_data(config: TrainerConfig, log: LogFunction | None = None) ->
     else:
         tracks, axes, axis_columns = _read_pose_tracks(config)
 
-    recordings, demonstrations, notes = [], [], []
+    runs, notes, found_runs = [], [], []
     frames: dict[str, list[str]] = {}
     for bag, track in zip(config.bags, tracks, strict=True):
         frame = (config.frame_id if config.space == 'joint'
                  else _track_frame(track, config.frame_id))
         frames.setdefault(frame, []).append(str(bag))
         found = segment_track(track, axis_columns, segmentation, differentiation)
-        demonstrations.extend(found.demonstrations)
+        runs.extend(found.demonstrations)
+        found_runs.append(found.demonstrations)
         notes.extend(found.notes)
         stamps = np.asarray(track.stamps)
-        recordings.append(RecordingSummary(
-            path=str(bag), topic=track.topic, frame_id=frame, time_source=track.time_source,
-            n_poses=int(stamps.shape[0]), duration=float(stamps[-1] - stamps[0]),
-            n_demonstrations=len(found.demonstrations), notes=tuple(track.notes)))
         log(f'{bag}: {stamps.shape[0]} {"joint states" if track.names else "poses"} on '
             f'{track.topic} in {frame!r} ({track.time_source} time), '
-            f'{len(found.demonstrations)} demonstration(s)')
+            f'{len(found.demonstrations)} run(s) between rests')
         for note in (*track.notes, *found.notes):
             log(f'note: {note}')
     if len(frames) > 1:
         listing = '; '.join(f'{frame!r}: {", ".join(paths)}' for frame, paths in frames.items())
         raise ConfigError(f'the recordings are in different frames ({listing}); '
                           'record all demonstrations in one frame')
-    goal = estimate_goal(demonstrations, config.goal_tolerance, config.align_goals)
-    orientations = [demo.end_orientation for demo in demonstrations
+    goal = estimate_goal(runs, config.goal_tolerance, config.align_goals, config.goal)
+    log(f'goal {np.round(goal.goal, 4).tolist()} ({goal.chosen_by}): '
+        f'{len(goal.demonstrations)} of {len(runs)} run(s) are demonstrations')
+    for dropped in goal.dropped:
+        line = f'dropped run {describe_run(dropped.number, dropped.run)}: {dropped.reason}'
+        notes.append(line)
+        log(f'note: {line}')
+    dropped_numbers = {dropped.number for dropped in goal.dropped}
+    recordings, first = [], 0
+    for bag, track, found_in_bag in zip(config.bags, tracks, found_runs, strict=True):
+        stamps = np.asarray(track.stamps)
+        numbers = range(first, first + len(found_in_bag))
+        first += len(found_in_bag)
+        recordings.append(RecordingSummary(
+            path=str(bag), topic=track.topic,
+            frame_id=next(iter(frames)),
+            time_source=track.time_source, n_poses=int(stamps.shape[0]),
+            duration=float(stamps[-1] - stamps[0]),
+            n_demonstrations=sum(number not in dropped_numbers for number in numbers),
+            notes=tuple(track.notes), n_runs=len(found_in_bag)))
+    orientations = [demo.end_orientation for demo in goal.demonstrations
                     if demo.end_orientation is not None]
     goal_orientation = average_quaternion(np.stack(orientations)) if orientations else None
     space = config.space
@@ -228,9 +245,11 @@ def _read_pose_tracks(config: TrainerConfig) -> tuple[list[Any], tuple[str, ...]
         if getattr(config, name):
             raise ConfigError(f'parameter {name} applies to joint space: set space:=joint')
     axis_columns = parse_axes(config.axes)
+    # Jumps are judged by the segmentation: one between two rests is a paused recording.
     tracks = [read_pose_track(bag, topic=config.topic or None,
                               tf_parent=config.tf_parent or None,
-                              tf_child=config.tf_child or None, sample_rate=config.sample_rate)
+                              tf_child=config.tf_child or None, sample_rate=config.sample_rate,
+                              keep_jumps=True)
               for bag in config.bags]
     return tracks, tuple(AXIS_NAMES[column] for column in axis_columns), axis_columns
 
@@ -248,7 +267,8 @@ def _read_joint_tracks(config: TrainerConfig, log: LogFunction,
         raise ConfigError('tf_parent/tf_child read poses: joint space (space:=joint) reads a '
                           'sensor_msgs/JointState topic')
     tracks = [read_joint_track(bag, topic=config.topic or None, joints=config.joints,
-                               sample_rate=config.sample_rate) for bag in config.bags]
+                               sample_rate=config.sample_rate, keep_jumps=True)
+              for bag in config.bags]
     names = tracks[0].names
     for bag, track in zip(config.bags, tracks, strict=True):
         if track.names != names:
