@@ -51,9 +51,11 @@ stable_vf_trainer:
     savgol_window: 0.1
     # Savitzky-Golay polynomial order. Allowed: 1 to 10.
     savgol_order: 2
-    # Largest allowed distance (m) of a demonstration end point from the mean goal. Allowed: >= 0.
+    # Largest allowed distance (m) of a demonstration end point from the goal. A run between rests that ends further away (a move back to a start in a teaching session) is not a demonstration: it is dropped and listed in the report. Allowed: >= 0.
     goal_tolerance: 0.01
-    # Translate demonstrations to end at the mean goal instead of failing when they end further apart than goal_tolerance.
+    # The goal position, one value per entry of axes (joint space: per model joint), in the recordings' frame (empty: the mean end point of the demonstrations, or when the runs end at different places the end point most runs share within goal_tolerance, ties to the later run).
+    goal: []
+    # Keep every run between rests as a demonstration and translate each to end at the goal (the mean end point, or goal) instead of dropping the runs that end elsewhere.
     align_goals: false
     # Hidden neurons R of the network. Allowed: 1 to 100000.
     hidden_neurons: 100

@@ -95,3 +95,16 @@ def write_joint_bag(path: pathlib.Path, *, storage: str = 'rosbag2_mcap',
     names = tuple(names) + tuple(f'finger_{k}' for k in range(extra_joints))
     table = np.column_stack([positions, np.full((len(positions), extra_joints), 0.04)])
     return write_bag(path, joint_records(table, stamps, names), storage=storage)
+
+
+def runs_through(waypoints: np.ndarray, **kwargs: float) -> tuple[np.ndarray, np.ndarray]:
+    """Min-jerk runs ``waypoints[k] -> waypoints[k + 1]`` between rests, recorded without pause.
+
+    A teaching session in its simplest form: every run rests 0.5 s before and after, the next
+    one starts where the last one ended, one sample period later. Returns stamps (n,) and
+    positions (n, d).
+    """
+    points = np.asarray(waypoints, dtype=float)
+    stamps, positions, _ = min_jerk_reaches(points[:-1], points[1:], np.zeros_like(points[1:]),
+                                            gap=1.0 / RATE, **kwargs)
+    return stamps, positions

@@ -189,9 +189,10 @@ class TrainerConfig:
     )
     goal: tuple[float, ...] = setting(
         (),
-        "The goal, one value per model axis (or joint), in the recordings' frame (empty: the "
-        'mean end point of the demonstrations, or when the runs end at different places the '
-        'end point most runs share within goal_tolerance, ties to the later run).',
+        "The goal position, one value per entry of axes (joint space: per model joint), in "
+        "the recordings' frame (empty: the mean end point of the demonstrations, or when the "
+        'runs end at different places the end point most runs share within goal_tolerance, '
+        'ties to the later run).',
         read_only=True,
     )
     align_goals: bool = setting(

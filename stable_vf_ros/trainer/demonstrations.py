@@ -588,7 +588,7 @@ def _cut_at_jumps(pieces: list[tuple[int, int]], jumps: dict[int, PositionJump],
 
 
 def _jump_error(source: str, jump: PositionJump, origin: float, why: str) -> DemonstrationError:
-    """The error for a position jump that is not a paused recording."""
+    """Return the error for a position jump that is not a paused recording."""
     return DemonstrationError(
         f'{source}: the position jumps {jump.length:.4g} m in {jump.duration:.4g} s at t = '
         f'{jump.stamp - origin:.3f} s (stamp {jump.stamp:.6f} s); {why}. Only a jump between '

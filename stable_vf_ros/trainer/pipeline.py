@@ -43,10 +43,10 @@ from stable_vf_ros.trainer.demonstrations import (
     DifferentiationOptions,
     SegmentationOptions,
     average_quaternion,
+    describe_run,
     estimate_goal,
     parse_axes,
     segment_track,
-    describe_run,
     stack_training_data,
     time_windows_from_flat,
 )

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import teaching_bags
 import yaml
 from bag_factory import (
     BagRecord,
@@ -30,7 +31,15 @@ from conftest import (
     run_installed,
     wait_for,
 )
-from demo_bags import GOAL, STARTS, synthetic_demonstrations, write_demo_bag
+from demo_bags import (
+    GOAL,
+    STARTS,
+    min_jerk_reaches,
+    runs_through,
+    synthetic_demonstrations,
+    write_demo_bag,
+)
+from numpy.testing import assert_allclose
 
 import stable_vf_ros
 from stable_vf_ros.trainer.pipeline import (
@@ -44,7 +53,8 @@ SMALL = ('-p', 'hidden_neurons:=40')
 BAD_CASES = ('missing path', 'empty bag', 'topic absent', 'wrong message type', 'single pose',
              'NaN poses', 'zero stamps, no receive times', 'demos ending apart',
              'truncated MCAP', 'two types on one topic', 'output exists',
-             'output a dangling symlink')
+             'output a dangling symlink', 'one demonstration and a move back',
+             'jump inside a motion')
 
 
 def yaml_parameters(path: pathlib.Path) -> dict[str, object]:
@@ -172,12 +182,66 @@ def test_installed_trainer_with_params_files_writes_a_3d_model(tmp_path: pathlib
         'demos', 'mine.yaml', 'model.json', 'model_report.yaml']
 
 
+def train_session(bag: pathlib.Path, output: pathlib.Path) -> tuple[str, dict[str, Any]]:
+    """Train on a teaching session with the shipped defaults, as the README says; return the
+    log and the report."""
+    shipped = install_prefix() / 'stable_vf_ros' / 'share' / 'stable_vf_ros' / 'config'
+    result = run_installed('trainer', '--ros-args', '--params-file',
+                           str(shipped / 'trainer.yaml'), '-p', f'bags:=[{bag}]',
+                           '-p', f'output:={output}', '-p', 'plot:=false')
+    log = result.stdout + result.stderr
+    assert result.returncode == 0, log
+    report = yaml.safe_load(output.with_name(f'{output.stem}_report.yaml').read_text())
+    model = stable_vf_ros.load_model(output)
+    assert model.certified, log
+    assert_allclose(model.goal[:3], teaching_bags.GOAL, atol=0.002)
+    assert report['data']['n_demonstrations'] == 3
+    assert all(item['final_distance'] < 0.005 for item in report['reproduction'])
+    return log, report
+
+
+def test_installed_trainer_learns_a_continuous_teaching_session(tmp_path: pathlib.Path) -> None:
+    """Three demonstrations, the arm moved back to the next start between them, one bag."""
+    recording, moves_back = teaching_bags.continuous_session()
+    bag = teaching_bags.write_session(tmp_path / 'session.mcap', recording)
+    log, report = train_session(bag, tmp_path / 'model.json')
+    assert '3 of 5 run(s) are demonstrations' in log
+    dropped = report['data']['dropped_runs']
+    assert [run['run'] for run in dropped] == [1, 3]
+    epoch = recording.stamps[0] + 1.7e9  # write_arm_mcap's epoch
+    for run, (start, end), (back_to, _) in zip(dropped, moves_back,
+                                               teaching_bags.start_poses()[1:], strict=True):
+        assert epoch + start < run['start_stamp'] < run['end_stamp'] < epoch + end
+        assert_allclose(run['end_point'], back_to, atol=0.005)
+        assert run['distance_to_goal'] > 0.2 and 'not a demonstration' in run['reason']
+        assert f"dropped run #{run['run']} {bag} (/ee_pose) {run['start_stamp']:.3f}-" in log
+    assert report['data']['recordings'][0]['n_runs'] == 5
+    assert report['data']['goal_from'].startswith('the end point shared by most runs: 3 of 5')
+
+
+def test_installed_trainer_learns_a_paused_teaching_session(tmp_path: pathlib.Path) -> None:
+    """Three demonstrations, the recorder paused while the arm was put back to the next start."""
+    bag = teaching_bags.write_session(tmp_path / 'paused.mcap', teaching_bags.paused_session())
+    log, report = train_session(bag, tmp_path / 'model.json')
+    assert report['data']['dropped_runs'] == []
+    splits = [note for note in report['data']['notes']
+              if 'a paused recording, split there' in note]
+    assert len(splits) == 2 and all('/ee_pose' in note for note in splits)
+    assert all('0.05 s gap in the stamps' in note for note in splits)
+    assert log.count('a paused recording, split there') == 2
+
+
 def _bad_cases(root: pathlib.Path) -> dict[str, tuple[list[str], tuple[str, ...]]]:
     """Case -> (extra --ros-args, words the error must contain)."""
     stamps, positions, _ = synthetic_demonstrations()
     nan_positions = positions.copy()
     nan_positions[100:105] = np.nan
     apart = GOAL + np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.0], [0.0, 0.05, 0.0]])
+    one_left = runs_through([STARTS[0], GOAL, STARTS[1]])
+    jump_stamps, jump_positions, _ = min_jerk_reaches(STARTS[:2], np.tile(GOAL, (2, 1)),
+                                                      np.zeros((2, 3)), gap=0.05)
+    jump_stamps[150:] += 0.01  # mid-motion: a sample missing and a 0.3 m jump
+    jump_positions[150:, 1] += 0.3
     truncated = write_demo_bag(root / 'truncated')
     truncate_file(truncated, 0.6)
     string_records = [BagRecord('/ee_pose', 'std_msgs/msg/String', 1_700_000_000 * 10**9 + i,
@@ -209,6 +273,14 @@ def _bad_cases(root: pathlib.Path) -> dict[str, tuple[list[str], tuple[str, ...]
         'output exists': (write_demo_bag(root / 'fine'), (), ('already exist', 'overwrite')),
         'output a dangling symlink': (root / 'fine', ('overwrite:=true',),
                                       ('model.json is a dangling symlink', 'unmounted')),
+        'one demonstration and a move back': (
+            write_pose_bag(root / 'one_left', one_left[1], stamps=one_left[0], topic='/ee_pose'),
+            (), ('fewer than 2 demonstrations left', '1 of the 2 runs', '#0 ', '#1 ',
+                 'ends at [0.25, -0.2, 0.4]')),
+        'jump inside a motion': (
+            write_pose_bag(root / 'jump', jump_positions, stamps=jump_stamps, topic='/ee_pose'),
+            (), ('jump (/ee_pose): the position jumps', 'at t = 1.510 s',
+                 'a jump inside a motion')),
     }
     return {case: ([f'bags:=[{bag}]', *extra], words)
             for case, (bag, extra, words) in bags.items()}
