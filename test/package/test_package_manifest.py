@@ -23,6 +23,7 @@ ROSDEP_KEY_OF_IMPORT = {
     'sensor_msgs': 'sensor_msgs',
     'trajectory_msgs': 'trajectory_msgs',
     'diagnostic_msgs': 'diagnostic_msgs',
+    'visualization_msgs': 'visualization_msgs',
     'stable_vf_ros_interfaces': 'stable_vf_ros_interfaces',
     'tf2_msgs': 'tf2_msgs',
     'numpy': 'python3-numpy',
