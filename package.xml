@@ -24,6 +24,10 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <!-- the ~/execute action; stable_vf_ros_interfaces/ in this repository (README, "With a ROS 2 install") -->
+  <exec_depend>stable_vf_ros_interfaces</exec_depend>
+  <!-- the end-effector pose from /tf and /tf_static -->
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

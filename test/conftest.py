@@ -53,15 +53,25 @@ def installed_executable(name: str) -> pathlib.Path:
     return path
 
 
+def _prepend(paths: list[str], existing: str) -> str:
+    return os.pathsep.join(p for p in (*paths, existing) if p)
+
+
 def ros_env(**extra: str) -> dict[str, str]:
-    """Environment for a subprocess: this process's DDS settings plus the sourced install tree."""
+    """Environment for a subprocess: this process's DDS settings plus the install tree.
+
+    Every package of the install tree (stable_vf_ros, stable_vf_ros_interfaces and, in the
+    venv, tf2_msgs) is on the ament, Python and library paths, as ``setup.bash`` would put it.
+    """
     env = dict(os.environ)
-    prefix = install_prefix()
     python = f'python{sys.version_info.major}.{sys.version_info.minor}'
-    site = prefix / 'stable_vf_ros' / 'lib' / python / 'site-packages'
-    env['AMENT_PREFIX_PATH'] = os.pathsep.join(
-        p for p in (str(prefix / 'stable_vf_ros'), env.get('AMENT_PREFIX_PATH', '')) if p)
-    env['PYTHONPATH'] = os.pathsep.join(p for p in (str(site), env.get('PYTHONPATH', '')) if p)
+    packages = sorted(share.parent for share in install_prefix().glob('*/share'))
+    env['AMENT_PREFIX_PATH'] = _prepend([str(p) for p in packages],
+                                        env.get('AMENT_PREFIX_PATH', ''))
+    env['PYTHONPATH'] = _prepend([str(p / 'lib' / python / 'site-packages') for p in packages],
+                                 env.get('PYTHONPATH', ''))
+    env['LD_LIBRARY_PATH'] = _prepend([str(p / 'lib') for p in packages if (p / 'lib').is_dir()],
+                                      env.get('LD_LIBRARY_PATH', ''))
     env['PYTHONUNBUFFERED'] = '1'
     env.update(extra)
     return env

@@ -23,6 +23,8 @@ ROSDEP_KEY_OF_IMPORT = {
     'sensor_msgs': 'sensor_msgs',
     'trajectory_msgs': 'trajectory_msgs',
     'diagnostic_msgs': 'diagnostic_msgs',
+    'stable_vf_ros_interfaces': 'stable_vf_ros_interfaces',
+    'tf2_msgs': 'tf2_msgs',
     'numpy': 'python3-numpy',
     'scipy': 'python3-scipy',
     'yaml': 'python3-yaml',
@@ -50,6 +52,12 @@ def _package_xml() -> ET.Element:
 
 # Imported only by the shipped launch files: declared in package.xml, not installable as wheels.
 LAUNCH_ONLY = {'launch', 'launch_ros'}
+# No wheel: .ci/bootstrap builds them (stable_vf_ros_interfaces/, .ci/tf2_msgs/), and
+# test_interface_packages.py checks the install tree has them.
+BUILT_BY_BOOTSTRAP = {'stable_vf_ros_interfaces', 'tf2_msgs'}
+# Declared for the nodes of issue 19 (execute action, TF input) before any module imports them;
+# test_declared_ahead_is_not_imported_yet says when to empty this set.
+DECLARED_AHEAD = {'stable_vf_ros_interfaces', 'tf2_msgs'}
 
 
 def _third_party_imports(*, launch_files: bool = True) -> set[str]:
@@ -80,8 +88,15 @@ def test_every_import_is_declared_and_every_declaration_used() -> None:
     declared = {e.text for e in _package_xml().findall('exec_depend')}
     needed = {ROSDEP_KEY_OF_IMPORT[name] for name in imports} - {None}
     assert needed <= declared, f'used but not in package.xml: {needed - declared}'
-    stale = declared - needed
+    stale = declared - needed - DECLARED_AHEAD
     assert not stale, f'declared in package.xml but never imported: {stale}'
+
+
+def test_declared_ahead_is_not_imported_yet() -> None:
+    imported = DECLARED_AHEAD & _third_party_imports()
+    assert not imported, f'now imported, remove from DECLARED_AHEAD: {imported}'
+    declared = {e.text for e in _package_xml().findall('exec_depend')}
+    assert declared >= DECLARED_AHEAD
 
 
 def test_every_import_is_pinned_for_a_fresh_machine() -> None:
@@ -92,6 +107,8 @@ def test_every_import_is_pinned_for_a_fresh_machine() -> None:
             pins[match.group(1).lower()] = match.group(3)
     assert _third_party_imports() - _third_party_imports(launch_files=False) == LAUNCH_ONLY
     for name in _third_party_imports(launch_files=False):
+        if name in BUILT_BY_BOOTSTRAP:
+            continue
         if ROSDEP_KEY_OF_IMPORT[name] is None or name in ('numpy', 'scipy', 'yaml', 'matplotlib',
                                                           'rosbags'):
             distribution = DISTRIBUTION_OF_IMPORT.get(name, name).lower()
