@@ -543,18 +543,15 @@ def _read_tf(path: Path, reader: AnyReader, storage: _McapStorage | None,
         path, reader, storage, _tf_topics(tf_topic, types),
         lambda messages: _read_tf_links(messages, _deserializer(reader), tf_topic), str(path))
     raws = {key: _link_raw(link_samples, *key) for key, link_samples in samples.items()}
-    # find_chain needs only the frame names: placeholders until the chain's links are cleaned.
-    by_child: dict[str, list[tf_chain.LinkSamples]] = {}
+    parents: dict[str, set[str]] = {}
     for p, c in raws:
-        by_child.setdefault(c, []).append(tf_chain.LinkSamples(
-            p, c, (p, c) not in dynamic, np.zeros(1), np.zeros((1, 3)),
-            np.array([[0.0, 0.0, 0.0, 1.0]])))
+        parents.setdefault(c, set()).add(p)
     try:
-        steps = tf_chain.find_chain(by_child, parent, child)
+        steps = tf_chain.find_chain(parents, parent, child)
     except tf_chain.TfChainError as err:
         links = ', '.join(f'{p}->{c}' for p, c in sorted(raws)) or 'none'
         raise RecordingError(f'{path}: {name}: {err}; links in the recording: {links}') from err
-    keys = [(step.link.parent, step.link.child) for step in steps]
+    keys = [(step.parent, step.child) for step in steps]
     dynamic_keys = [key for key in keys if key in dynamic]
     where = f'{path}: {name}'
     time_source, notes = choose_time_source([raws[key] for key in dynamic_keys], where)
@@ -563,20 +560,19 @@ def _read_tf(path: Path, reader: AnyReader, storage: _McapStorage | None,
                for key in keys}
     # Interpolate on exact times relative to one origin (epoch float seconds resolve ~0.2 us).
     origin_ns = min(int(poses.stamps_ns[0]) for poses in cleaned.values())
-    resolved: list[tf_chain.ChainStep] = []
-    for step, key in zip(steps, keys, strict=True):
+    resolved: dict[tuple[str, str], tf_chain.LinkSamples] = {}
+    for key in keys:
         poses = cleaned[key]
         try:
             rotations = normalized(poses.orientations)
         except ValueError as err:
             raise RecordingError(f'{path}: link {key[0]}->{key[1]} of {name}: '
                                  f'transform.rotation: {err}') from None
-        link = tf_chain.LinkSamples(key[0], key[1], key not in dynamic,
-                                    (poses.stamps_ns - origin_ns) / 1e9, poses.positions,
-                                    rotations)
-        resolved.append(tf_chain.ChainStep(link, step.inverted))
+        resolved[key] = tf_chain.LinkSamples(key[0], key[1], key not in dynamic,
+                                             (poses.stamps_ns - origin_ns) / 1e9,
+                                             poses.positions, rotations)
     try:
-        composed = tf_chain.compose(resolved)
+        composed = tf_chain.compose_recorded(steps, resolved)
     except tf_chain.TfChainError as err:
         raise RecordingError(f'{where}: {err}') from err
     if len(composed.stamps) < 2:

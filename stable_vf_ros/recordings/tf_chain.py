@@ -1,11 +1,8 @@
-"""Compose TF links into the pose of one frame in another over time.
+"""Compose recorded TF links into the pose of one frame in another over time.
 
-A link ``parent -> child`` holds the child's pose in the parent frame (as in
-geometry_msgs/TransformStamped): ``p_parent = R(q) p_child + t``. The pose of ``target`` in
-``source`` is found through the frames' common ancestor in the tree, so chains of any length,
-upwards or downwards, work.
-
-Timing rule (documented for users):
+The chain search and the composition are :mod:`stable_vf_ros.core.tf_tree`'s (the one chain
+implementation, shared with the generator's live TF buffer); this module adds the timing rule
+of a recording (documented for users):
 
 * Static links (``/tf_static``) hold their latest value at every time.
 * The **driving link** is the dynamic link of the chain with the most samples (ties: the one
@@ -19,16 +16,20 @@ No rclpy here: numpy only.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from stable_vf_ros.core.quaternion import conjugate, multiply, normalized, rotate, slerp
-
-
-class TfChainError(ValueError):
-    """The requested frames are not connected, or the tree is ambiguous."""
+from stable_vf_ros.core.tf_tree import (
+    NO_COMMON_TIME,
+    ChainStep,
+    TfChainError,
+    chain_name,
+    compose,
+    find_chain,
+    interpolate,
+)
 
 
 @dataclass(frozen=True)
@@ -62,14 +63,6 @@ class LinkSamples:
 
 
 @dataclass(frozen=True)
-class ChainStep:
-    """A link of the chain and whether it is walked child-to-parent (inverted)."""
-
-    link: LinkSamples
-    inverted: bool
-
-
-@dataclass(frozen=True)
 class ComposedTrack:
     """The composed pose: ``stamps`` (n,), ``positions`` (n, 3), ``orientations`` (n, 4)."""
 
@@ -79,103 +72,61 @@ class ComposedTrack:
     notes: tuple[str, ...]
 
 
-def find_chain(links: Mapping[str, list[LinkSamples]], source: str,
-               target: str) -> list[ChainStep]:
-    """Return the steps from ``source`` to ``target`` through their common ancestor.
+def _evaluate(link: LinkSamples, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return translations (m, 3), rotations (m, 4), validity mask (m,) of ``link`` at times."""
+    if link.static:
+        m = len(times)
+        return (np.tile(link.translations[-1], (m, 1)), np.tile(link.rotations[-1], (m, 1)),
+                np.ones(m, dtype=bool))
+    return interpolate(link.stamps, link.translations, link.rotations, times)
+
+
+def compose_recorded(steps: Sequence[ChainStep],
+                     links: Mapping[tuple[str, str], LinkSamples]) -> ComposedTrack:
+    """Compose ``steps`` (from :func:`~stable_vf_ros.core.tf_tree.find_chain`) over time.
 
     Parameters
     ----------
+    steps : sequence of ChainStep
+        The chain.
     links : mapping
-        Child frame -> the links that have it as child (more than one parent is an error once
-        the frame lies on the path).
-    source, target : str
-        The frame to express the pose in and the frame whose pose is wanted.
+        ``(parent, child)`` -> the link's samples, for every step.
 
     Returns
     -------
-    list of ChainStep
-        In multiplication order: ``T_source_target = step_1 * step_2 * ...``.
+    ComposedTrack
+        By the module's timing rule, with notes saying which link drove and what was dropped.
+
+    Raises
+    ------
+    TfChainError
+        Every link of the chain is static (``no_common_time``: no motion recorded).
     """
-    if source == target:
-        raise TfChainError(f'tf_parent and tf_child are the same frame {source!r}')
-
-    def ancestry(frame: str) -> list[LinkSamples]:
-        path: list[LinkSamples] = []
-        seen = {frame}
-        while frame in links:
-            candidates = links[frame]
-            if len({link.parent for link in candidates}) > 1:
-                parents = sorted({link.parent for link in candidates})
-                raise TfChainError(f'frame {frame!r} has several parents in TF: {parents}')
-            link = candidates[0]
-            if link.parent in seen:
-                raise TfChainError(f'TF has a cycle through frame {link.parent!r}')
-            seen.add(link.parent)
-            path.append(link)
-            frame = link.parent
-        return path
-
-    up_source = ancestry(source)
-    up_target = ancestry(target)
-    frames_above_source = [source, *[link.parent for link in up_source]]
-    frames_above_target = [target, *[link.parent for link in up_target]]
-    common = next((f for f in frames_above_target if f in frames_above_source), None)
-    if common is None:
-        raise TfChainError(
-            f'frames {source!r} and {target!r} are not connected in TF (roots '
-            f'{frames_above_source[-1]!r} and {frames_above_target[-1]!r})')
-    # T_source_target = inv(T_common_source) * T_common_target
-    source_steps = up_source[:frames_above_source.index(common)]
-    target_steps = up_target[:frames_above_target.index(common)]
-    return ([ChainStep(link, True) for link in source_steps]
-            + [ChainStep(link, False) for link in reversed(target_steps)])
-
-
-def _evaluate(link: LinkSamples, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return translations (m, 3), rotations (m, 4), validity mask (m,) of ``link`` at times."""
-    m = len(times)
-    if link.static:
-        return (np.tile(link.translations[-1], (m, 1)), np.tile(link.rotations[-1], (m, 1)),
-                np.ones(m, dtype=bool))
-    stamps = link.stamps
-    valid = (times >= stamps[0]) & (times <= stamps[-1])
-    if len(stamps) == 1:
-        return (np.tile(link.translations[0], (m, 1)), np.tile(link.rotations[0], (m, 1)), valid)
-    upper = np.clip(np.searchsorted(stamps, times, side='right'), 1, len(stamps) - 1)
-    lower = upper - 1
-    fraction = np.clip((times - stamps[lower]) / (stamps[upper] - stamps[lower]), 0.0, 1.0)
-    translations = (link.translations[lower] * (1.0 - fraction)[:, None]
-                    + link.translations[upper] * fraction[:, None])
-    rotations = slerp(link.rotations[lower], link.rotations[upper], fraction)
-    return translations, rotations, valid
-
-
-def compose(steps: list[ChainStep]) -> ComposedTrack:
-    """Compose ``steps`` (from :func:`find_chain`) over time by the module's timing rule."""
-    dynamic = [(index, step) for index, step in enumerate(steps) if not step.link.static]
-    names = ' * '.join(f'inv({s.link.name})' if s.inverted else s.link.name for s in steps)
+    names = chain_name(steps)
+    chain = [links[(step.parent, step.child)] for step in steps]
+    dynamic = [(index, link) for index, link in enumerate(chain) if not link.static]
     if not dynamic:
-        raise TfChainError(f'every link of the chain {names} is static: no motion recorded')
+        raise TfChainError(NO_COMMON_TIME, names,
+                           f'every link of the chain {names} is static: no motion recorded')
     # Most samples wins; on ties the later step (nearer the target) wins.
-    driving = max(dynamic, key=lambda item: (len(item[1].link.stamps), item[0]))[1].link
+    driving = max(dynamic, key=lambda item: (len(item[1].stamps), item[0]))[1]
     times = driving.stamps
-    translation = np.zeros((len(times), 3))
-    rotation = np.tile([0.0, 0.0, 0.0, 1.0], (len(times), 1))
     valid = np.ones(len(times), dtype=bool)
-    for step in steps:
-        t_link, q_link, ok = _evaluate(step.link, times)
+    transforms = []
+    for step, link in zip(steps, chain, strict=True):
+        translations, rotations, ok = _evaluate(link, times)
         valid &= ok
-        if step.inverted:
-            q_link = conjugate(q_link)
-            t_link = -rotate(q_link, t_link)
-        # (R, t) * (R_link, t_link) = (R R_link, t + R t_link)
-        translation = translation + rotate(rotation, t_link)
-        rotation = normalized(multiply(rotation, q_link))
+        transforms.append((translations, rotations, step.inverted))
+    positions, orientations = compose(transforms)
     notes = [f'TF chain {names}: stamps from {driving.name} ({len(times)} transforms)']
-    others = [s.link.name for _, s in dynamic if s.link is not driving]
+    others = [link.name for _, link in dynamic if link is not driving]
     if others:
         notes.append(f'interpolated (linear / slerp) at those stamps: {", ".join(others)}')
     dropped = int(np.count_nonzero(~valid))
     if dropped:
         notes.append(f'dropped {dropped} stamps outside the recorded span of the other links')
-    return ComposedTrack(times[valid], translation[valid], rotation[valid], tuple(notes))
+    return ComposedTrack(times[valid], positions[valid], orientations[valid], tuple(notes))
+
+
+__all__ = ['ChainStep', 'ComposedTrack', 'LinkSamples', 'TfChainError', 'compose_recorded',
+           'find_chain']
