@@ -166,6 +166,103 @@ def rotate(quaternion: ArrayLike, vectors: ArrayLike) -> FloatArray:
     return v + w * t + np.cross(u, t)
 
 
+def _quadratic_map() -> FloatArray:
+    """(16, 9): the entries of R as quadratic forms of a unit q (``q q^T`` flattened)."""
+    x, y, z, w = range(4)
+    # R entry (i, j) -> (coefficient, a, b) terms of q_a q_b; 1 = |q|^2 on the diagonal.
+    terms = {
+        (0, 0): [(1, x, x), (-1, y, y), (-1, z, z), (1, w, w)],
+        (0, 1): [(2, x, y), (-2, w, z)], (0, 2): [(2, x, z), (2, w, y)],
+        (1, 0): [(2, x, y), (2, w, z)],
+        (1, 1): [(-1, x, x), (1, y, y), (-1, z, z), (1, w, w)],
+        (1, 2): [(2, y, z), (-2, w, x)], (2, 0): [(2, x, z), (-2, w, y)],
+        (2, 1): [(2, y, z), (2, w, x)],
+        (2, 2): [(-1, x, x), (-1, y, y), (1, z, z), (1, w, w)],
+    }
+    table = np.zeros((16, 9))
+    for (i, j), products in terms.items():
+        for coefficient, a, b in products:
+            table[4 * a + b, 3 * i + j] += coefficient
+    return table
+
+
+def _shepperd_forms() -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Return the affine maps of Shepperd's method on R's 9 entries (row-major).
+
+    ``(9, 16)`` and ``(16,)``: to the four forms ``4 q_k q`` (k = x, y, z, w); ``(9, 4)``: to
+    R00, R11, R22 and the trace, the largest of which says which form is accurate.
+    """
+    entry = {(i, j): 3 * i + j for i in range(3) for j in range(3)}
+    # form k, component c -> (sign, entry) terms; plus 1 where c == k.
+    forms = [
+        [[(1, (0, 0)), (-1, (1, 1)), (-1, (2, 2))], [(1, (0, 1)), (1, (1, 0))],
+         [(1, (0, 2)), (1, (2, 0))], [(1, (2, 1)), (-1, (1, 2))]],
+        [[(1, (0, 1)), (1, (1, 0))], [(-1, (0, 0)), (1, (1, 1)), (-1, (2, 2))],
+         [(1, (1, 2)), (1, (2, 1))], [(1, (0, 2)), (-1, (2, 0))]],
+        [[(1, (0, 2)), (1, (2, 0))], [(1, (1, 2)), (1, (2, 1))],
+         [(-1, (0, 0)), (-1, (1, 1)), (1, (2, 2))], [(1, (1, 0)), (-1, (0, 1))]],
+        [[(1, (2, 1)), (-1, (1, 2))], [(1, (0, 2)), (-1, (2, 0))],
+         [(1, (1, 0)), (-1, (0, 1))], [(1, (0, 0)), (1, (1, 1)), (1, (2, 2))]],
+    ]
+    linear, constant = np.zeros((9, 16)), np.zeros(16)
+    for k, form in enumerate(forms):
+        constant[4 * k + k] = 1.0
+        for c, terms in enumerate(form):
+            for sign, ij in terms:
+                linear[entry[ij], 4 * k + c] += sign
+    choice = np.zeros((9, 4))
+    for k, ij in enumerate([(0, 0), (1, 1), (2, 2)]):
+        choice[entry[ij], k] = 1.0
+        choice[entry[ij], 3] = 1.0
+    return linear, constant, choice
+
+
+_TO_MATRIX = _quadratic_map()
+_FROM_MATRIX, _FROM_MATRIX_CONSTANT, _FROM_MATRIX_CHOICE = _shepperd_forms()
+
+
+def to_matrix(quaternion: ArrayLike) -> FloatArray:
+    """Return the rotation matrices of unit quaternions.
+
+    Parameters
+    ----------
+    quaternion : array, shape (..., 4)
+        Unit quaternions ``(x, y, z, w)``.
+
+    Returns
+    -------
+    array, shape (..., 3, 3)
+        ``R`` with ``R v`` = :func:`rotate` ``(q, v)``.
+    """
+    q = np.asarray(quaternion, dtype=float)
+    # A few array operations whatever the batch: one outer product and one matrix product.
+    outer = (q[..., :, None] * q[..., None, :]).reshape(*q.shape[:-1], 16)
+    return (outer @ _TO_MATRIX).reshape(*q.shape[:-1], 3, 3)
+
+
+def from_matrix(matrix: ArrayLike) -> FloatArray:
+    """Return the canonical unit quaternions of rotation matrices (Shepperd's method).
+
+    Parameters
+    ----------
+    matrix : array, shape (..., 3, 3)
+        Rotation matrices (orthonormal, determinant 1, to rounding).
+
+    Returns
+    -------
+    array, shape (..., 4)
+        Unit quaternions ``(x, y, z, w)`` with ``w >= 0`` (:func:`normalized`).
+    """
+    r = np.asarray(matrix, dtype=float)
+    batch = r.shape[:-2]
+    entries = r.reshape(-1, 9)
+    # Four forms proportional to q; the one built on the largest of x, y, z, w is accurate.
+    forms = (entries @ _FROM_MATRIX + _FROM_MATRIX_CONSTANT).reshape(-1, 4, 4)
+    largest = np.argmax(entries @ _FROM_MATRIX_CHOICE, axis=1)
+    chosen = forms[np.arange(len(forms)), largest]
+    return normalized(chosen.reshape(*batch, 4))
+
+
 def slerp(first: ArrayLike, second: ArrayLike, fraction: ArrayLike) -> FloatArray:
     """Interpolate spherically between unit quaternions, the short way round.
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from stable_vf_ros.core.quaternion import conjugate, multiply, normalized, rotate, slerp
+from stable_vf_ros.core.quaternion import from_matrix, slerp, to_matrix
 
 FloatArray = NDArray[np.float64]
 
@@ -153,9 +153,32 @@ def find_chain(parents: Mapping[str, Collection[str]], source: str,
             + list(reversed(target_steps)))
 
 
+def blend(translations: tuple[np.ndarray, np.ndarray], rotations: tuple[np.ndarray, np.ndarray],
+          fraction: np.ndarray) -> tuple[FloatArray, FloatArray]:
+    """Return transforms between pairs of samples: translation linear, rotation by slerp.
+
+    Parameters
+    ----------
+    translations : pair of arrays, shape (m, 3)
+        The earlier and the later sample of each pair.
+    rotations : pair of arrays, shape (m, 4)
+        Unit quaternions ``x, y, z, w``, likewise.
+    fraction : array, shape (m,)
+        0 gives the earlier sample, 1 the later.
+
+    Returns
+    -------
+    translations : array, shape (m, 3)
+    rotations : array, shape (m, 4)
+    """
+    translation = (translations[0] * (1.0 - fraction)[:, None]
+                   + translations[1] * fraction[:, None])
+    return translation, slerp(rotations[0], rotations[1], fraction)
+
+
 def interpolate(stamps: np.ndarray, translations: np.ndarray, rotations: np.ndarray,
                 times: np.ndarray) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
-    """Return one link's transforms at ``times``: linear / slerp, never extrapolated.
+    """Return one link's transforms at ``times`` (:func:`blend`), never extrapolated.
 
     Parameters
     ----------
@@ -182,20 +205,30 @@ def interpolate(stamps: np.ndarray, translations: np.ndarray, rotations: np.ndar
     upper = np.clip(np.searchsorted(stamps, times, side='right'), 1, len(stamps) - 1)
     lower = upper - 1
     fraction = np.clip((times - stamps[lower]) / (stamps[upper] - stamps[lower]), 0.0, 1.0)
-    translation = (translations[lower] * (1.0 - fraction)[:, None]
-                   + translations[upper] * fraction[:, None])
-    return translation, slerp(rotations[lower], rotations[upper], fraction), valid
+    translation, rotation = blend((translations[lower], translations[upper]),
+                                  (rotations[lower], rotations[upper]), fraction)
+    return translation, rotation, valid
 
 
-def compose(transforms: Sequence[tuple[np.ndarray, np.ndarray, bool]]
+COMPOSE_CHUNK = 4096
+"""Times composed at once: bounds the temporaries of long recordings (k x 4096 matrices)."""
+
+
+def compose(translations: np.ndarray, rotations: np.ndarray, inverted: np.ndarray
             ) -> tuple[FloatArray, FloatArray]:
     """Multiply the links of a chain, time by time.
 
+    All links are turned into rotation matrices at once and multiplied in chain order, so a
+    single time (the live TF buffer) costs a few array operations, not a few per link.
+
     Parameters
     ----------
-    transforms : sequence of (translations, rotations, inverted)
-        Per step of :func:`find_chain`, in its order: translations (m, 3), unit quaternions
-        (m, 4) of the link at the m times, and whether the step is walked inverted.
+    translations : array, shape (k, m, 3)
+        Per step of :func:`find_chain`, in its order: the link's translation at the m times.
+    rotations : array, shape (k, m, 4)
+        Likewise, unit quaternions ``x, y, z, w``.
+    inverted : array of bool, shape (k,)
+        Whether each step is walked child-to-parent.
 
     Returns
     -------
@@ -203,19 +236,35 @@ def compose(transforms: Sequence[tuple[np.ndarray, np.ndarray, bool]]
     orientations : array, shape (m, 4)
         The target's pose in the source frame at each time (canonical quaternions).
     """
-    m = len(transforms[0][0])
-    translation = np.zeros((m, 3))
-    rotation = np.tile([0.0, 0.0, 0.0, 1.0], (m, 1))
-    for t_link, q_link, inverted in transforms:
-        if inverted:
-            q_link = conjugate(q_link)
-            t_link = -rotate(q_link, t_link)
-        # (R, t) * (R_link, t_link) = (R R_link, t + R t_link)
-        translation = translation + rotate(rotation, t_link)
-        rotation = normalized(multiply(rotation, q_link))
-    return translation, rotation
+    t_all = np.asarray(translations, dtype=float)
+    q_all = np.asarray(rotations, dtype=float)
+    flip = np.asarray(inverted, dtype=bool)
+    m = t_all.shape[1]
+    positions = np.empty((m, 3))
+    orientations = np.empty((m, 4))
+    for start in range(0, m, COMPOSE_CHUNK):
+        span = slice(start, start + COMPOSE_CHUNK)
+        rotation = to_matrix(q_all[:, span])  # (k, c, 3, 3)
+        t = t_all[:, span]
+        if flip.any():
+            # inv(R, t) = (R^T, -R^T t)
+            back = np.swapaxes(rotation[flip], -1, -2)
+            rotation[flip] = back
+            t = t.copy()
+            t[flip] = -(back @ t[flip][..., None])[..., 0]
+        # Homogeneous 4x4 transforms: one matrix product per link.
+        link = np.zeros((*rotation.shape[:2], 4, 4))
+        link[..., :3, :3] = rotation
+        link[..., :3, 3] = t
+        link[..., 3, 3] = 1.0
+        product = link[0]
+        for step in range(1, len(link)):
+            product = product @ link[step]
+        positions[span] = product[:, :3, 3]
+        orientations[span] = from_matrix(product[:, :3, :3])
+    return positions, orientations
 
 
-__all__ = ['CYCLE', 'NOT_CONNECTED', 'NO_COMMON_TIME', 'REASONS', 'SAME_FRAME', 'SEVERAL_PARENTS',
-           'STALE', 'UNKNOWN_FRAME', 'ChainStep', 'TfChainError', 'chain_name', 'compose',
-           'find_chain', 'interpolate']
+__all__ = ['COMPOSE_CHUNK', 'CYCLE', 'NOT_CONNECTED', 'NO_COMMON_TIME', 'REASONS', 'SAME_FRAME',
+           'SEVERAL_PARENTS', 'STALE', 'UNKNOWN_FRAME', 'ChainStep', 'TfChainError', 'blend',
+           'chain_name', 'compose', 'find_chain', 'interpolate']

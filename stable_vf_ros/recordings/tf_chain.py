@@ -112,12 +112,14 @@ def compose_recorded(steps: Sequence[ChainStep],
     driving = max(dynamic, key=lambda item: (len(item[1].stamps), item[0]))[1]
     times = driving.stamps
     valid = np.ones(len(times), dtype=bool)
-    transforms = []
-    for step, link in zip(steps, chain, strict=True):
-        translations, rotations, ok = _evaluate(link, times)
+    translations, rotations = [], []
+    for link in chain:
+        translation, rotation, ok = _evaluate(link, times)
         valid &= ok
-        transforms.append((translations, rotations, step.inverted))
-    positions, orientations = compose(transforms)
+        translations.append(translation)
+        rotations.append(rotation)
+    positions, orientations = compose(np.stack(translations), np.stack(rotations),
+                                      np.array([step.inverted for step in steps]))
     notes = [f'TF chain {names}: stamps from {driving.name} ({len(times)} transforms)']
     others = [link.name for _, link in dynamic if link is not driving]
     if others:

@@ -40,12 +40,14 @@ from stable_vf_ros.core.tf_tree import (
     STALE,
     ChainStep,
     TfChainError,
+    blend,
     compose,
     find_chain,
-    interpolate,
 )
 
 FloatArray = quat.FloatArray
+Vector = tuple[float, float, float]
+Quaternion = tuple[float, float, float, float]
 
 DEFAULT_HISTORY = 10.0
 """Seconds of transforms kept per dynamic link (tf2's default cache time)."""
@@ -89,11 +91,11 @@ class _Link:
     def __init__(self, static: bool, max_transforms: int) -> None:
         self.static = static
         self.stamps: deque[int] = deque(maxlen=1 if static else max_transforms)
-        self.translations: deque[tuple[float, float, float]] = deque(maxlen=self.stamps.maxlen)
-        self.rotations: deque[FloatArray] = deque(maxlen=self.stamps.maxlen)
+        self.translations: deque[Vector] = deque(maxlen=self.stamps.maxlen)
+        self.rotations: deque[Quaternion] = deque(maxlen=self.stamps.maxlen)
 
-    def add(self, stamp_ns: int, translation: tuple[float, float, float],
-            rotation: FloatArray, history_ns: int) -> bool:
+    def add(self, stamp_ns: int, translation: Vector, rotation: Quaternion,
+            history_ns: int) -> bool:
         stamps = self.stamps
         if self.static or not stamps or stamp_ns > stamps[-1]:
             stamps.append(stamp_ns)
@@ -122,18 +124,19 @@ class _Link:
                 column.popleft()
         return True
 
-    def at(self, stamp_ns: int) -> tuple[FloatArray, FloatArray]:
-        """Return translation (1, 3) and rotation (1, 4) at a stamp within the history."""
+    def around(self, stamp_ns: int) -> tuple[int, int, float]:
+        """Return the samples (lower, upper) around a stamp within the history, and the fraction.
+
+        ``lower == upper`` when the stamp is a sample's; else the fraction is the way from
+        lower to upper.
+        """
         stamps = self.stamps
-        upper = min(max(bisect.bisect_left(stamps, stamp_ns), 1), len(stamps) - 1)
-        lower = max(upper - 1, 0)
-        pair = sorted({lower, upper})
-        # Relative to the wanted time: ns differences are exact in float64.
-        times = np.array([float(stamps[i] - stamp_ns) for i in pair])
-        translations = np.array([self.translations[i] for i in pair])
-        rotations = np.array([self.rotations[i] for i in pair])
-        t, q, _ = interpolate(times, translations, rotations, np.zeros(1))
-        return t, q
+        upper = bisect.bisect_left(stamps, stamp_ns)
+        if stamps[upper] == stamp_ns:
+            return upper, upper, 0.0
+        # ns differences are exact in float64.
+        return upper - 1, upper, (stamp_ns - stamps[upper - 1]) / (stamps[upper]
+                                                                   - stamps[upper - 1])
 
 
 class TfBuffer:
@@ -210,7 +213,8 @@ class TfBuffer:
             raise InvalidTransformError(f'TF transform {name}: translation {list(translation)} '
                                         'is not 3 finite values')
         t = (float(translation[0]), float(translation[1]), float(translation[2]))
-        if not quat.is_valid_quaternion(rotation):
+        unit = quat.normalized_scalar(*rotation) if len(rotation) == 4 else None
+        if unit is None:
             raise InvalidTransformError(f'TF transform {name}: rotation {list(rotation)} is not '
                                         'a unit quaternion')
         key = (parent, child)
@@ -220,7 +224,7 @@ class TfBuffer:
             if parent not in self._parents.setdefault(child, set()):
                 self._parents[child].add(parent)
                 self._chains.clear()  # the tree changed
-        return link.add(int(stamp_ns), t, quat.normalized(rotation), self._history_ns)
+        return link.add(int(stamp_ns), t, unit, self._history_ns)
 
     def chain(self, base_frame: str, ee_frame: str) -> list[ChainStep]:
         """Return the steps from ``base_frame`` to ``ee_frame`` (cached until the tree changes).
@@ -283,15 +287,26 @@ class TfBuffer:
                         ' s newer): no common time to compose the chain at'))
         else:
             common = max(link.stamps[-1] for link in links)
-        transforms = []
-        for step, link in zip(steps, links, strict=True):
-            if link.static:
-                t = np.array([link.translations[-1]])
-                q = link.rotations[-1][None, :]
-            else:
-                t, q = link.at(common)
-            transforms.append((t, q, step.inverted))
-        positions, orientations = compose(transforms)
+        translations: list[Vector] = []
+        rotations: list[Quaternion] = []
+        # Links not sampled at the common time: (step index, later translation, rotation, f).
+        between: list[tuple[int, Vector, Quaternion, float]] = []
+        for index, link in enumerate(links):
+            lower, upper, fraction = (0, 0, 0.0) if link.static else link.around(common)
+            translations.append(link.translations[lower])
+            rotations.append(link.rotations[lower])
+            if upper != lower:
+                between.append((index, link.translations[upper], link.rotations[upper],
+                                fraction))
+        t = np.array(translations)[:, None, :]
+        q = np.array(rotations)[:, None, :]
+        if between:  # blended all at once
+            rows = [index for index, _, _, _ in between]
+            t[rows, 0], q[rows, 0] = blend(
+                (t[rows, 0], np.array([later for _, later, _, _ in between])),
+                (q[rows, 0], np.array([later for _, _, later, _ in between])),
+                np.array([fraction for _, _, _, fraction in between]))
+        positions, orientations = compose(t, q, np.array([step.inverted for step in steps]))
         return ChainPose(base_frame, ee_frame, common, positions[0], orientations[0])
 
 

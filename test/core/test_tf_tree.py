@@ -7,6 +7,7 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.spatial.transform import Rotation, Slerp
 
+from stable_vf_ros.core import quaternion as quat
 from stable_vf_ros.core.quaternion import (
     conjugate,
     multiply,
@@ -16,6 +17,7 @@ from stable_vf_ros.core.quaternion import (
     slerp,
 )
 from stable_vf_ros.core.tf_tree import (
+    COMPOSE_CHUNK,
     CYCLE,
     NOT_CONNECTED,
     SAME_FRAME,
@@ -126,13 +128,48 @@ def test_compose_matches_scipy_products_and_inverse_is_identity() -> None:
     rng = np.random.default_rng(5)
     r1, r2 = _random_rotations(n, 8), _random_rotations(n, 9)
     t1, t2 = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
-    positions, orientations = compose([(t1, r1.as_quat(), False), (t2, r2.as_quat(), False)])
+    positions, orientations = compose(np.stack([t1, t2]), np.stack([r1.as_quat(), r2.as_quat()]),
+                                      np.array([False, False]))
     assert_allclose(positions, t1 + r1.apply(t2), atol=1e-12)
     assert_same_rotation(orientations, (r1 * r2).as_quat())
-    back, back_q = compose([(t2, r2.as_quat(), True), (t1, r1.as_quat(), True)])
+    assert np.all(orientations[:, 3] >= 0.0)
+    back, back_q = compose(np.stack([t2, t1]), np.stack([r2.as_quat(), r1.as_quat()]),
+                           np.array([True, True]))
     # T_tool_world applied to the tool origin in world gives the origin back.
     assert_allclose(back + rotate(back_q, positions), 0.0, atol=1e-12)
     assert_same_rotation(multiply(back_q, orientations), np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)))
+
+
+def test_compose_of_long_chains_and_many_times_in_chunks() -> None:
+    """More times than one chunk and a mixed-direction chain of five links."""
+    n, k = COMPOSE_CHUNK + 7, 5
+    rng = np.random.default_rng(6)
+    rotations = [_random_rotations(n, 20 + i) for i in range(k)]
+    translations = rng.normal(size=(k, n, 3))
+    inverted = np.array([True, False, False, True, False])
+    positions, orientations = compose(translations, np.stack([r.as_quat() for r in rotations]),
+                                      inverted)
+    expected_r, expected_t = Rotation.identity(n), np.zeros((n, 3))
+    for r, t, flip in zip(rotations, translations, inverted, strict=True):
+        if flip:
+            r, t = r.inv(), -r.inv().apply(t)
+        expected_t = expected_t + expected_r.apply(t)
+        expected_r = expected_r * r
+    assert_allclose(positions, expected_t, atol=1e-12)
+    assert_same_rotation(orientations, expected_r.as_quat())
+
+
+def test_rotation_matrices_round_trip_on_every_branch() -> None:
+    # Random rotations and half turns about each axis (where w, then x, y or z is largest).
+    half_turns = Rotation.from_rotvec(np.pi * np.eye(3) * (1.0 - 1e-9))
+    rotations = Rotation.concatenate([_random_rotations(200, 12), half_turns,
+                                      Rotation.identity()])
+    matrices = quat.to_matrix(rotations.as_quat())
+    assert_allclose(matrices, rotations.as_matrix(), atol=1e-12)
+    back = quat.from_matrix(matrices)
+    assert_same_rotation(back, rotations.as_quat())
+    assert np.all(back[:, 3] >= 0.0)
+    assert_allclose(np.linalg.norm(back, axis=1), 1.0, atol=1e-15)
 
 
 def test_interpolate_is_linear_and_slerp_and_never_extrapolates() -> None:
