@@ -17,3 +17,5 @@ stable_vf_sim_arm:
     damping: 0.05
     # Null-space pull of twist commands towards initial_positions, 1/s (0: none). Allowed: >= 0.
     posture_gain: 0.5
+    # Publish the links on /tf and /tf_static as robot_state_publisher would (frame_id -> link0 .. link7 -> ee).
+    publish_tf: true

@@ -13,6 +13,10 @@ Panda's TCP (flange plus 0.1034 m). Its axes are the base's when the arm is at :
 quaternion flips; this frame keeps recorded orientations near w = 1 instead. Poses follow
 :mod:`stable_vf_ros.core.quaternion`: positions in metres, quaternions ``(x, y, z, w)``,
 unit, ``w >= 0``.
+
+As TF links (what robot_state_publisher would publish from the joint states): ``link0`` (the
+base body, at the world origin) -> ``link1`` ... -> ``link7`` move with the joints,
+``link7 -> ee`` is fixed (:data:`LINK_NAMES`, :data:`EE_FRAME`).
 """
 
 from __future__ import annotations
@@ -24,12 +28,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from stable_vf_ros.core.quaternion import normalized
+from stable_vf_ros.core.quaternion import multiply, normalized
 from stable_vf_ros.sim.errors import SimError
 
 FloatArray = NDArray[np.float64]
 
 JOINT_NAMES: tuple[str, ...] = tuple(f'panda_joint{index}' for index in range(1, 8))
+LINK_NAMES: tuple[str, ...] = tuple(f'link{index}' for index in range(8))
+"""The bodies ``link0`` (base) .. ``link7``: joint i moves ``link{i}`` in ``link{i-1}``."""
+EE_FRAME = 'ee'
+"""The end-effector site (the pose :meth:`SimulatedArm.ee_pose` reports), fixed on ``link7``."""
 #: Panda's modified DH parameters per joint: (a_{i-1}, d_i, alpha_{i-1}), metres and radians.
 PANDA_DH: tuple[tuple[float, float, float], ...] = (
     (0.0, 0.333, 0.0),
@@ -100,14 +108,14 @@ def arm_mjcf(timestep: float = 0.002) -> str:
         f'    <geom type="capsule" size="{LINK_RADIUS:g}" density="1000" rgba="0.9 0.9 0.9 1"/>',
         '  </default>',
         '  <worldbody>',
-        '    <body name="link0">',
+        f'    <body name="{LINK_NAMES[0]}">',
         '      <geom fromto="0 0 0 0 0 0.14" size="0.08" rgba="0.3 0.3 0.3 1"/>',
     ]
     offsets = [(a, -math.sin(alpha) * d, math.cos(alpha) * d) for a, d, alpha in PANDA_DH]
     indent = '      '
     for index, (_, _, alpha) in enumerate(PANDA_DH):
         position = offsets[index]
-        lines.append(f'{indent}<body name="link{index + 1}" pos="{_vector(position)}" '
+        lines.append(f'{indent}<body name="{LINK_NAMES[index + 1]}" pos="{_vector(position)}" '
                      f'quat="{_vector(_rotation_x_quaternion(alpha))}" gravcomp="1">')
         lines.append(f'{indent}  <joint name="{JOINT_NAMES[index]}" range="'
                      f'{LOWER_LIMITS[index]:.10g} {UPPER_LIMITS[index]:.10g}"/>')
@@ -126,7 +134,8 @@ def arm_mjcf(timestep: float = 0.002) -> str:
         f'{indent}<geom type="box" pos="0 0 {FLANGE_OFFSET + 0.03:.10g}" '
         f'size="0.02 0.1 0.03" euler="0 0 {HAND_YAW:.10g}" rgba="0.2 0.2 0.2 1"/>',
         # Oriented by SimulatedArm (base axes at READY).
-        f'{indent}<site name="ee" pos="0 0 {FLANGE_OFFSET + TCP_OFFSET:.10g}" size="0.01"/>',
+        f'{indent}<site name="{EE_FRAME}" pos="0 0 {FLANGE_OFFSET + TCP_OFFSET:.10g}" '
+        'size="0.01"/>',
     ]
     for _ in PANDA_DH:
         indent = indent[:-2]
@@ -258,7 +267,9 @@ class SimulatedArm:
         self.model: Any = mujoco.MjModel.from_xml_string(arm_mjcf(timestep))
         self.data: Any = mujoco.MjData(self.model)
         self.timestep = float(timestep)
-        self._site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, 'ee')
+        self._site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, EE_FRAME)
+        self._link_bodies = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, name)
+                             for name in LINK_NAMES[1:]]
         self._jacp = np.zeros((3, self.model.nv))
         self._jacr = np.zeros((3, self.model.nv))
         self._quat = np.zeros(4)
@@ -306,6 +317,33 @@ class SimulatedArm:
         self._mujoco.mju_mat2Quat(self._quat, self.data.site_xmat[self._site])
         w, x, y, z = self._quat
         return position, normalized(np.array([x, y, z, w]))
+
+    def joint_links(self) -> tuple[FloatArray, FloatArray]:
+        """Return the moving TF links at the current joints: ``link{i}`` in ``link{i-1}``.
+
+        Computed from the joint positions and the model's body placements, as
+        robot_state_publisher computes them from joint states (each joint turns its body about
+        the body's z axis); composed with :meth:`ee_link` they give :meth:`ee_pose`.
+
+        Returns
+        -------
+        translations : array, shape (7, 3)
+            m, for ``link1`` .. ``link7``.
+        rotations : array, shape (7, 4)
+            Unit quaternions ``x, y, z, w`` (``w >= 0``).
+        """
+        bodies = self._link_bodies
+        placements = np.asarray(self.model.body_quat[bodies], dtype=float)[:, [1, 2, 3, 0]]
+        half = 0.5 * np.asarray(self.data.qpos, dtype=float)
+        turns = np.column_stack([np.zeros(7), np.zeros(7), np.sin(half), np.cos(half)])
+        return (np.array(self.model.body_pos[bodies], dtype=float),
+                normalized(multiply(placements, turns)))
+
+    def ee_link(self) -> tuple[FloatArray, FloatArray]:
+        """Return the fixed TF link ``link7 -> ee``: translation (3,) m, quaternion (4,)."""
+        w, x, y, z = np.asarray(self.model.site_quat[self._site], dtype=float)
+        return (np.array(self.model.site_pos[self._site], dtype=float),
+                normalized(np.array([x, y, z, w])))
 
     def jacobian(self) -> FloatArray:
         """Return MuJoCo's end-effector Jacobian, shape (6, 7): linear rows, then angular."""
@@ -403,6 +441,7 @@ def check_joint_positions(positions: ArrayLike, what: str = 'joint positions') -
     return q
 
 
-__all__ = ['JOINT_NAMES', 'LOWER_LIMITS', 'PANDA_DH', 'READY', 'UPPER_LIMITS', 'VELOCITY_LIMITS',
+__all__ = ['EE_FRAME', 'JOINT_NAMES', 'LINK_NAMES', 'LOWER_LIMITS', 'PANDA_DH', 'READY',
+           'UPPER_LIMITS', 'VELOCITY_LIMITS',
            'SimulatedArm', 'arm_mjcf', 'check_joint_positions', 'damped_least_squares',
            'limit_joint_velocities']

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from stable_vf_ros.core.settings import SettingError, check_all, setting
-from stable_vf_ros.sim.arm import READY, check_joint_positions
+from stable_vf_ros.sim.arm import EE_FRAME, LINK_NAMES, READY, check_joint_positions
 from stable_vf_ros.sim.errors import SimError
 
 
@@ -51,6 +51,10 @@ class SimArmConfig:
         0.5, 'Null-space pull of twist commands towards initial_positions, 1/s (0: none).',
         low=0.0, read_only=True
     )
+    publish_tf: bool = setting(
+        True, 'Publish the links on /tf and /tf_static as robot_state_publisher would '
+        '(frame_id -> link0 .. link7 -> ee).', read_only=True
+    )
 
     def __post_init__(self) -> None:
         """Reject values the simulation cannot run with, naming the parameter."""
@@ -61,6 +65,11 @@ class SimArmConfig:
             raise SimArmConfigError(str(error)) from None
         if not self.frame_id:
             raise SimArmConfigError('parameter frame_id must not be empty')
+        if self.publish_tf and self.frame_id in (*LINK_NAMES[1:], EE_FRAME):
+            raise SimArmConfigError(
+                f'parameter frame_id {self.frame_id!r} is a link of the arm in TF: the base '
+                f'frame must be {LINK_NAMES[0]!r} or a frame outside the arm '
+                f'({", ".join(LINK_NAMES[1:])}, {EE_FRAME} are the arm\'s)')
         if self.timestep > 1.0 / self.rate_hz:
             raise SimArmConfigError(
                 f'parameter timestep ({self.timestep} s) must not be longer than a period of '

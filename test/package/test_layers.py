@@ -27,7 +27,8 @@ ALLOWED = {
 # Top-level modules of ROS 2 itself (rclpy, message packages, launch): only ros/ may use them.
 ROS_MODULES = {'rclpy', 'rcl_interfaces', 'geometry_msgs', 'std_msgs', 'std_srvs', 'nav_msgs',
                'diagnostic_msgs', 'sensor_msgs', 'trajectory_msgs', 'builtin_interfaces',
-               'launch', 'launch_ros', 'ament_index_python', 'rosidl_runtime_py'}
+               'launch', 'launch_ros', 'ament_index_python', 'rosidl_runtime_py', 'tf2_msgs',
+               'stable_vf_ros_interfaces'}
 
 
 def layer_of(path: pathlib.Path) -> str:

@@ -57,7 +57,7 @@ LAUNCH_ONLY = {'launch', 'launch_ros'}
 BUILT_BY_BOOTSTRAP = {'stable_vf_ros_interfaces', 'tf2_msgs'}
 # Declared for the nodes of issue 19 (execute action, TF input) before any module imports them;
 # test_declared_ahead_is_not_imported_yet says when to empty this set.
-DECLARED_AHEAD = {'stable_vf_ros_interfaces', 'tf2_msgs'}
+DECLARED_AHEAD = {'stable_vf_ros_interfaces'}
 
 
 def _third_party_imports(*, launch_files: bool = True) -> set[str]:

@@ -149,6 +149,11 @@ def test_bad_settings_name_the_parameter() -> None:
         SimArmConfig(rate_hz=1000.0, timestep=0.002)
     with pytest.raises(SimArmConfigError, match='rate_hz'):
         SimArmConfig(rate_hz=0.0)
+    # The base frame of TF cannot be one of the arm's own moving links or its end effector.
+    with pytest.raises(SimArmConfigError, match="frame_id 'link3' is a link of the arm in TF"):
+        SimArmConfig(frame_id='link3')
+    assert SimArmConfig(frame_id='link3', publish_tf=False).frame_id == 'link3'
+    assert SimArmConfig(frame_id='link0').publish_tf
 
 
 def test_refusals_are_logged_once_per_kind_and_period() -> None:

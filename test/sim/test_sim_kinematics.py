@@ -10,6 +10,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from stable_vf_ros.core.quaternion import conjugate, log_map, multiply, rotate
+from stable_vf_ros.core.tf_tree import compose
 from stable_vf_ros.sim import SimError, SimulatedArm, damped_least_squares
 from stable_vf_ros.sim.arm import (
     FLANGE_OFFSET,
@@ -69,6 +70,30 @@ def test_forward_kinematics_match_the_dh_table() -> None:
         assert_allclose(position, expected_position, atol=1e-9)
         assert_allclose(rotation_of(orientation), flange @ flange_ready.T, atol=1e-9)
         assert abs(np.linalg.norm(orientation) - 1) < 1e-12 and orientation[3] >= 0
+
+
+def test_tf_links_compose_to_the_ee_pose() -> None:
+    """link0 -> ... -> link7 (the joints) -> ee (fixed), as robot_state_publisher would have
+    them, compose to MuJoCo's site pose at any joint positions."""
+    rng = np.random.default_rng(RNG_SEED)
+    arm = SimulatedArm()
+    fixed_translation, fixed_rotation = arm.ee_link()
+    for _ in range(20):
+        arm.reset(rng.uniform(LOWER_LIMITS, UPPER_LIMITS))
+        translations, rotations = arm.joint_links()
+        position, orientation = compose(
+            np.vstack([translations, fixed_translation[None]])[:, None, :],
+            np.vstack([rotations, fixed_rotation[None]])[:, None, :], np.zeros(8, dtype=bool))
+        expected_position, expected_orientation = arm.ee_pose()
+        assert_allclose(position[0], expected_position, atol=1e-12)
+        assert_allclose(orientation[0], expected_orientation, atol=1e-12)
+    # The joints turn the links: link1 in link0 is joint 1 about z, 0.333 m up.
+    arm.reset(READY)
+    translations, rotations = arm.joint_links()
+    assert_allclose(translations[0], [0.0, 0.0, 0.333])
+    assert_allclose(rotations[0], [0.0, 0.0, 0.0, 1.0])
+    arm.reset(np.clip(READY + np.array([0.5, 0, 0, 0, 0, 0, 0]), LOWER_LIMITS, UPPER_LIMITS))
+    assert_allclose(arm.joint_links()[1][0], [0.0, 0.0, math.sin(0.25), math.cos(0.25)])
 
 
 def test_jacobian_matches_finite_differences() -> None:
