@@ -59,7 +59,7 @@ LAUNCH_ONLY = {'launch', 'launch_ros'}
 BUILT_BY_BOOTSTRAP = {'stable_vf_ros_interfaces', 'tf2_msgs'}
 # Declared for the nodes of issue 19 (execute action, TF input) before any module imports them;
 # test_declared_ahead_is_not_imported_yet says when to empty this set.
-DECLARED_AHEAD = {'tf2_msgs'}
+DECLARED_AHEAD: set[str] = set()
 LAUNCH_ACTIONS = REPO_ROOT / 'stable_vf_ros' / 'ros' / 'launch_actions.py'
 
 
