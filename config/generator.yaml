@@ -9,6 +9,14 @@ stable_vf_generator:
     rate_hz: 100.0
     # 'twist': TwistStamped on cmd_twist; 'pose': PoseStamped on cmd_pose (task-space models); 'joint_velocity': std_msgs/Float64MultiArray on /forward_velocity_controller/commands; 'joint_trajectory': a one-point trajectory_msgs/JointTrajectory on /joint_trajectory_controller/joint_trajectory (joint-space models; both read sensor_msgs/JointState on joint_states). Allowed: 'twist' or 'pose' or 'joint_velocity' or 'joint_trajectory'.
     output: 'twist'
+    # Task-space models: 'topic' reads PoseStamped on current_pose; 'tf' the pose of ee_frame in base_frame composed from /tf and /tf_static (as robot_state_publisher publishes it), stamped with the chain's latest common time. Allowed: 'topic' or 'tf'.
+    pose_source: 'topic'
+    # TF input: the frame the pose is expressed in; '' uses the model frame (it must be the model frame).
+    base_frame: ''
+    # TF input: the end-effector frame whose pose is the state (required with pose_source 'tf').
+    ee_frame: ''
+    # TF input: a moving link whose newest transform is older than this is stale (no pose, so the pose watchdog stops with the link named), s. Allowed: > 0 and <= 10.
+    tf_timeout: 0.1
     # Stop when no pose arrived for this long, s. Allowed: > 0 and <= 10.
     pose_timeout: 0.1
     # After a stale_pose stop: 'resume' runs again after resume_ticks fresh poses (newer stamps, inside Omega, no jump); 'latch' waits for ~/reset. Allowed: 'resume' or 'latch'.

@@ -65,9 +65,11 @@ from visualization_msgs.msg import Marker, MarkerArray
 from stable_vf_ros.core.model import load_model
 from stable_vf_ros.core.settings import SettingError, from_values
 from stable_vf_ros.core.signing import SigningKeyError, load_key
+from stable_vf_ros.core.tf_tree import TfChainError
 from stable_vf_ros.ros import pose_intake
 from stable_vf_ros.ros.parameters import ParameterError, declare_settings, live_update_callback
 from stable_vf_ros.ros.process import spin_until_interrupted
+from stable_vf_ros.ros.tf_input import TfListener
 from stable_vf_ros.ros.topics import JOINT_TRAJECTORY_TOPIC, JOINT_VELOCITY_TOPIC
 from stable_vf_ros.runtime.config import GeneratorConfig, GeneratorConfigError
 from stable_vf_ros.runtime.execution import Outcome, outcome, preempted
@@ -80,6 +82,7 @@ from stable_vf_ros.runtime.supervisor import (
     StopReason,
     failure_text,
 )
+from stable_vf_ros.runtime.tf_buffer import TfBuffer
 from stable_vf_ros_interfaces.action import Execute
 
 STOP_ACK_TIMEOUT_S = 2.0
@@ -257,7 +260,7 @@ class GeneratorNode(LifecycleNode):
             self._tick_timer = self.create_timer(1.0 / self.config.rate_hz, self._tick)
             return
         self._running.set()
-        self._loop_takes_poses = True
+        self._loop_takes_poses = self._pose_sub is not None  # TF arrives through the executor
         self._loop_thread = threading.Thread(
             target=self._loop, name='stable_vf_generator_loop', daemon=True)
         self._loop_thread.start()
@@ -294,7 +297,10 @@ class GeneratorNode(LifecycleNode):
         # the state message's reader, chosen once
         self._feed_state = self._feed_joints if joint_space else self._feed_pose
         on_state = self._on_state
-        if timer_mode == 'thread':
+        self._pose_sub = None
+        if config.pose_source == 'tf':
+            self._listen_to_tf(joint_space)
+        elif timer_mode == 'thread':
             # The loop thread takes the poses itself right before each tick (no executor
             # round trip per pose); the executor never sees them.
             self._pose_sub = self._track(self.create_subscription(
@@ -307,7 +313,7 @@ class GeneratorNode(LifecycleNode):
                     'executor mode')
                 self.destroy_subscription(self._entities.pop())
                 timer_mode = 'executor'
-        if timer_mode == 'executor':
+        if timer_mode == 'executor' and config.pose_source == 'topic':
             self._pose_sub = self._track(self.create_subscription(
                 state_type, state_topic, on_state, qos_profile_sensor_data))
         if joint_space:
@@ -371,6 +377,51 @@ class GeneratorNode(LifecycleNode):
         with self._lock:
             self._flush_events()
 
+    def _listen_to_tf(self, joint_space: bool) -> None:
+        """``pose_source: tf``: the pose of ``ee_frame`` in ``base_frame`` from /tf, /tf_static."""
+        config = self.config
+        if joint_space:
+            raise GeneratorStartupError(
+                "pose_source 'tf' is for task-space models; a joint-space model reads "
+                'joint_states')
+        if not config.ee_frame:
+            raise GeneratorStartupError("pose_source 'tf' needs ee_frame:=<end-effector frame>")
+        base_frame = config.base_frame or self.logic.frame_id
+        if base_frame != self.logic.frame_id:
+            raise GeneratorStartupError(
+                f'base_frame {base_frame!r} is not the model frame {self.logic.frame_id!r}: the '
+                'pose must be expressed in the frame the model learned in')
+        self._tf_frames = (base_frame, config.ee_frame)
+        self._tf_stamp_ns = -1
+        self._tf_buffer = TfBuffer()
+        listener = TfListener(self, self._tf_buffer, on_refused=self._tf_refused,
+                              on_message=self._guarded('TF input', self._on_tf))
+        for subscription in listener.subscriptions:
+            self._track(subscription)
+
+    def _on_tf(self, message: Any, static: bool) -> None:
+        """Look the chain up after each TF message; feed a pose with a newer stamp."""
+        base_frame, ee_frame = self._tf_frames
+        with self._lock:
+            try:
+                pose = self._tf_buffer.lookup(
+                    base_frame, ee_frame, now_ns=self.get_clock().now().nanoseconds,
+                    timeout=self.config.tf_timeout)
+            except TfChainError as error:
+                self.logic.note_input_problem(str(error))
+                self.get_logger().warning(f'no pose from TF: {error}',
+                                          throttle_duration_sec=5.0)
+                return
+            if pose.stamp_ns <= self._tf_stamp_ns:
+                return
+            self._tf_stamp_ns = pose.stamp_ns
+            self.logic.on_pose(base_frame, pose.position.tolist(), pose.orientation.tolist(),
+                               stamp=pose.stamp_ns * 1e-9)
+            self._flush_events()
+
+    def _tf_refused(self, line: str) -> None:
+        self.get_logger().warning(line, throttle_duration_sec=5.0)
+
     def _load_model(self, path: str, key_file: str) -> Any:
         self._model_path = path
         if not path:
@@ -433,6 +484,8 @@ class GeneratorNode(LifecycleNode):
 
     def _take_poses(self) -> None:
         """Thread mode: feed every queued pose, in order, with its receive time (lock held)."""
+        if self._pose_sub is None:
+            return
         for message, received_at in pose_intake.take_all(self._pose_sub):
             self._feed_state(message, received_at)
 

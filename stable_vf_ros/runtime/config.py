@@ -15,6 +15,7 @@ from stable_vf_ros.core.settings import SettingError, check_all, setting
 JOINT_OUTPUTS = ('joint_velocity', 'joint_trajectory')
 OUTPUT_MODES = ('twist', 'pose', *JOINT_OUTPUTS)
 TIMER_MODES = ('executor', 'thread')
+POSE_SOURCES = ('topic', 'tf')
 #: The hard cap on every command: at most this many times the model's fastest demonstrated
 #: speed (``model.demonstrated_speed``, in the model's own units), after every other limit.
 #: No parameter lifts it; ``0`` for a speed limit means "no limit of that kind" below it.
@@ -55,6 +56,26 @@ class GeneratorConfig:
         '(joint-space models; both read sensor_msgs/JointState on joint_states).',
         choices=OUTPUT_MODES,
         read_only=True,
+    )
+    pose_source: str = setting(
+        'topic',
+        "Task-space models: 'topic' reads PoseStamped on current_pose; 'tf' the pose of "
+        'ee_frame in base_frame composed from /tf and /tf_static (as robot_state_publisher '
+        'publishes it), stamped with the chain\'s latest common time.',
+        choices=POSE_SOURCES, read_only=True,
+    )
+    base_frame: str = setting(
+        '', "TF input: the frame the pose is expressed in; '' uses the model frame (it must be "
+        'the model frame).', read_only=True
+    )
+    ee_frame: str = setting(
+        '', 'TF input: the end-effector frame whose pose is the state (required with '
+        "pose_source 'tf').", read_only=True
+    )
+    tf_timeout: float = setting(
+        0.1, 'TF input: a moving link whose newest transform is older than this is stale (no '
+        'pose, so the pose watchdog stops with the link named), s.',
+        low=0.0, low_inclusive=False, high=10.0,
     )
     pose_timeout: float = setting(
         0.1, 'Stop when no pose arrived for this long, s.', low=0.0, low_inclusive=False,
@@ -161,6 +182,16 @@ class GeneratorConfig:
             raise GeneratorConfigError(str(error)) from None
 
 
-__all__ = ['HARD_ANGULAR_SPEED', 'HARD_SPEED_FACTOR', 'JOINT_OUTPUTS', 'MAX_GAIN',
-           'MAX_SPEED_SCALE', 'OUTPUT_MODES', 'STALE_POSE_RULES', 'TIMER_MODES', 'GeneratorConfig',
-           'GeneratorConfigError']
+__all__ = [
+    'HARD_ANGULAR_SPEED',
+    'HARD_SPEED_FACTOR',
+    'JOINT_OUTPUTS',
+    'MAX_GAIN',
+    'MAX_SPEED_SCALE',
+    'OUTPUT_MODES',
+    'POSE_SOURCES',
+    'STALE_POSE_RULES',
+    'TIMER_MODES',
+    'GeneratorConfig',
+    'GeneratorConfigError',
+]

@@ -195,6 +195,8 @@ class GeneratorLogic:
         # stale_pose resume: fresh poses in a row, and whether a jump latched the stop
         self._fresh_poses = 0
         self._resume_blocked = False
+        #: Why the input gave no pose lately (a TF lookup), '' once a pose is accepted.
+        self._input_problem = ''
         if self.pose_space:
             self.machine.emit('info', (
                 'pose-space model: the orientation follows the learned field (rx, ry, rz '
@@ -365,6 +367,7 @@ class GeneratorLogic:
         """
         machine = self.machine
         if verdict is PoseVerdict.ACCEPTED:
+            self._input_problem = ''
             if before is not None:
                 self._count_fresh_pose(*before, stamp)
             return verdict
@@ -375,6 +378,16 @@ class GeneratorLogic:
         else:
             machine.stop_unless_stopped(reason, detail, omega_exit=omega_exit)
         return verdict
+
+    def note_input_problem(self, reason: str) -> None:
+        """Record why the pose input gave no pose (a stale stop then names it).
+
+        Parameters
+        ----------
+        reason : str
+            E.g. a TF lookup's error, naming the frame or link.
+        """
+        self._input_problem = reason
 
     def _resume_reference(self) -> tuple[FloatArray, float | None] | None:
         """Return the last accepted state and stamp while a stale stop may resume, else None."""
@@ -591,8 +604,10 @@ class GeneratorLogic:
             age = now - tracked.pose_time
             if age > self.config.pose_timeout:
                 resumes = self.config.stale_pose == 'resume'
+                problem = f'; {self._input_problem}' if self._input_problem else ''
                 machine.stop(StopReason.STALE_POSE, (
-                    f'no pose for {age:.3f} s (pose_timeout {self.config.pose_timeout} s); '
+                    f'no pose for {age:.3f} s (pose_timeout {self.config.pose_timeout} s)'
+                    f'{problem}; '
                     + (f'resumes after {self.config.resume_ticks} fresh poses' if resumes
                        else 'waiting for ~/reset (stale_pose latch)')))
                 self._fresh_poses, self._resume_blocked = 0, False
