@@ -7,6 +7,7 @@ find_package(geometry_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "action/Execute.action"
+  "srv/SelectSkill.srv"
   DEPENDENCIES geometry_msgs
 )
 

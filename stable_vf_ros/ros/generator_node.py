@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import functools
 import math
-import pathlib
 import sys
 import threading
 import time
@@ -75,6 +74,13 @@ from stable_vf_ros.runtime.config import GeneratorConfig, GeneratorConfigError
 from stable_vf_ros.runtime.execution import Outcome, outcome, preempted
 from stable_vf_ros.runtime.limits import finite
 from stable_vf_ros.runtime.markers import scene
+from stable_vf_ros.runtime.moving_goal import MovingGoal
+from stable_vf_ros.runtime.skills import (
+    SkillLibrary,
+    SkillLibraryError,
+    library_files,
+    switch_plan,
+)
 from stable_vf_ros.runtime.supervisor import (
     Command,
     GeneratorLogic,
@@ -84,6 +90,7 @@ from stable_vf_ros.runtime.supervisor import (
 )
 from stable_vf_ros.runtime.tf_buffer import TfBuffer
 from stable_vf_ros_interfaces.action import Execute
+from stable_vf_ros_interfaces.srv import SelectSkill
 
 STOP_ACK_TIMEOUT_S = 2.0
 #: Rate of the execute action's feedback (and of judging its end), Hz.
@@ -275,11 +282,26 @@ class GeneratorNode(LifecycleNode):
     # ----------------------------------------------------------------------------- setup
     def _configure(self) -> None:
         config = self.config
-        model = self._load_model(config.model_path, config.require_signature_key_file)
+        try:
+            files = library_files(config.model_path, config.model_paths)
+            self._library = SkillLibrary.from_files(
+                files, lambda path: self._load_model(str(path), config.require_signature_key_file))
+            first = self._library.first(config.skill, config.model_path)
+            model = self._library.model(first)
+        except GeneratorConfigError as error:
+            raise GeneratorStartupError(str(error)) from error
+        self._skill = first
+        self._model_path = str(self._library.files[first])
         try:
             self._logic = GeneratorLogic(model, config, clock=time.monotonic)
         except GeneratorConfigError as error:
             raise GeneratorStartupError(f'{error} (model {self._model_path})') from error
+        for name in self._library.names:  # every skill must be one the generator may run
+            try:
+                GeneratorLogic(self._library.model(name), config, clock=time.monotonic)
+            except GeneratorConfigError as error:
+                raise GeneratorStartupError(f'skill {name!r} ({self._library.files[name]}): '
+                                            f'{error}') from error
         joint_space = self.logic.joint_space
         if not self.logic.frame_id and not joint_space:
             raise GeneratorStartupError(
@@ -298,9 +320,9 @@ class GeneratorNode(LifecycleNode):
         self._feed_state = self._feed_joints if joint_space else self._feed_pose
         on_state = self._on_state
         self._pose_sub = None
-        if config.pose_source == 'tf':
+        if config.pose_source == 'tf' or config.goal_frame:
             self._listen_to_tf(joint_space)
-        elif timer_mode == 'thread':
+        if timer_mode == 'thread' and config.pose_source == 'topic':
             # The loop thread takes the poses itself right before each tick (no executor
             # round trip per pose); the executor never sees them.
             self._pose_sub = self._track(self.create_subscription(
@@ -365,8 +387,10 @@ class GeneratorNode(LifecycleNode):
             self._markers_pub = self._track(self.create_publisher(MarkerArray, '~/markers', 1))
             self._track(self.create_timer(1.0 / config.markers_rate_hz,
                                           self._guarded('markers', self._publish_markers)))
-        self._skill = pathlib.Path(config.model_path).stem
         self._goal: RunningGoal | None = None
+        self._track(self.create_service(
+            SelectSkill, '~/select_skill', self._guarded('select skill', self._on_select_skill,
+                                                       service=True)))
         self._track(ActionServer(
             self, Execute, '~/execute', execute_callback=self._execute,
             goal_callback=self._accept_goal,
@@ -378,13 +402,13 @@ class GeneratorNode(LifecycleNode):
             self._flush_events()
 
     def _listen_to_tf(self, joint_space: bool) -> None:
-        """``pose_source: tf``: the pose of ``ee_frame`` in ``base_frame`` from /tf, /tf_static."""
+        """TF input: the pose of ``ee_frame`` (``pose_source: tf``) and the ``goal_frame``."""
         config = self.config
         if joint_space:
             raise GeneratorStartupError(
-                "pose_source 'tf' is for task-space models; a joint-space model reads "
-                'joint_states')
-        if not config.ee_frame:
+                "pose_source 'tf' and goal_frame are for task-space models; a joint-space "
+                'model reads joint_states and joint_goal')
+        if config.pose_source == 'tf' and not config.ee_frame:
             raise GeneratorStartupError("pose_source 'tf' needs ee_frame:=<end-effector frame>")
         base_frame = config.base_frame or self.logic.frame_id
         if base_frame != self.logic.frame_id:
@@ -393,6 +417,8 @@ class GeneratorNode(LifecycleNode):
                 'pose must be expressed in the frame the model learned in')
         self._tf_frames = (base_frame, config.ee_frame)
         self._tf_stamp_ns = -1
+        self._moving_goal = MovingGoal(config.goal_speed_fraction, config.goal_margin)
+        self._goal_seen_ns: int | None = None
         self._tf_buffer = TfBuffer()
         listener = TfListener(self, self._tf_buffer, on_refused=self._tf_refused,
                               on_message=self._guarded('TF input', self._on_tf))
@@ -400,32 +426,57 @@ class GeneratorNode(LifecycleNode):
             self._track(subscription)
 
     def _on_tf(self, message: Any, static: bool) -> None:
-        """Look the chain up after each TF message; feed a pose with a newer stamp."""
-        base_frame, ee_frame = self._tf_frames
+        """Look the chains up after each TF message: the pose, then the goal frame."""
         with self._lock:
-            try:
-                pose = self._tf_buffer.lookup(
-                    base_frame, ee_frame, now_ns=self.get_clock().now().nanoseconds,
-                    timeout=self.config.tf_timeout)
-            except TfChainError as error:
-                self.logic.note_input_problem(str(error))
-                self.get_logger().warning(f'no pose from TF: {error}',
-                                          throttle_duration_sec=5.0)
-                return
-            if pose.stamp_ns <= self._tf_stamp_ns:
-                return
-            self._tf_stamp_ns = pose.stamp_ns
-            self.logic.on_pose(base_frame, pose.position.tolist(), pose.orientation.tolist(),
-                               stamp=pose.stamp_ns * 1e-9)
+            if self.config.pose_source == 'tf':
+                self._pose_from_tf()
+            if self.config.goal_frame:
+                self._goal_from_tf()
             self._flush_events()
+
+    def _pose_from_tf(self) -> None:
+        """Feed the chain's pose when it has a newer stamp (lock held)."""
+        base_frame, ee_frame = self._tf_frames
+        try:
+            pose = self._tf_buffer.lookup(
+                base_frame, ee_frame, now_ns=self.get_clock().now().nanoseconds,
+                timeout=self.config.tf_timeout)
+        except TfChainError as error:
+            self.logic.note_input_problem(str(error))
+            self.get_logger().warning(f'no pose from TF: {error}',
+                                      throttle_duration_sec=5.0)
+            return
+        if pose.stamp_ns <= self._tf_stamp_ns:
+            return
+        self._tf_stamp_ns = pose.stamp_ns
+        self.logic.on_pose(base_frame, pose.position.tolist(), pose.orientation.tolist(),
+                           stamp=pose.stamp_ns * 1e-9)
+
+    def _goal_from_tf(self) -> None:
+        """Move the attractor to the goal frame's pose by the moving-goal rules (lock held)."""
+        base_frame, goal_frame = self._tf_frames[0], self.config.goal_frame
+        now_ns = self.get_clock().now().nanoseconds
+        try:
+            pose = self._tf_buffer.lookup(base_frame, goal_frame, now_ns=now_ns,
+                                          timeout=self.config.tf_timeout)
+        except TfChainError as error:
+            lost_for = (math.inf if self._goal_seen_ns is None
+                        else (now_ns - self._goal_seen_ns) * 1e-9)
+            if lost_for > self.config.tf_timeout and self._goal_seen_ns is not None:
+                command = self.logic.stop(StopReason.GOAL_LOST,
+                                          f'goal frame {goal_frame!r}: {error}')
+                if command is not None:
+                    self._cmd_pub.publish(self._message(command))
+            return
+        self._goal_seen_ns = now_ns
+        if not self._moving_goal.offer(self.logic, base_frame, pose.position, pose.orientation,
+                                       pose.stamp_ns) and self._moving_goal.rejected:
+            self.get_logger().warning(self._moving_goal.rejected, throttle_duration_sec=2.0)
 
     def _tf_refused(self, line: str) -> None:
         self.get_logger().warning(line, throttle_duration_sec=5.0)
 
     def _load_model(self, path: str, key_file: str) -> Any:
-        self._model_path = path
-        if not path:
-            raise GeneratorStartupError('parameter model_path is empty: give the model file')
         try:
             key = load_key(key_file) if key_file else None
         except SigningKeyError as error:
@@ -434,6 +485,44 @@ class GeneratorNode(LifecycleNode):
             return load_model(path, signature_key=key)
         except (OSError, ValueError) as error:
             raise GeneratorStartupError(f'cannot load model_path {path!r}: {error}') from error
+
+    # ----------------------------------------------------------------------------- skills
+    def select_skill(self, name: str) -> tuple[bool, str]:
+        """Switch to another skill of the library (see :mod:`stable_vf_ros.runtime.skills`).
+
+        Call with the lock held. Returns success and how the switch happened, or why not.
+        """
+        if name == self._skill:
+            return True, f'already running skill {name!r}'
+        try:
+            model = self._library.model(name)
+        except SkillLibraryError as error:
+            return False, str(error)
+        old = self.logic
+        plan = switch_plan(old)
+        new = GeneratorLogic(model, self.config, clock=time.monotonic)
+        if plan == 'stop':
+            command = old.stop(StopReason.SKILL_SWITCH, f'switching to skill {name!r}')
+            if command is not None:
+                self._cmd_pub.publish(self._message(command))
+            self._flush_events()
+        else:
+            new.take_over_from(old)
+        self._logic, self._skill = new, name
+        self._model_path = str(self._library.files[name])
+        how = {'rest': 'at rest', 'stop': 'through a stop (the stop command went out first)',
+               'stopped': 'while stopped (the stop stays latched: ~/reset releases it)'}[plan]
+        message = f'skill {name!r} ({self._model_path}) runs now, switched {how}'
+        self.get_logger().info(message)
+        self._flush_events()
+        return True, message
+
+    def _on_select_skill(self, request: Any, response: Any) -> Any:
+        with self._lock:
+            response.success, response.message = self.select_skill(request.skill)
+        if not response.success:
+            self.get_logger().warning(response.message)
+        return response
 
     # ----------------------------------------------------------------------------- callbacks
     def _guarded(self, stage: str, callback: Any, *, service: bool = False) -> Any:
@@ -494,6 +583,10 @@ class GeneratorNode(LifecycleNode):
         with self._lock:
             previous = self.config
             if self._logic is not None:
+                if config.skill and config.skill != self._skill:
+                    switched, message = self.select_skill(config.skill)
+                    if not switched:
+                        raise GeneratorConfigError(f'parameter skill: {message}')
                 self._logic.update_config(config)
             self.config = config
         self.get_logger().info('parameters changed: ' + ', '.join(
@@ -642,9 +735,11 @@ class GeneratorNode(LifecycleNode):
 
     def _start_goal(self, request: Any) -> str:
         """Apply a goal's skill, goal pose or joints and release a stop; return why not."""
+        if request.skill:
+            switched, message = self.select_skill(request.skill)
+            if not switched:
+                return message
         logic = self.logic
-        if request.skill and request.skill != self._skill:
-            return f'unknown skill {request.skill!r}: this generator runs {self._skill!r}'
         joint_goal = list(request.joint_goal)
         if joint_goal:
             if not logic.joint_space:
@@ -785,6 +880,9 @@ class GeneratorNode(LifecycleNode):
         with self._lock:
             values = self.logic.diagnostics()
             status_text = self.logic.status()
+            if self.config.goal_frame:
+                values['goal_frame'] = self.config.goal_frame
+                values['goal_rejected'] = self._moving_goal.rejected
         status = DiagnosticStatus()
         status.name = f'{self.get_name()}: state'
         status.hardware_id = self._model_path

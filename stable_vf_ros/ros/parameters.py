@@ -100,7 +100,10 @@ def live_update_callback(get_config: Callable[[], ConfigT], apply: Callable[[Con
             changed = replaced(current, changes)
         except SettingError as error:
             return SetParametersResult(successful=False, reason=str(error))
-        apply(changed)
+        try:
+            apply(changed)
+        except SettingError as error:  # refused by the node (e.g. an unknown skill)
+            return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
 
     return on_set

@@ -43,7 +43,21 @@ class GeneratorConfig:
     from the next command on.
     """
 
-    model_path: str = setting('', 'Model file written by the trainer (required).', read_only=True)
+    model_path: str = setting(
+        '', 'Model file written by the trainer (required unless model_paths is given).',
+        read_only=True
+    )
+    model_paths: tuple[str, ...] = setting(
+        (),
+        'Skill library: model files and/or directories of *.json models, one skill each, '
+        "named by the model's report 'skill' entry or its file stem (same frame and space).",
+        read_only=True,
+    )
+    skill: str = setting(
+        '',
+        "The skill to run ('': model_path's, else the library's first); a change switches at "
+        'rest, or through a stop while moving.',
+    )
     rate_hz: float = setting(
         100.0, 'Command rate, Hz.', low=0.0, low_inclusive=False, high=5_000.0, read_only=True
     )
@@ -76,6 +90,20 @@ class GeneratorConfig:
         0.1, 'TF input: a moving link whose newest transform is older than this is stale (no '
         'pose, so the pose watchdog stops with the link named), s.',
         low=0.0, low_inclusive=False, high=10.0,
+    )
+    goal_frame: str = setting(
+        '', "A TF frame whose pose is the goal, re-read with every TF message (a moving object: "
+        "the attractor and Omega follow it); '': the model's goal, or goal messages.",
+        read_only=True,
+    )
+    goal_speed_fraction: float = setting(
+        0.5, 'goal_frame: fastest goal speed taken, as a fraction of the linear speed limit '
+        '(max_linear_speed, or the hard cap when 0); a faster goal is held (goal_rejected).',
+        low=0.0, low_inclusive=False, high=1.0,
+    )
+    goal_margin: float = setting(
+        0.02, 'goal_frame: the current state must stay this fraction of its sides inside the '
+        'moved Omega, or the goal pose is held (goal_rejected).', low=0.0, high=0.4,
     )
     pose_timeout: float = setting(
         0.1, 'Stop when no pose arrived for this long, s.', low=0.0, low_inclusive=False,

@@ -36,10 +36,13 @@ class StopReason(StrEnum):
     INVALID_COMMAND = 'invalid_command'
     INACTIVE = 'inactive'
     CANCELED = 'canceled'
+    SKILL_SWITCH = 'skill_switch'
+    GOAL_LOST = 'goal_lost'
 
 
 #: Stops somebody asked for (logged as warnings, not errors).
-REQUESTED_STOPS = (StopReason.DISABLED, StopReason.INACTIVE, StopReason.CANCELED)
+REQUESTED_STOPS = (StopReason.DISABLED, StopReason.INACTIVE, StopReason.CANCELED,
+                   StopReason.SKILL_SWITCH)
 
 
 @dataclass(frozen=True)

@@ -428,7 +428,8 @@ class GeneratorLogic:
                              f'{previous_text})')
 
     def on_goal(self, frame_id: str, position: ArrayLike,
-                orientation: ArrayLike | None = None) -> tuple[bool, str]:
+                orientation: ArrayLike | None = None, *,
+                margin: float = 0.0) -> tuple[bool, str]:
         """Move the attractor (and Omega with it) to a new goal pose.
 
         Parameters
@@ -439,6 +440,9 @@ class GeneratorLogic:
             Goal position; the model axes move the attractor, the others set the off-axis goal.
         orientation : array, shape (4,) or None
             Goal orientation; None or an all-zero quaternion keeps the current goal orientation.
+        margin : float
+            Fraction of each side of Omega by which the current state must stay inside the
+            moved Omega (0: anywhere inside).
 
         Returns
         -------
@@ -447,7 +451,7 @@ class GeneratorLogic:
         """
         if self.frame_id and frame_id != self.frame_id:
             return False, f'goal refused: frame {frame_id!r}, expected {self.frame_id!r}'
-        return self.tracked.goal_from_pose(position, orientation)
+        return self.tracked.goal_from_pose(position, orientation, margin=margin)
 
     def on_joint_goal(self, names: Iterable[str], positions: Iterable[float]) -> tuple[bool, str]:
         """Move the attractor (and Omega with it) to new goal joint positions (joint space).
@@ -498,6 +502,18 @@ class GeneratorLogic:
             Success and a message for the service response.
         """
         return self.machine.set_enabled(enabled)
+
+    def take_over_from(self, previous: GeneratorLogic) -> None:
+        """Start as the next skill after ``previous``: its enable and a latched stop stay.
+
+        The stop command of such a stop went out already: the new skill stays silent.
+        """
+        machine = self.machine
+        machine.enabled = machine.enabled and previous.enabled
+        if previous.state is GeneratorState.STOPPED and previous.stop_reason is not None:
+            machine.stop(previous.stop_reason,
+                         f'{previous.stop_detail} (kept across a skill switch)')
+            machine.stop_command_pending = False
 
     def activate(self) -> None:
         """Lifecycle activation: lift the ``inactive`` stop (then wait for a fresh pose).

@@ -265,7 +265,8 @@ class TrackedState:
                     f'{list(names)}')
         return np.array([positions[int(k)] for k in columns], dtype=float)
 
-    def goal_from_pose(self, position: Any, orientation: Any) -> tuple[bool, str]:
+    def goal_from_pose(self, position: Any, orientation: Any, *,
+                       margin: float = 0.0) -> tuple[bool, str]:
         """Move the attractor (and Omega with it) to a goal pose; see :meth:`move_goal`."""
         p = np.asarray(position, dtype=float).reshape(3)
         if not np.isfinite(p).all():
@@ -279,7 +280,7 @@ class TrackedState:
                 q_new = quat.normalized(q)
         goal = (np.concatenate([p[self.pos_idx], np.zeros(3)]) if self.pose_space
                 else p[self.model_idx])
-        return self.move_goal(goal, p[self.off_idx].copy(), q_new, p.tolist())
+        return self.move_goal(goal, p[self.off_idx].copy(), q_new, p.tolist(), margin=margin)
 
     def goal_from_joints(self, names: Iterable[str],
                          positions: Iterable[float]) -> tuple[bool, str]:
@@ -293,8 +294,11 @@ class TrackedState:
                               dict(zip(self.joint_names, picked.tolist(), strict=True)))
 
     def move_goal(self, goal: FloatArray, off_goal: FloatArray, q_new: FloatArray | None,
-                  shown: object) -> tuple[bool, str]:
+                  shown: object, *, margin: float = 0.0) -> tuple[bool, str]:
         """Shift the attractor to ``goal`` (model axes) unless the state would leave Omega.
+
+        ``margin`` (a fraction of each side of Omega) is how far inside the moved Omega the
+        current state must stay (a moving goal's rule).
 
         Returns
         -------
@@ -317,10 +321,12 @@ class TrackedState:
             state[3:] = quat.relative_rotation(q_new, self.orientation)
         if self.have_pose and self.pose_valid:
             x = state[self.model_idx]
-            if not moved.contains(x):
+            inset = margin * (moved.high - moved.low)
+            if not (np.all(x >= moved.low + inset) and np.all(x <= moved.high - inset)):
+                within = f' with a margin of {margin:g} of its sides' if margin else ''
                 return False, (f'goal {goal.tolist()} refused: the current state {x.tolist()} '
                                f'would be outside the moved workspace [{moved.low.tolist()}, '
-                               f'{moved.high.tolist()}]')
+                               f'{moved.high.tolist()}]{within}')
         self.serial += 1
         self.offset, self.goal = offset, goal
         self.goal_moved = bool(np.any(offset != 0.0))
