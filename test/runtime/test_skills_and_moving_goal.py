@@ -48,7 +48,8 @@ def test_skills_are_named_checked_and_refused_by_name() -> None:
     with pytest.raises(SkillLibraryError, match=r"unknown skill 'insert'.*'approach', 'retreat'"):
         library.model('insert')
     twins = {pathlib.Path('a.json'): approach, pathlib.Path('b.json'): approach}
-    with pytest.raises(SkillLibraryError, match=r"two skills named 'approach': a\.json and b\.json"):
+    with pytest.raises(SkillLibraryError,
+                       match=r"two skills named 'approach': a\.json and b\.json"):
         SkillLibrary.from_files(list(twins), twins.__getitem__)
     other = {pathlib.Path('a.json'): approach,
              pathlib.Path('c.json'): planar_model(frame_id='tool')}
