@@ -3,8 +3,12 @@
 # Rendered from stable_vf_ros/runtime/config.py (test/package/test_config_files.py).
 stable_vf_generator:
   ros__parameters:
-    # Model file written by the trainer (required).
+    # Model file written by the trainer (required unless model_paths is given).
     model_path: ''
+    # Skill library: model files and/or directories of *.json models, one skill each, named by the model's report 'skill' entry or its file stem (same frame and space).
+    model_paths: []
+    # The skill to run ('': model_path's, else the library's first); a change switches at rest, or through a stop while moving.
+    skill: ''
     # Command rate, Hz. Allowed: > 0 and <= 5000.
     rate_hz: 100.0
     # 'twist': TwistStamped on cmd_twist; 'pose': PoseStamped on cmd_pose (task-space models); 'joint_velocity': std_msgs/Float64MultiArray on /forward_velocity_controller/commands; 'joint_trajectory': a one-point trajectory_msgs/JointTrajectory on /joint_trajectory_controller/joint_trajectory (joint-space models; both read sensor_msgs/JointState on joint_states). Allowed: 'twist' or 'pose' or 'joint_velocity' or 'joint_trajectory'.
@@ -17,6 +21,12 @@ stable_vf_generator:
     ee_frame: ''
     # TF input: a moving link whose newest transform is older than this is stale (no pose, so the pose watchdog stops with the link named), s. Allowed: > 0 and <= 10.
     tf_timeout: 0.1
+    # A TF frame whose pose is the goal, re-read with every TF message (a moving object: the attractor and Omega follow it); '': the model's goal, or goal messages.
+    goal_frame: ''
+    # goal_frame: fastest goal speed taken, as a fraction of the linear speed limit (max_linear_speed, or the hard cap when 0); a faster goal is held (goal_rejected). Allowed: > 0 and <= 1.
+    goal_speed_fraction: 0.5
+    # goal_frame: the current state must stay this fraction of its sides inside the moved Omega, or the goal pose is held (goal_rejected). Allowed: 0 to 0.4.
+    goal_margin: 0.02
     # Stop when no pose arrived for this long, s. Allowed: > 0 and <= 10.
     pose_timeout: 0.1
     # After a stale_pose stop: 'resume' runs again after resume_ticks fresh poses (newer stamps, inside Omega, no jump); 'latch' waits for ~/reset. Allowed: 'resume' or 'latch'.

@@ -55,7 +55,7 @@ class MovingGoal:
             elapsed = (stamp_ns - self.last_stamp_ns) * 1e-9
             speed = math.hypot(*(position - self.last_position)) / elapsed
             bound = self.speed_fraction * logic.law.limits.linear
-            if speed > bound:
+            if speed > bound * (1.0 + 1e-9):  # at the bound itself: round-off of the stamps
                 self.rejected = (f'goal_rejected: the goal frame moves at {speed:.4g} units/s, '
                                  f'above goal_speed_fraction x the speed limit = {bound:.4g}')
                 return False
