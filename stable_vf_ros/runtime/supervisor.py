@@ -195,6 +195,8 @@ class GeneratorLogic:
         # stale_pose resume: fresh poses in a row, and whether a jump latched the stop
         self._fresh_poses = 0
         self._resume_blocked = False
+        #: Why the input gave no pose lately (a TF lookup), '' once a pose is accepted.
+        self._input_problem = ''
         if self.pose_space:
             self.machine.emit('info', (
                 'pose-space model: the orientation follows the learned field (rx, ry, rz '
@@ -365,6 +367,7 @@ class GeneratorLogic:
         """
         machine = self.machine
         if verdict is PoseVerdict.ACCEPTED:
+            self._input_problem = ''
             if before is not None:
                 self._count_fresh_pose(*before, stamp)
             return verdict
@@ -375,6 +378,16 @@ class GeneratorLogic:
         else:
             machine.stop_unless_stopped(reason, detail, omega_exit=omega_exit)
         return verdict
+
+    def note_input_problem(self, reason: str) -> None:
+        """Record why the pose input gave no pose (a stale stop then names it).
+
+        Parameters
+        ----------
+        reason : str
+            E.g. a TF lookup's error, naming the frame or link.
+        """
+        self._input_problem = reason
 
     def _resume_reference(self) -> tuple[FloatArray, float | None] | None:
         """Return the last accepted state and stamp while a stale stop may resume, else None."""
@@ -415,7 +428,8 @@ class GeneratorLogic:
                              f'{previous_text})')
 
     def on_goal(self, frame_id: str, position: ArrayLike,
-                orientation: ArrayLike | None = None) -> tuple[bool, str]:
+                orientation: ArrayLike | None = None, *,
+                margin: float = 0.0) -> tuple[bool, str]:
         """Move the attractor (and Omega with it) to a new goal pose.
 
         Parameters
@@ -426,6 +440,9 @@ class GeneratorLogic:
             Goal position; the model axes move the attractor, the others set the off-axis goal.
         orientation : array, shape (4,) or None
             Goal orientation; None or an all-zero quaternion keeps the current goal orientation.
+        margin : float
+            Fraction of each side of Omega by which the current state must stay inside the
+            moved Omega (0: anywhere inside).
 
         Returns
         -------
@@ -434,7 +451,7 @@ class GeneratorLogic:
         """
         if self.frame_id and frame_id != self.frame_id:
             return False, f'goal refused: frame {frame_id!r}, expected {self.frame_id!r}'
-        return self.tracked.goal_from_pose(position, orientation)
+        return self.tracked.goal_from_pose(position, orientation, margin=margin)
 
     def on_joint_goal(self, names: Iterable[str], positions: Iterable[float]) -> tuple[bool, str]:
         """Move the attractor (and Omega with it) to new goal joint positions (joint space).
@@ -485,6 +502,18 @@ class GeneratorLogic:
             Success and a message for the service response.
         """
         return self.machine.set_enabled(enabled)
+
+    def take_over_from(self, previous: GeneratorLogic) -> None:
+        """Start as the next skill after ``previous``: its enable and a latched stop stay.
+
+        The stop command of such a stop went out already: the new skill stays silent.
+        """
+        machine = self.machine
+        machine.enabled = machine.enabled and previous.enabled
+        if previous.state is GeneratorState.STOPPED and previous.stop_reason is not None:
+            machine.stop(previous.stop_reason,
+                         f'{previous.stop_detail} (kept across a skill switch)')
+            machine.stop_command_pending = False
 
     def activate(self) -> None:
         """Lifecycle activation: lift the ``inactive`` stop (then wait for a fresh pose).
@@ -591,8 +620,10 @@ class GeneratorLogic:
             age = now - tracked.pose_time
             if age > self.config.pose_timeout:
                 resumes = self.config.stale_pose == 'resume'
+                problem = f'; {self._input_problem}' if self._input_problem else ''
                 machine.stop(StopReason.STALE_POSE, (
-                    f'no pose for {age:.3f} s (pose_timeout {self.config.pose_timeout} s); '
+                    f'no pose for {age:.3f} s (pose_timeout {self.config.pose_timeout} s)'
+                    f'{problem}; '
                     + (f'resumes after {self.config.resume_ticks} fresh poses' if resumes
                        else 'waiting for ~/reset (stale_pose latch)')))
                 self._fresh_poses, self._resume_blocked = 0, False
