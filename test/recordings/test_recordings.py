@@ -703,6 +703,24 @@ def test_position_jump_is_refused_naming_pose_and_stamp(tmp_path: Path, fast: bo
         read_pose_track(path, fast=fast)
 
 
+def test_kept_jumps_are_returned_for_the_caller_to_judge(tmp_path: Path) -> None:
+    """keep_jumps (the trainer's reading): the jump is in the track, not an error; a glitch is
+    still dropped."""
+    positions = _line()
+    positions[100:, 1] += 0.37
+    positions[150, 2] += 0.4  # and a single-pose glitch later on
+    path = write_pose_bag(tmp_path / 'bag.mcap', positions, storage='mcap')
+    track = read_pose_track(path, keep_jumps=True)
+    assert len(track) == 199
+    (jump,) = track.jumps
+    assert jump.stamp == pytest.approx(1_700_000_001.0, abs=1e-6)
+    assert jump.duration == pytest.approx(0.01, abs=1e-6)
+    assert jump.length == pytest.approx(np.linalg.norm(positions[100] - positions[99]), rel=1e-9)
+    assert any('dropped 1 pose(s) that jump away' in note for note in track.notes)
+    assert read_pose_track(write_pose_bag(tmp_path / 'fine.mcap', _line(), storage='mcap'),
+                           keep_jumps=True).jumps == ()
+
+
 def test_ordinary_recordings_have_no_jumps(tmp_path: Path) -> None:
     # Random poses at every sample (as in the other tests here): steps are all alike.
     positions, _ = _poses(300, seed=9)

@@ -168,3 +168,35 @@ def test_a_jump_at_rest_without_a_gap_in_the_stamps_is_an_error(tmp_path: pathli
                        match=r'\(/ee_pose\): the position jumps 0\.3\d* m in 0\.01 s at t = '
                              r'3\.000 s .*between two rests but without a gap in the stamps'):
         load(bag)
+
+
+def test_a_paused_tf_recording_splits_too(tmp_path: pathlib.Path) -> None:
+    """From /tf (a static base link and the moving tool): the tool's jump splits the same way."""
+    from bag_factory import TfLink, write_tf_bag
+
+    stamps, positions = paused(0.05)
+    bag = write_tf_bag(tmp_path / 'tf', [
+        TfLink('world', 'base_link', stamps[:1], np.zeros((1, 3)), static=True),
+        TfLink('base_link', 'tool', stamps, positions)])
+    data = load(bag, tf_parent='world', tf_child='tool')
+    assert len(data.demonstrations) == 2 and data.goal.dropped == ()
+    assert sum('a paused recording, split there' in note for note in data.notes) == 1
+    glitch_stamps, glitch_positions = stamps.copy(), positions.copy()
+    glitch_stamps[150:] += 0.01
+    glitch_positions[150:, 1] += 0.3
+    inside = write_tf_bag(tmp_path / 'tf_glitch', [
+        TfLink('base_link', 'tool', glitch_stamps, glitch_positions)])
+    with pytest.raises(DemonstrationError, match=r'/tf:base_link->tool\): the position jumps '
+                                                 r'.* at t = 1\.510 s .*a jump inside a motion'):
+        load(inside, tf_parent='base_link', tf_child='tool')
+
+
+def test_a_paused_joint_space_recording_splits_too(tmp_path: pathlib.Path) -> None:
+    from demo_bags import JOINT_GOAL, joint_demonstrations, write_joint_bag
+
+    stamps, positions = joint_demonstrations(gap=0.05)
+    bag = write_joint_bag(tmp_path / 'joints', stamps=stamps, positions=positions)
+    data = load(bag, space='joint')
+    assert len(data.demonstrations) == 3 and data.goal.dropped == ()
+    assert sum('a paused recording, split there' in note for note in data.notes) == 2
+    assert_allclose(data.goal.goal, JOINT_GOAL, atol=1e-6)
