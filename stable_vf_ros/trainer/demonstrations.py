@@ -682,8 +682,6 @@ def estimate_goal(runs: Sequence[Demonstration], tolerance: float, align: bool,
             f'the demonstrations end at different places: spread {spread:.4g} > goal_tolerance '
             f'{tolerance:.4g} (worst #{worst}); goal {_fmt(target)}; {listing}. '
             'Set align_goals:=true to translate them onto the mean goal, or raise goal_tolerance')
-    if given is None:
-        target = end_points[members].mean(axis=0)
     return GoalEstimate(goal=target, end_points=end_points[members], spread=spread,
                         aligned=False, demonstrations=kept, dropped=dropped,
                         chosen_by=chosen_by)
