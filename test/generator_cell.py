@@ -8,6 +8,7 @@ context, so that ending it (as a failed stop command does) leaves the controller
 from __future__ import annotations
 
 import contextlib
+import itertools
 import pathlib
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -22,6 +23,9 @@ from stable_vf_ros.runtime.supervisor import GeneratorState
 FRAME = 'world'
 JOINTS = ('j1', 'j2')
 START = (0.0, 0.8)
+#: A node name of its own for every generator of a test process: a service of an ended
+#: generator with the same name may still be discovered, and a request sent to it is lost.
+_NAMES = (f'stable_vf_generator_{k}' for k in itertools.count())
 
 
 def train_models(directory: pathlib.Path) -> dict[str, pathlib.Path]:
@@ -64,7 +68,10 @@ class Cell:
         for context in self.contexts:
             rclpy.init(context=context)
         self.executors = [SingleThreadedExecutor(context=c) for c in self.contexts]
-        self.node = GeneratorNode(context=self.contexts[0], parameter_overrides=[
+        #: The generator's node name: its services are /<name>/reset, ...
+        self.name = next(_NAMES)
+        self.node = GeneratorNode(context=self.contexts[0], cli_args=[
+            '--ros-args', '-r', f'__node:={self.name}'], parameter_overrides=[
             Parameter('model_path', value=str(model_path)), Parameter('output', value=output),
             Parameter('timer_mode', value=timer_mode), Parameter('pose_timeout', value=1.0),
             Parameter('path_rate_hz', value=0.0),
@@ -85,7 +92,7 @@ class Cell:
         self.state_pub = self.controllers[0].create_publisher(state_type, state_topic, 10)
         self.state_type = state_type
         self.reset_client = self.controllers[0].create_client(
-            Trigger, '/stable_vf_generator/reset')
+            Trigger, f'/{self.name}/reset')
         self.trigger = Trigger
 
     def close(self) -> None:

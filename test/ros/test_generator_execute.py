@@ -37,7 +37,7 @@ class Task:
 
         self.harness = harness
         self.execute = Execute
-        self.client = ActionClient(harness.controllers[1], Execute, '/stable_vf_generator/execute')
+        self.client = ActionClient(harness.controllers[1], Execute, f'/{harness.name}/execute')
         assert wait_for(self.client.server_is_ready, 20.0, spin=harness.spin)
         self.position = np.array(START, dtype=float)
         self.feedback: list[Any] = []

@@ -34,8 +34,8 @@ class Manager:
         node = harness.controllers[1]
         self.harness = harness
         self.transitions = Transition
-        self.change = node.create_client(ChangeState, '/stable_vf_generator/change_state')
-        self.get = node.create_client(GetState, '/stable_vf_generator/get_state')
+        self.change = node.create_client(ChangeState, f'/{harness.name}/change_state')
+        self.get = node.create_client(GetState, f'/{harness.name}/get_state')
         self.change_type, self.get_type = ChangeState, GetState
         assert wait_for(lambda: self.change.service_is_ready() and self.get.service_is_ready(),
                         10.0, spin=harness.spin)

@@ -24,7 +24,7 @@ def test_markers_show_omega_goal_field_and_state(models: dict[str, pathlib.Path]
     with cell(models, 'twist', 'executor', markers_rate_hz=20.0) as harness:
         arrays: list[Any] = []
         node = harness.controllers[1]
-        node.create_subscription(MarkerArray, '/stable_vf_generator/markers', arrays.append, 10)
+        node.create_subscription(MarkerArray, f'/{harness.name}/markers', arrays.append, 10)
 
         def latest(text: str) -> dict[str, Any] | None:
             for array in reversed(arrays):

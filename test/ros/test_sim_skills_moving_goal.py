@@ -77,7 +77,8 @@ def test_two_skills_follow_a_moving_goal_frame_from_tf(
     skills, model = library
     watcher = ArmWatcher(ros, name='skills_script')
     mug = Mug(watcher.node, model.goal[:3], model.goal_orientation)
-    select = watcher.node.create_client(SelectSkill, '/stable_vf_generator/select_skill')
+    # A node name of its own: an ended generator's services may still be discovered.
+    select = watcher.node.create_client(SelectSkill, '/skills_generator/select_skill')
 
     def stream(condition: Any, timeout: float = TIMEOUT) -> bool:
         """Publish the mug at 50 Hz (by its own clock) until ``condition()`` holds."""
@@ -96,7 +97,8 @@ def test_two_skills_follow_a_moving_goal_frame_from_tf(
                       'pose_source': 'tf', 'ee_frame': 'ee', 'goal_frame': 'mug',
                       'goal_tolerance': TOLERANCE, 'max_linear_speed': MAX_SPEED,
                       'tf_timeout': 0.5}  # a loaded 2-core machine delays /tf by 0.2 s
-        with installed_process('generator', tmp_path / 'generator.log', parameters):
+        with installed_process('generator', tmp_path / 'generator.log', parameters,
+                               remaps=['__node:=skills_generator']):
             log = tmp_path / 'generator.log'
             assert stream(lambda: error() < TOLERANCE), (
                 f'approach did not reach the mug: {error():.4f} m; ' + log.read_text()[-1500:])

@@ -21,6 +21,7 @@ from sim_processes import ArmWatcher, installed_process
 pytestmark = pytest.mark.ros
 
 TIMEOUT = 60.0
+NODE = 'cell_generator'
 
 
 @pytest.fixture(scope='module')
@@ -45,9 +46,10 @@ class Script:
         self.watcher = ArmWatcher(ros, name='cell_script')
         node = self.watcher.node
         self.execute = Execute
-        self.lifecycle = node.create_client(ChangeState, '/stable_vf_generator/change_state')
+        # A node name of its own: an ended generator's services may still be discovered.
+        self.lifecycle = node.create_client(ChangeState, f'/{NODE}/change_state')
         self.change_type = ChangeState
-        self.action = ActionClient(node, Execute, '/stable_vf_generator/execute')
+        self.action = ActionClient(node, Execute, f'/{NODE}/execute')
         self.commands: list[Any] = []
         node.create_subscription(TwistStamped, 'cmd_twist', self.commands.append, 100)
 
@@ -108,7 +110,8 @@ def test_the_arm_runs_from_tf_through_the_lifecycle_and_the_execute_action(
         script.watcher.wait_ready(arm)
         parameters = {'model_path': model_path, **GENERATOR_PARAMETERS, 'autostart': False,
                       'pose_source': 'tf', 'ee_frame': 'ee', 'goal_tolerance': 0.005}
-        with installed_process('generator', tmp_path / 'generator.log', parameters) as generator:
+        with installed_process('generator', tmp_path / 'generator.log', parameters,
+                               remaps=[f'__node:={NODE}']) as generator:
             log = tmp_path / 'generator.log'
             assert script.transition('configure'), log.read_text()[-2000:]
             assert script.transition('activate'), log.read_text()[-2000:]
