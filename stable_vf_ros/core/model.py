@@ -53,7 +53,7 @@ from stable_vf_ros.core.lyapunov.candidates import (
     candidate_from_content,
 )
 from stable_vf_ros.core.quaternion import normalized
-from stable_vf_ros.core.safety import FusedFilter, SafetyFilter
+from stable_vf_ros.core.safety import RADIAL_KINDS, SafetyFilter, fused_filter
 from stable_vf_ros.core.workspace import Workspace
 
 FORMAT_TAG = 'stable_vf_ros/model'
@@ -152,13 +152,16 @@ class StableVectorField:
         self.space = space
         self.report: dict[str, Any] = dict(report or {})
         if safety_filter is not None and (
-                candidate.kind != 'quadratic'
+                candidate.kind not in RADIAL_KINDS
+                or (safety_filter.candidate is not None
+                    and safety_filter.candidate is not candidate)
+                or (safety_filter.candidate is None and candidate.kind != 'quadratic')
                 or not np.array_equal(safety_filter.P, self.lyapunov_matrix)
                 or not np.array_equal(safety_filter.goal, self.goal)
                 or not np.array_equal(safety_filter.low, workspace.low)
                 or not np.array_equal(safety_filter.high, workspace.high)):
-            raise ValueError('the safety filter must use this model\'s quadratic candidate, '
-                             'goal and workspace')
+            raise ValueError('the safety filter must use this model\'s candidate (one of '
+                             f'{RADIAL_KINDS}), goal and workspace')
         self._safety_filter = safety_filter
         self._prepare_fast_path()
         if safety_filter is not None:
@@ -180,7 +183,7 @@ class StableVectorField:
         self._c_offset = self._c_half.sum(axis=1)
         self._hidden_buffer = np.empty(self.elm.n_hidden)
         self._fused = (None if self._safety_filter is None
-                       else FusedFilter(self._safety_filter, self._c_half, self._c_offset))
+                       else fused_filter(self._safety_filter, self._c_half, self._c_offset))
         if self._fused is not None:
             self._hidden_buffer = self._fused.hidden
 
@@ -421,12 +424,12 @@ class StableVectorField:
         workspace = Workspace(arrays['workspace.low'], arrays['workspace.high'])
         safety_filter = None
         if 'safety_filter' in content:
-            if version < 3 or candidate.kind != 'quadratic':
-                raise ValueError('a safety filter needs a version 3 file and the quadratic '
-                                 'candidate')
+            if version < 3 or candidate.kind not in RADIAL_KINDS:
+                raise ValueError('a safety filter needs a version 3 file and a candidate of '
+                                 f'the kinds {RADIAL_KINDS}')
             safety_filter = SafetyFilter.from_content(
                 content['safety_filter'], candidate.P, arrays['goal'], workspace.low,
-                workspace.high)
+                workspace.high, candidate=None if candidate.kind == 'quadratic' else candidate)
         return cls(elm, candidate, arrays['goal'], workspace,
                    frame_id=content['frame_id'], units=content['units'], axes=content['axes'],
                    goal_orientation=None if orientation is None else checked_array(

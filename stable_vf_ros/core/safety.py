@@ -1,27 +1,38 @@
 """Run-time safety filter: the executed field is stable by construction, in any dimension.
 
-With the quadratic candidate ``L(x) = 1/2 e^T P e`` (e = x - x*, P symmetric positive definite)
-and Omega the box ``[low, high]`` with x* strictly inside, the executed field is
+With a Lyapunov candidate L that increases along every ray from x* (``e . grad L(x) > 0`` for
+e = x - x* != 0: the quadratic ``L_P = 1/2 e^T P e`` with P symmetric positive definite, where
+``e . grad L = 2 L``, and the WSAQF candidate, where ``e . grad L >= 2 u^T P0 u > 0``, see
+:class:`~stable_vf_ros.core.lyapunov.candidates.WsaqfLyapunov`; both hold for every parameter
+set the candidates accept, so also for every loaded file) and Omega the box ``[low, high]``
+with x* strictly inside, the executed field is
 
     v_safe(x) = argmin_u ||u - v0(x)||^2
-                s.t.  grad L(x)^T u <= -kappa L(x)                 (decay row)
+                s.t.  grad L(x)^T u <= -kappa/2 e . grad L(x)      (decay row)
                       -gamma (x_k - low_k) <= u_k <= gamma (high_k - x_k)   (barrier box)
 
 with ``v0(x) = v(x) - v(x*)`` (the learned field shifted so that x* is its equilibrium),
-``kappa > 0`` the decay rate and ``gamma > kappa / 2`` the barrier rate.
+``kappa > 0`` the decay rate and ``gamma > kappa / 2`` the barrier rate. For L_P the decay row
+is ``grad L^T u <= -kappa L``.
 
 Why this is a proof (the statement :func:`filter_statement` gives):
 
 * **Never empty.** ``u = -gamma e`` meets every row: ``-gamma (x_k - low_k) <= -gamma e_k <=
-  gamma (high_k - x_k)`` because ``low <= x* <= high``, and ``grad L^T u = -2 gamma L <=
-  -kappa L``. With ``gamma' < gamma`` slightly, ``-gamma' e`` meets every row strictly for
-  x != x* (Slater), so the projection is continuous in x; at x*, ``|v_safe| <= 2|v0| +
-  gamma |e| -> 0``.
+  gamma (high_k - x_k)`` because ``low <= x* <= high``, and ``grad L^T u = -gamma e . grad L
+  <= -kappa/2 e . grad L`` as ``e . grad L >= 0``. With ``kappa/2 < gamma' < gamma``,
+  ``-gamma' e`` meets every row strictly for x != x* (Slater: ``e . grad L > 0`` there), so
+  the projection is continuous in x (locally Lipschitz, as grad L is); at x*,
+  ``|v_safe| <= 2|v0| + gamma |e| -> 0``. The candidate's radial property is what replaces a
+  grid: it gives the feasible direction -e at every point of Omega, its border included (-e
+  points into Omega at every face and corner because x* lies inside).
 * **Invariance.** Along any solution, ``d/dt (high_k - x_k) >= -gamma (high_k - x_k)``, so the
   distance to each face never reaches below ``s_k(0) exp(-gamma t) >= 0``: Omega is positively
   invariant (and the field points inward or along every face).
-* **Convergence.** ``dL/dt <= -kappa L`` on Omega, hence ``L(x(t)) <= L(x(0)) exp(-kappa t)``
-  and x(t) -> x* exponentially from every start in Omega; v_safe vanishes only at x*.
+* **Convergence.** ``dL/dt <= -kappa/2 e . grad L(x) < 0`` on Omega minus x*, a continuous
+  bound that vanishes only at x*; L is positive definite (its only zero and minimum is x*), so
+  x* is asymptotically stable and, Omega being compact and invariant, every start in Omega
+  converges to it (LaSalle); v_safe vanishes only at x*. For L_P the bound is ``-kappa L``:
+  ``L(x(t)) <= L(x(0)) exp(-kappa t)``, exponential convergence.
 
 No grid is needed, so this holds in every dimension. Scaling v_safe by a positive factor (the
 generator's ``speed_scale`` and speed clip) keeps every row's sign, hence the guarantee (at a
@@ -63,6 +74,10 @@ _INSIDE = 1.0 - 1e-12
 """Scaled barrier rows below this are inactive on the fused path (round-off goes exact)."""
 
 
+RADIAL_KINDS = ('quadratic', 'wsaqf')
+"""Candidates with ``e . grad L > 0`` for every accepted parameter set: the filter proves them."""
+
+
 class SafetyFilterError(ValueError):
     """The filter's parameters do not give the proof (named which)."""
 
@@ -74,7 +89,7 @@ class SafetyFilter:
     Parameters
     ----------
     P : ndarray, shape (d, d)
-        The quadratic candidate's matrix (symmetric positive definite).
+        The candidate's Hessian at x* (symmetric positive definite; for L_P its matrix).
     goal, low, high : ndarray, shape (d,)
         x* and Omega; ``low < x* < high``.
     decay_rate : float
@@ -83,6 +98,9 @@ class SafetyFilter:
         gamma > kappa / 2, 1/s.
     goal_velocity : ndarray, shape (d,)
         v(x*) of the learned field, subtracted everywhere.
+    candidate : object, optional
+        The Lyapunov candidate, of a kind in :data:`RADIAL_KINDS`, with ``value`` and
+        ``gradient`` (None: L_P with the matrix P).
     """
 
     P: FloatArray
@@ -92,8 +110,16 @@ class SafetyFilter:
     decay_rate: float
     barrier_rate: float
     goal_velocity: FloatArray
+    candidate: Any = None
 
     def __post_init__(self) -> None:
+        if self.candidate is not None:
+            kind = getattr(self.candidate, 'kind', None)
+            if kind not in RADIAL_KINDS:
+                raise SafetyFilterError(f'the filter proves the candidates {RADIAL_KINDS} '
+                                        f'(L rises along every ray from x*), not {kind!r}')
+            if not np.array_equal(self.candidate.goal, self.goal):
+                raise SafetyFilterError('the candidate is centred elsewhere than the goal')
         d = self.goal.size
         for name in ('goal', 'low', 'high', 'goal_velocity'):
             value = getattr(self, name)
@@ -128,11 +154,17 @@ class SafetyFilter:
         points = np.atleast_2d(np.asarray(x, dtype=float))
         shifted = np.atleast_2d(np.asarray(v, dtype=float)) - self.goal_velocity
         error = points - self.goal
-        gradient = error @ self.P.T
+        gradient = self.gradient(points)
         bound = -0.5 * self.decay_rate * np.einsum('ij,ij->i', gradient, error)
         lower = -self.barrier_rate * (points - self.low)
         upper = self.barrier_rate * (self.high - points)
         return _project(shifted, gradient, bound, lower, upper)
+
+    def gradient(self, points: FloatArray) -> FloatArray:
+        """Grad L at points (n, d), shape (n, d): ``P e`` for L_P, else the candidate's."""
+        if self.candidate is None or self.candidate.kind == 'quadratic':
+            return (points - self.goal) @ self.P.T
+        return np.asarray(self.candidate.gradient(points), dtype=float)
 
     def activity(self, x: ArrayLike, v: ArrayLike) -> dict[str, Any]:
         """How often, and how much, the filter changes the learned field at these points.
@@ -168,7 +200,8 @@ class SafetyFilter:
 
     @classmethod
     def from_content(cls, content: Any, matrix: FloatArray, goal: FloatArray,
-                     low: FloatArray, high: FloatArray) -> SafetyFilter:
+                     low: FloatArray, high: FloatArray,
+                     candidate: Any = None) -> SafetyFilter:
         """Rebuild from :meth:`to_content` and the model's candidate, goal and Omega.
 
         Raises
@@ -185,7 +218,8 @@ class SafetyFilter:
                    barrier_rate=checked_scale(content.get('barrier_rate'),
                                               'safety_filter.barrier_rate'),
                    goal_velocity=checked_array(content.get('goal_velocity'), goal.shape,
-                                               'safety_filter.goal_velocity'))
+                                               'safety_filter.goal_velocity'),
+                   candidate=candidate)
 
 
 class FusedFilter:
@@ -250,14 +284,96 @@ class FusedFilter:
                         (safety.barrier_rate * (safety.high - point))[None])[0]
 
 
+class WsaqfFusedFilter:
+    """:class:`FusedFilter` for the WSAQF candidate (the same function, the same common case).
+
+    One matrix product on ``z = [h, x, 1]`` gives ``v0``, ``u = (x - x*) / l``, ``S0 u``, each
+    ``S_k u``, ``v0 + kappa/2 e`` and the scaled barrier rows; the hinges
+    ``f_k = u . S_k u - w_k . u - delta_k`` and ``l grad L = 2 S0 u + sum_k 3 f_k+^2 (2 S_k u -
+    w_k)`` then take a few float operations, and the exact projection runs only when a row is
+    active.
+
+    Parameters
+    ----------
+    safety : SafetyFilter
+        With a WSAQF candidate.
+    c_matrix : ndarray, shape (d, n_hidden)
+    c_offset : ndarray, shape (d,)
+    """
+
+    def __init__(self, safety: SafetyFilter, c_matrix: FloatArray, c_offset: FloatArray) -> None:
+        candidate = safety.candidate
+        d, n_hidden = c_matrix.shape
+        gamma, kappa = safety.barrier_rate, safety.decay_rate
+        middle, half = 0.5 * (safety.low + safety.high), 0.5 * (safety.high - safety.low)
+        scale = 1.0 / (gamma * half)
+        base = c_offset - safety.goal_velocity
+        matrices = [np.eye(d), candidate._s0, *candidate._s]
+        n_blocks = 3 + len(matrices)
+        rows = np.zeros((n_blocks * d, n_hidden + d + 1))
+        rows[:d, :n_hidden], rows[:d, -1] = c_matrix, base
+        for block, matrix in enumerate(matrices, start=1):
+            # u-linear rows: M u = M (x - x*) / l
+            rows[block * d:(block + 1) * d, n_hidden:-1] = matrix / candidate.scale
+            rows[block * d:(block + 1) * d, -1] = -matrix @ candidate.goal / candidate.scale
+        test = (1 + len(matrices)) * d
+        rows[test:test + d, :n_hidden] = c_matrix
+        rows[test:test + d, n_hidden:-1] = 0.5 * kappa * np.eye(d)
+        rows[test:test + d, -1] = base - 0.5 * kappa * safety.goal
+        rows[test + d:, :n_hidden] = c_matrix * scale[:, None]
+        rows[test + d:, n_hidden:-1] = np.diag(gamma * scale)
+        rows[test + d:, -1] = (base - gamma * middle) * scale
+        self.safety = safety
+        self.rows = np.ascontiguousarray(rows)
+        self.inputs = np.zeros(n_hidden + d + 1)
+        self.inputs[-1] = 1.0
+        self.hidden = self.inputs[:n_hidden]
+        """Write the hidden layer here, then call with the point."""
+        self._point = self.inputs[n_hidden:-1]
+        self._out = np.empty(n_blocks * d)
+        self._shifted = self._out[:d]
+        self._terms = [(w.tolist(), float(delta)) for w, delta in
+                       zip(candidate._w, candidate.offset, strict=True)]
+        self._d, self._test = d, test
+
+    def __call__(self, point: FloatArray) -> FloatArray:
+        """v_safe at ``point`` (shape (d,)), the hidden layer already in :attr:`hidden`."""
+        self._point[:] = point
+        np.dot(self.rows, self.inputs, out=self._out)
+        values = self._out.tolist()
+        d, test = self._d, self._test
+        u = values[d:2 * d]
+        gradient = [2.0 * value for value in values[2 * d:3 * d]]
+        for k, (w, delta) in enumerate(self._terms):
+            su = values[(3 + k) * d:(4 + k) * d]
+            hinge = sum(map(operator.mul, su, u)) - sum(map(operator.mul, w, u)) - delta
+            if hinge > 0.0:
+                weight = 3.0 * hinge * hinge
+                gradient = [g + weight * (2.0 * a - b) for g, a, b in zip(gradient, su, w)]
+        if (sum(map(operator.mul, gradient, values[test:test + d])) <= 0.0
+                and max(map(abs, values[test + d:])) < _INSIDE):
+            return self._shifted.copy()
+        return self.safety.apply(point[None], (self._shifted + self.safety.goal_velocity)[None])[0]
+
+
+def fused_filter(safety: SafetyFilter, c_matrix: FloatArray,
+                 c_offset: FloatArray) -> FusedFilter | WsaqfFusedFilter:
+    """The one-point path of this filter's candidate (see :class:`FusedFilter`)."""
+    if safety.candidate is not None and safety.candidate.kind == 'wsaqf':
+        return WsaqfFusedFilter(safety, c_matrix, c_offset)
+    return FusedFilter(safety, c_matrix, c_offset)
+
+
 def design_filter(matrix: FloatArray, goal: FloatArray, low: FloatArray, high: FloatArray,
-                  velocity: Any, points: FloatArray) -> SafetyFilter:
+                  velocity: Any, points: FloatArray, candidate: Any = None) -> SafetyFilter:
     """Choose kappa and gamma so that the filter leaves the learned field alone almost everywhere.
 
     Parameters
     ----------
     matrix, goal, low, high : ndarray
         P, x* and Omega, as :class:`SafetyFilter`.
+    candidate : object, optional
+        The candidate, as :class:`SafetyFilter` (None: L_P).
     velocity : callable
         The learned field, (n, d) -> (n, d).
     points : ndarray, shape (n, d)
@@ -266,7 +382,7 @@ def design_filter(matrix: FloatArray, goal: FloatArray, low: FloatArray, high: F
     Returns
     -------
     SafetyFilter
-        kappa = half the :data:`DECAY_QUANTILE` quantile of ``-dL/dt / L`` (at least
+        kappa = half the :data:`DECAY_QUANTILE` quantile of ``-2 dL/dt / (e . grad L)`` (at least
         :data:`DECAY_FLOOR` speed/size), gamma = twice the :data:`BARRIER_QUANTILE` quantile of
         the outward speed over the distance to the face (at least :data:`BARRIER_FLOOR`
         speed/size, and above kappa / 2).
@@ -277,7 +393,9 @@ def design_filter(matrix: FloatArray, goal: FloatArray, low: FloatArray, high: F
     size = float(np.max(high - low))
     rate_unit = max(speed, 1e-12) / size
     error = points - goal
-    gradient = error @ matrix.T
+    gradient = (error @ matrix.T if candidate is None or candidate.kind == 'quadratic'
+                else np.asarray(candidate.gradient(points), dtype=float))
+    # The decay row's scale: e . grad L / 2 (= L for L_P).
     value = 0.5 * np.einsum('ij,ij->i', gradient, error)
     away = value > 1e-12 * float(np.max(value, initial=0.0))
     ratio = -np.einsum('ij,ij->i', gradient, shifted)[away] / value[away]
@@ -292,16 +410,22 @@ def design_filter(matrix: FloatArray, goal: FloatArray, low: FloatArray, high: F
     barrier = max(2.0 * needed, BARRIER_FLOOR * rate_unit, decay)
     return SafetyFilter(P=np.array(matrix, dtype=float), goal=np.array(goal, dtype=float),
                         low=np.array(low, dtype=float), high=np.array(high, dtype=float),
-                        decay_rate=decay, barrier_rate=barrier, goal_velocity=goal_velocity)
+                        decay_rate=decay, barrier_rate=barrier, goal_velocity=goal_velocity,
+                        candidate=candidate)
 
 
 def filter_statement(safety: SafetyFilter, grid: str) -> str:
     """One line: what the filter proves, and what became of the grid proof."""
+    quadratic = safety.candidate is None or safety.candidate.kind == 'quadratic'
+    decay = (f'dL/dt <= -{safety.decay_rate:.3g} L' if quadratic else
+             f'dL/dt <= -{0.5 * safety.decay_rate:.3g} (x - x*) . grad L, L the '
+             f'{safety.candidate.kind} candidate rising along every ray from x*')
     return (f'certified (run-time filter): the executed field v_safe (v minus v(x*), projected '
-            f'so that dL/dt <= -{safety.decay_rate:.3g} L and each face distance decays no '
+            f'so that {decay} and each face distance decays no '
             f'faster than exp(-{safety.barrier_rate:.3g} t)) keeps Omega positively invariant '
-            'and converges exponentially to x* from every start in Omega, in any dimension '
-            f'and without a grid; grid proof of the learned field: {grid}')
+            f'and converges {"exponentially " if quadratic else ""}to x* from every start in '
+            'Omega, in any dimension and without a grid; grid proof of the learned field: '
+            f'{grid}')
 
 
 def _project(v: FloatArray, g: FloatArray, c: FloatArray, lo: FloatArray,

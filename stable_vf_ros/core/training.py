@@ -57,7 +57,12 @@ from stable_vf_ros.core.lyapunov import (
 )
 from stable_vf_ros.core.model import StableVectorField, validated_metadata
 from stable_vf_ros.core.readout import SOLVERS, ConstrainedReadout, ReadoutError
-from stable_vf_ros.core.safety import SafetyFilter, design_filter, filter_statement
+from stable_vf_ros.core.safety import (
+    RADIAL_KINDS,
+    SafetyFilter,
+    design_filter,
+    filter_statement,
+)
 from stable_vf_ros.core.tube import tube_samples
 from stable_vf_ros.core.workspace import Workspace
 
@@ -100,10 +105,26 @@ earlier: with the reference stage in the pool neither was chosen on 26 shapes x 
 they cost up to 6 s each when they stall.)"""
 AUTO_POOL = 2
 """Stages of ``AUTO_STAGES`` always tried and compared by :func:`reproduction_score`."""
+AUTO_THREADS = 2
+"""Threads the pool's stages run on."""
+AUTO_FILTER_STAGES: tuple[tuple[str, dict[str, Any]], ...] = (
+    ('wsaqf', {'lyapunov': 'wsaqf'}),
+    ('wsaqf_4', {'lyapunov': 'wsaqf', 'lyapunov_components': 4}),
+    ('quadratic_tube', {'lyapunov': 'quadratic'}),
+)
+"""Stages of ``auto`` where the neural ones do not run (d > ``AUTO_NEURAL_MAX_DIMS``, or
+``proof='filter'``): all are tried, with tube samples, each proven by the run-time filter
+(:mod:`~stable_vf_ros.core.safety`: both candidates rise along every ray from x*, which gives
+the proof in every d without a grid), and the one reproducing the training data best wins.
+On 7 LASA shapes rotated into a tilted plane in 3-D (seed 0, certify=False) the WSAQF
+candidate with 2 terms gave a mean held-out DTWD of 2332 mm against 4497 for the quadratic
+one without tubes; 4 terms won on some shapes (BendedLine 1065 against 2287) and lost badly
+on others (Leaf_1 9690 against 2417), hence both, chosen per data set."""
 AUTO_NEURAL_MAX_DIMS = 2
 """Largest d for which ``auto`` tries the neural stages. Their LP samples a grid of Omega (41^d
-points): a 3-D spiral took 13.6 s and 766 MB against 5.8 s for the quadratic candidate, and in
-d >= 5 only the quadratic candidate has the run-time filter's proof."""
+points): a 3-D spiral took 13.6 s and 766 MB against 5.8 s for the quadratic candidate, and
+the neural candidate has no run-time filter proof (it need not rise along rays from x*);
+above, ``AUTO_FILTER_STAGES`` run."""
 AUTO_STAGE_LIMITS = {'max_iterations': 25, 'certificate_rounds': 2, 'stall_iterations': 8,
                      'lyapunov_screen': True}
 """Effort caps of the neural stages of ``auto`` (the quadratic fallback runs uncapped)."""
@@ -155,7 +176,9 @@ class FitOptions:
     Billard 2014, cubed hinge: a few asymmetric quadratic terms, see ``lyapunov_components``)
     or 'auto' (the default: in 2-D two neural stages, the certified one reproducing the
     training data best wins, else a third neural stage, then wsaqf, then quadratic; in d >= 3
-    quadratic, see ``AUTO_STAGES`` and ``AUTO_NEURAL_MAX_DIMS``)."""
+    and with ``proof='filter'`` wsaqf with 2 and 4 terms and quadratic, all with tube samples
+    and the run-time filter, the one reproducing the training data best wins; see
+    ``AUTO_STAGES``, ``AUTO_FILTER_STAGES`` and ``AUTO_NEURAL_MAX_DIMS``)."""
     lyapunov_alpha: float = 0.1
     """Lower bound of P's eigenvalues (the largest is 1)."""
     lyapunov_restarts: int = 2
@@ -233,6 +256,9 @@ class FitOptions:
     dual) or 'osqp' (polished ADMM; also the fallback of the other two)."""
     solver_eps: float = 1e-4
     """OSQP tolerance of its first attempt (tightened until the answer verifies)."""
+    auto_stage: bool = False
+    """Set by ``auto`` on its stages: measurements of the winner only (S/N_s, the filter's
+    activity on Omega) are left to it."""
     evaluation_starts: int = 100
     """N_s random starts for the S/N_s report (0 skips the evaluation)."""
     certificate_cell_budget: int = 500_000
@@ -252,9 +278,9 @@ class FitOptions:
     proof: str = 'auto'
     """Stability proof: 'grid' (the rigorous cell cover of the learned field; the executed
     field is the network), 'filter' (the run-time safety filter of :mod:`~stable_vf_ros.core.
-    safety`: the executed field is v_safe, proven in any d; quadratic candidate only) or 'auto'
-    (the grid up to ``GRID_AUTO_MAX_DIMS``; the filter where the grid does not certify or
-    above that)."""
+    safety`: the executed field is v_safe, proven in any d; quadratic and wsaqf candidates,
+    whose L rises along every ray from x*) or 'auto' (the grid up to ``GRID_AUTO_MAX_DIMS``;
+    the filter where the grid does not certify or above that)."""
 
     def __post_init__(self) -> None:
         positive = ('hidden_neurons', 'regularization', 'input_gain', 'n_candidates',
@@ -309,10 +335,10 @@ class FitOptions:
         if self.proof not in PROOF_CHOICES:
             raise TrainingError(f'option proof must be one of {PROOF_CHOICES}, got '
                                 f'{self.proof!r}')
-        if self.proof == 'filter' and self.lyapunov in ('neural', 'wsaqf'):
-            raise TrainingError("option proof='filter' needs the quadratic candidate (lyapunov "
-                                f"'quadratic' or 'auto'); the {self.lyapunov} candidate is "
-                                'proven by the grid only')
+        if self.proof == 'filter' and self.lyapunov == 'neural':
+            raise TrainingError("option proof='filter' needs a candidate that rises along every "
+                                f"ray from x* (lyapunov one of {RADIAL_KINDS} or 'auto'); the "
+                                'neural candidate is proven by the grid only')
         if self.solver not in SOLVERS:
             raise TrainingError(f'option solver must be one of {SOLVERS}, got {self.solver!r}')
         if (self.border_margin < 0 or self.violator_separation < 0
@@ -762,7 +788,9 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
               progress: Callable[[str], None] | None, **arguments: Any) -> StableVectorField:
     """``lyapunov='auto'``: the stages of ``AUTO_STAGES`` with capped effort, then quadratic.
 
-    The first ``AUTO_POOL`` stages are all tried; of those certified (with ``certify=False``:
+    Above ``AUTO_NEURAL_MAX_DIMS`` (or with ``proof='filter'``) the stages are
+    ``AUTO_FILTER_STAGES``, all tried as a pool, proven by the run-time filter unless the
+    caller sets ``proof``. The first ``AUTO_POOL`` stages are all tried; of those certified (with ``certify=False``:
     trained) the one whose reproductions of the training demonstrations follow them best
     (:func:`reproduction_score`, training data only) wins. If none is, the later stages are
     tried in order and the first certified wins, else the quadratic candidate. The pool's
@@ -786,22 +814,20 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
         model.report['timings']['auto_total'] = time.perf_counter() - started
         return model
 
-    if positions.shape[1] > AUTO_NEURAL_MAX_DIMS or arguments_options.get('proof') == 'filter':
-        model = _fit(x, v, goal, certify=certify, progress=progress, **base,
-                     **quadratic_options)
-        return finish(model, 'quadratic', (
-            "proof='filter' needs the quadratic candidate"
-            if positions.shape[1] <= AUTO_NEURAL_MAX_DIMS else
-            f'd = {positions.shape[1]} > {AUTO_NEURAL_MAX_DIMS}: the quadratic candidate (the '
-            'neural LP grows as 41^d, and above 4-D only the quadratic one has the filter '
-            'proof)'))
+    n_dims = positions.shape[1]
+    filter_pool = n_dims > AUTO_NEURAL_MAX_DIMS or arguments_options.get('proof') == 'filter'
+    table = AUTO_FILTER_STAGES if filter_pool else AUTO_STAGES
+    pool_size = len(AUTO_FILTER_STAGES) if filter_pool else AUTO_POOL
+    # The filter pool proves with the run-time filter unless the caller asks for the grid.
+    proof = ({} if not filter_pool or arguments_options.get('proof', 'auto') != 'auto'
+             else {'proof': 'filter'})
 
     def run_stage(index: int) -> tuple[dict[str, Any], StableVectorField | None]:
         """Fit stage ``index`` (S/N_s deferred to the winner) and score it."""
-        name, overrides = AUTO_STAGES[index]
+        name, overrides = table[index]
         tick = time.perf_counter()
-        trial = {**AUTO_TUBE, **arguments_options, **AUTO_STAGE_LIMITS, **overrides,
-                 'evaluation_starts': 0}
+        trial = {**AUTO_TUBE, **arguments_options, **AUTO_STAGE_LIMITS, **overrides, **proof,
+                 'evaluation_starts': 0, 'auto_stage': True}
         # The pool's stages log at once: each line names its stage.
         labelled = None if progress is None else (
             lambda line: progress(f'auto [{name}]: {line}'))
@@ -825,9 +851,9 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
     # DAQP release the GIL (measured: 0.86 s -> 0.65 s for both on an idle 2-core machine).
     # An interrupt (Ctrl-C) surfaces once both stages have ended (~1 s): threads cannot be
     # cancelled.
-    with ThreadPoolExecutor(max_workers=AUTO_POOL) as executor:
-        outcomes = list(executor.map(run_stage, range(min(AUTO_POOL, len(AUTO_STAGES)))))
-    for index in range(AUTO_POOL, len(AUTO_STAGES)):
+    with ThreadPoolExecutor(max_workers=AUTO_THREADS) as executor:
+        outcomes = list(executor.map(run_stage, range(min(pool_size, len(table)))))
+    for index in range(pool_size, len(table)):
         if any(model is not None for _, model in outcomes):
             break
         outcomes.append(run_stage(index))
@@ -837,13 +863,20 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
     if pool:
         score, name, model = min(pool, key=lambda item: item[0])
         model.report['options']['evaluation_starts'] = evaluation_starts  # the caller's
+        model.report['options']['auto_stage'] = False
+        if model.safety_filter is not None:
+            tick = time.perf_counter()
+            model.report['safety_filter']['on_omega'] = filter_activity_on_omega(
+                model.safety_filter, model.elm, model.workspace, arguments.get('seed', 0))
+            model.report['timings']['safety_filter'] += time.perf_counter() - tick
         if evaluation_starts > 0:
             _evaluate_convergence(model, evaluation_starts, arguments.get('seed', 0),
                                   model.report, model.report['timings'])
         done = 'certified' if certify else 'trained (certify=False)'
+        scores = ', '.join(f'{item[1]} {item[0]:.4g}' for item in pool)
         return finish(model, name, f'stage {name} was {done} and reproduces the training '
-                      f'demonstrations best of {[item[1] for item in pool]} (score '
-                      f'{score:.4g}, DTW on 100 points per demonstration, in units)')
+                      f'demonstrations best of {[item[1] for item in pool]} (scores: {scores}; '
+                      'DTW on 100 points per demonstration, in units)')
     tick = time.perf_counter()
     model = _fit(x, v, goal, certify=certify, progress=progress, **base, **quadratic_options)
     stages.append({'name': 'quadratic', 'outcome': 'certified' if model.certified else
@@ -1043,10 +1076,11 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
     }
     report['E_tr'] = report['training_error']['relative']
     safety: SafetyFilter | None = None
-    if (certify and settings.proof != 'grid' and lyapunov.kind == 'quadratic'
+    if (certify and settings.proof != 'grid' and lyapunov.kind in RADIAL_KINDS
             and (certificate is None or not certificate.certified)):
         tick = time.perf_counter()
-        safety, report['safety_filter'] = _safety_filter(elm, lyapunov, omega, positions, seed)
+        safety, report['safety_filter'] = _safety_filter(
+            elm, lyapunov, omega, positions, seed, measure_omega=not settings.auto_stage)
         timings['safety_filter'] = time.perf_counter() - tick
         if progress is not None:
             progress(f"safety filter: kappa = {safety.decay_rate:.3g}/s, gamma = "
@@ -1167,19 +1201,30 @@ def _add_counterexamples(state: _SamplingState, builder: ConstraintBuilder,
 
 def _safety_filter(elm: ExtremeLearningMachine, lyapunov: CertifiableCandidate,
                    space: Workspace, positions: NDArray[np.float64],
-                   seed: int) -> tuple[SafetyFilter, dict[str, Any]]:
-    """Design the run-time filter on the demonstrations and Omega; measure how often it acts."""
+                   seed: int, measure_omega: bool = True) -> tuple[SafetyFilter, dict[str, Any]]:
+    """Design the run-time filter on the demonstrations and Omega; measure how often it acts.
+
+    ``measure_omega`` False leaves out the ``FILTER_ACTIVITY_POINTS`` uniform points (``auto``
+    measures them on its winner only, :func:`filter_activity_on_omega`).
+    """
     rng = np.random.default_rng([seed, 7])
     inside = positions[space.contains(positions)]
     design = np.vstack([inside, space.sample_interior(rng, FILTER_DESIGN_POINTS)])
     safety = design_filter(lyapunov.P, lyapunov.goal, space.low, space.high, elm.velocity,
-                           design)
-    uniform = space.sample_interior(rng, FILTER_ACTIVITY_POINTS)
+                           design, candidate=None if lyapunov.kind == 'quadratic' else lyapunov)
     report = {'decay_rate': safety.decay_rate, 'barrier_rate': safety.barrier_rate,
               'goal_velocity_norm': float(np.linalg.norm(safety.goal_velocity)),
-              'on_demonstrations': safety.activity(inside, elm.velocity(inside)),
-              'on_omega': safety.activity(uniform, elm.velocity(uniform))}
+              'on_demonstrations': safety.activity(inside, elm.velocity(inside))}
+    if measure_omega:
+        report['on_omega'] = filter_activity_on_omega(safety, elm, space, seed)
     return safety, report
+
+
+def filter_activity_on_omega(safety: SafetyFilter, elm: ExtremeLearningMachine,
+                             space: Workspace, seed: int) -> dict[str, Any]:
+    """How often the filter acts on ``FILTER_ACTIVITY_POINTS`` uniform points of Omega."""
+    uniform = space.sample_interior(np.random.default_rng([seed, 8]), FILTER_ACTIVITY_POINTS)
+    return safety.activity(uniform, elm.velocity(uniform))
 
 
 def _filter_certificate(safety: SafetyFilter, elm: ExtremeLearningMachine,
@@ -1198,7 +1243,8 @@ def _filter_certificate(safety: SafetyFilter, elm: ExtremeLearningMachine,
         worst_interior_bound=None, border_cells_checked=0, border_cells_failed=0,
         border_cells_unresolved=0, failing_border_cells=[], worst_border_bound=None, faces={},
         min_cell_size=0.0, time_s=0.0, time_budget_s=0.0, timed_out=False,
-        lyapunov='quadratic', proof='filter')
+        lyapunov='quadratic' if safety.candidate is None else safety.candidate.kind,
+        proof='filter')
 
 
 def _certify(model: StableVectorField, lyapunov: CertifiableCandidate,
