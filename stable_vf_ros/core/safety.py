@@ -349,7 +349,8 @@ class WsaqfFusedFilter:
             hinge = sum(map(operator.mul, su, u)) - sum(map(operator.mul, w, u)) - delta
             if hinge > 0.0:
                 weight = 3.0 * hinge * hinge
-                gradient = [g + weight * (2.0 * a - b) for g, a, b in zip(gradient, su, w)]
+                gradient = [g + weight * (2.0 * a - b)
+                            for g, a, b in zip(gradient, su, w, strict=True)]
         if (sum(map(operator.mul, gradient, values[test:test + d])) <= 0.0
                 and max(map(abs, values[test + d:])) < _INSIDE):
             return self._shifted.copy()
@@ -358,7 +359,7 @@ class WsaqfFusedFilter:
 
 def fused_filter(safety: SafetyFilter, c_matrix: FloatArray,
                  c_offset: FloatArray) -> FusedFilter | WsaqfFusedFilter:
-    """The one-point path of this filter's candidate (see :class:`FusedFilter`)."""
+    """Return the one-point path of this filter's candidate (see :class:`FusedFilter`)."""
     if safety.candidate is not None and safety.candidate.kind == 'wsaqf':
         return WsaqfFusedFilter(safety, c_matrix, c_offset)
     return FusedFilter(safety, c_matrix, c_offset)

@@ -790,9 +790,9 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
 
     Above ``AUTO_NEURAL_MAX_DIMS`` (or with ``proof='filter'``) the stages are
     ``AUTO_FILTER_STAGES``, all tried as a pool, proven by the run-time filter unless the
-    caller sets ``proof``. The first ``AUTO_POOL`` stages are all tried; of those certified (with ``certify=False``:
-    trained) the one whose reproductions of the training demonstrations follow them best
-    (:func:`reproduction_score`, training data only) wins. If none is, the later stages are
+    caller sets ``proof``. The first ``AUTO_POOL`` stages are all tried; of those certified
+    (with ``certify=False``: trained) the one whose reproductions of the training
+    demonstrations follow them best (:func:`reproduction_score`, training data only) wins. If none is, the later stages are
     tried in order and the first certified wins, else the quadratic candidate. The pool's
     stages run on two threads; every stage reads out with ``AUTO_TUBE`` unless the caller sets
     ``tube_samples``; S/N_s is measured on the winner only. The report's ``auto`` entry
@@ -861,7 +861,7 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
     pool = [(stage['reproduction_score'], stage['name'], model)
             for stage, model in outcomes if model is not None]
     if pool:
-        score, name, model = min(pool, key=lambda item: item[0])
+        _, name, model = min(pool, key=lambda item: item[0])
         model.report['options']['evaluation_starts'] = evaluation_starts  # the caller's
         model.report['options']['auto_stage'] = False
         if model.safety_filter is not None:

@@ -188,8 +188,10 @@ def test_options_name_the_candidate() -> None:
     assert 'wsaqf' in LYAPUNOV_CHOICES
     with pytest.raises(TrainingError, match='lyapunov_components'):
         FitOptions(lyapunov='wsaqf', lyapunov_components=0)
-    with pytest.raises(TrainingError, match='wsaqf candidate is proven by the grid only'):
-        FitOptions(lyapunov='wsaqf', proof='filter')
+    # L rises along every ray from x*: the run-time filter proves it too (not the neural one).
+    assert FitOptions(lyapunov='wsaqf', proof='filter').proof == 'filter'
+    with pytest.raises(TrainingError, match='neural candidate is proven by the grid only'):
+        FitOptions(lyapunov='neural', proof='filter')
 
 
 def lasa(name: str, demos: tuple[int, ...]) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -13,14 +13,17 @@ import pytest
 
 from stable_vf_ros import ModelFileError, TrainingError, fit, load_model
 from stable_vf_ros.core.integrate import rollout
+from stable_vf_ros.core.lyapunov import NeuralLyapunov, WsaqfLyapunov
 from stable_vf_ros.core.model import _checksum
 from stable_vf_ros.core.safety import (
     FusedFilter,
     SafetyFilter,
     SafetyFilterError,
+    WsaqfFusedFilter,
     _project,
     design_filter,
 )
+from stable_vf_ros.core.training import AUTO_FILTER_STAGES
 
 RNG_SEED = 20261216
 
@@ -297,7 +300,7 @@ def test_the_proof_option_chooses_grid_or_filter_in_2d() -> None:
     x, v, goal = reaches(2)
     grid = fit(x, v, goal, seed=0, proof='grid', lyapunov='quadratic')
     assert grid.certified and grid.certificate.proof == 'grid' and grid.safety_filter is None
-    forced = fit(x, v, goal, seed=0, proof='filter')
+    forced = fit(x, v, goal, seed=0, proof='filter', lyapunov='quadratic')
     assert forced.certified and forced.certificate.proof == 'filter'
     # The same learned network: only the executed field differs, by the filter.
     npt.assert_array_equal(forced.elm.output_weights, grid.elm.output_weights)
@@ -307,9 +310,164 @@ def test_the_proof_option_chooses_grid_or_filter_in_2d() -> None:
 
 @pytest.mark.parametrize(('options', 'message'), [
     ({'proof': 'sometimes'}, 'option proof must be one of'),
-    ({'proof': 'filter', 'lyapunov': 'neural'}, 'needs the quadratic candidate'),
+    ({'proof': 'filter', 'lyapunov': 'neural'}, 'rises along every'),
 ])
 def test_bad_proof_options_are_named(options: dict, message: str) -> None:
     x, v, goal = reaches(2)
     with pytest.raises(TrainingError, match=message):
         fit(x, v, goal, **options)
+
+
+# ------------------------------------------------------------- candidates rising along rays
+def random_wsaqf(rng: np.random.Generator, goal: np.ndarray, n_components: int = 3
+                 ) -> WsaqfLyapunov:
+    """A WSAQF candidate with strongly asymmetric terms (their brackets active in Omega)."""
+    n_dims = goal.size
+    root = rng.normal(size=(n_dims, n_dims))
+    components = [m @ m.T for m in rng.normal(size=(n_components, n_dims, n_dims))]
+    return WsaqfLyapunov(root @ root.T + 0.1 * np.eye(n_dims), np.array(components),
+                         rng.normal(size=(n_components, n_dims)), np.full(n_components, 0.02),
+                         goal, scale=1.5)
+
+
+def wsaqf_filter(rng: np.random.Generator, n_dims: int, field) -> SafetyFilter:
+    low, high = -rng.uniform(0.5, 2.0, n_dims), rng.uniform(0.5, 2.0, n_dims)
+    goal = rng.uniform(0.5 * low, 0.5 * high)
+    candidate = random_wsaqf(rng, goal)
+    return SafetyFilter(P=candidate.P, goal=goal, low=low, high=high, decay_rate=0.3,
+                        barrier_rate=2.0, goal_velocity=field(goal[None])[0],
+                        candidate=candidate)
+
+
+@pytest.mark.parametrize('n_dims', [3, 7])
+def test_the_filter_proves_the_wsaqf_candidate_in_every_condition(n_dims: int) -> None:
+    rng = np.random.default_rng([RNG_SEED, 20 + n_dims])
+    field = hostile_field(n_dims, rng)
+    safety = wsaqf_filter(rng, n_dims, field)
+    candidate = safety.candidate
+    x = rng.uniform(safety.low, safety.high, (50_000, n_dims))
+    error = x - safety.goal
+    gradient = candidate.gradient(x)
+    radial = np.einsum('ij,ij->i', gradient, error)
+    assert np.all(radial > 0)  # what the proof rests on, by construction of the candidate
+    # the hinge terms are active on much of Omega: this is not the quadratic case
+    f, _ = candidate._brackets(error / candidate.scale)
+    assert np.mean(np.any(f > 0, axis=1)) > 0.3
+    safe = safety.apply(x, field(x))
+    decrease = np.einsum('ij,ij->i', gradient, safe)
+    assert np.all(decrease <= -0.5 * safety.decay_rate * radial + 1e-9 * np.abs(radial))
+    # The proof's witness -gamma e meets every row wherever x is.
+    witness = -safety.barrier_rate * error
+    assert np.all(np.einsum('ij,ij->i', gradient, witness) <= -0.5 * safety.decay_rate * radial)
+    assert np.all(witness >= -safety.barrier_rate * (x - safety.low) - 1e-12)
+    assert np.all(witness <= safety.barrier_rate * (safety.high - x) + 1e-12)
+    # the filter acted (the field is hostile), and on every face the field points inward
+    assert np.mean(np.linalg.norm(safe - field(x) + safety.goal_velocity, axis=1) > 1e-9) > 0.05
+    for k in range(n_dims):
+        for side, outward in ((safety.low[k], -1.0), (safety.high[k], 1.0)):
+            on_face = x[:2000].copy()
+            on_face[:, k] = side
+            assert np.all(outward * safety.apply(on_face, field(on_face))[:, k] <= 0.0)
+    npt.assert_allclose(safety.apply(safety.goal[None], field(safety.goal[None]))[0], 0.0,
+                        atol=1e-12)
+    assert np.all(np.linalg.norm(safe, axis=1) > 0)
+
+
+@pytest.mark.parametrize('n_dims', [3, 7])
+def test_the_wsaqf_one_point_path_is_the_same_function(n_dims: int) -> None:
+    rng = np.random.default_rng([RNG_SEED, 30 + n_dims])
+    n_hidden = 30
+    c_matrix = rng.normal(size=(n_dims, n_hidden))
+    c_offset = rng.normal(size=n_dims)
+
+    def readout(hidden: np.ndarray) -> np.ndarray:
+        return hidden @ c_matrix.T + c_offset
+
+    safety = wsaqf_filter(rng, n_dims, lambda goal: readout(np.zeros((1, n_hidden))))
+    fused = WsaqfFusedFilter(safety, c_matrix, c_offset)
+    hidden = rng.uniform(-0.3, 0.3, (2000, n_hidden))
+    points = rng.uniform(safety.low, safety.high, (2000, n_dims))
+    expected = safety.apply(points, readout(hidden))
+    active = 0
+    for k in range(len(points)):
+        fused.hidden[:] = hidden[k]
+        npt.assert_allclose(fused(points[k]), expected[k], atol=1e-12)
+        active += not np.allclose(expected[k], readout(hidden[k:k + 1])[0]
+                                  - safety.goal_velocity)
+    assert 0 < active < len(points)  # both branches ran
+
+
+def test_the_filter_refuses_a_candidate_that_need_not_rise_along_rays() -> None:
+    rng = np.random.default_rng([RNG_SEED, 40])
+    goal = np.zeros(3)
+    neural = NeuralLyapunov(rng.normal(size=(5, 3)), rng.normal(size=5),
+                            np.abs(rng.normal(size=5)), goal)
+    with pytest.raises(SafetyFilterError, match='rises along every ray'):
+        SafetyFilter(P=neural.P, goal=goal, low=-np.ones(3), high=np.ones(3), decay_rate=0.3,
+                     barrier_rate=2.0, goal_velocity=np.zeros(3), candidate=neural)
+    wsaqf = random_wsaqf(rng, np.full(3, 0.1))
+    with pytest.raises(SafetyFilterError, match='centred elsewhere'):
+        SafetyFilter(P=wsaqf.P, goal=goal, low=-np.ones(3), high=np.ones(3), decay_rate=0.3,
+                     barrier_rate=2.0, goal_velocity=np.zeros(3), candidate=wsaqf)
+
+
+@pytest.fixture(scope='module')
+def three_d_wsaqf_model():
+    x, v, goal = reaches(3)
+    return fit(x, v, goal, seed=0, lyapunov='wsaqf', proof='filter', tube_samples=500), x
+
+
+def test_a_3d_wsaqf_fit_is_proven_by_the_filter_and_survives_the_file(
+        three_d_wsaqf_model, tmp_path: pathlib.Path) -> None:
+    model, _ = three_d_wsaqf_model
+    assert model.certified and model.certificate.proof == 'filter'
+    assert model.certificate.lyapunov == 'wsaqf'
+    assert model.safety_filter.candidate is model.lyapunov
+    assert 'wsaqf candidate rising along every ray' in model.certificate_statement()
+    points = np.random.default_rng(2).uniform(model.workspace_low, model.workspace_high,
+                                               (500, 3))
+    npt.assert_array_equal(model.velocity(points),
+                           model.safety_filter.apply(points, model.learned_velocity(points)))
+    for point in points[:50]:
+        npt.assert_allclose(model.velocity_at(point), model.velocity(point), atol=1e-12)
+    activity = model.report['safety_filter']
+    assert activity['on_demonstrations']['active_fraction'] < 0.01
+    assert activity['on_omega']['points'] == 100_000
+    assert model.report['dense_check']['passed']
+    path = model.save(tmp_path / 'm.json')
+    loaded = load_model(path)
+    assert loaded.certified and isinstance(loaded.safety_filter.candidate, WsaqfLyapunov)
+    npt.assert_array_equal(loaded.velocity(points), model.velocity(points))
+    # an edited candidate is another field: loaded, but not certified
+    document = json.loads(path.read_text())
+    document['content']['lyapunov']['offset'][0] *= 2.0
+    document['sha256'] = _checksum(document['format'], document['version'],
+                                   document['content'])
+    edited = tmp_path / 'edited.json'
+    edited.write_text(json.dumps(document))
+    assert not load_model(edited).certified
+    # a filter on a candidate it cannot prove is refused
+    document = json.loads(path.read_text())
+    document['content']['lyapunov'] = {'type': 'neural', 'eps': 1.0,
+                                       'input_weights': [[1.0, 0.0, 0.0]], 'biases': [0.0],
+                                       'output_weights': [0.1]}
+    document['sha256'] = _checksum(document['format'], document['version'],
+                                   document['content'])
+    edited.write_text(json.dumps(document))
+    with pytest.raises(ModelFileError, match='safety filter needs'):
+        load_model(edited)
+
+
+def test_auto_in_3d_chooses_among_the_filter_stages_by_the_training_score() -> None:
+    x, v, goal = reaches(3, seed=5)
+    model = fit(x, v, goal, seed=0, evaluation_starts=0)
+    auto = model.report['auto']
+    names = [name for name, _ in AUTO_FILTER_STAGES]
+    assert [stage['name'] for stage in auto['stages']] == names
+    scores = {stage['name']: stage['reproduction_score'] for stage in auto['stages']
+              if stage.get('reproduction_score') is not None}
+    assert auto['chosen'] == min(scores, key=scores.get)
+    assert 'scores:' in auto['reason']
+    assert model.certified and model.certificate.proof == 'filter'
+    assert model.report['n_tube_samples'] > 0  # every stage reads out with tube samples
+    assert model.report['safety_filter']['on_omega']['points'] == 100_000
