@@ -792,8 +792,9 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
     ``AUTO_FILTER_STAGES``, all tried as a pool, proven by the run-time filter unless the
     caller sets ``proof``. The first ``AUTO_POOL`` stages are all tried; of those certified
     (with ``certify=False``: trained) the one whose reproductions of the training
-    demonstrations follow them best (:func:`reproduction_score`, training data only) wins. If none is, the later stages are
-    tried in order and the first certified wins, else the quadratic candidate. The pool's
+    demonstrations follow them best (:func:`reproduction_score`, training data only) wins.
+    If none is, the later stages are tried in order and the first certified wins, else the
+    quadratic candidate. The pool's
     stages run on two threads; every stage reads out with ``AUTO_TUBE`` unless the caller sets
     ``tube_samples``; S/N_s is measured on the winner only. The report's ``auto`` entry
     lists every stage tried, its outcome, its score and its time.
