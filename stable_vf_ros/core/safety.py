@@ -287,11 +287,12 @@ class FusedFilter:
 class WsaqfFusedFilter:
     """:class:`FusedFilter` for the WSAQF candidate (the same function, the same common case).
 
-    One matrix product on ``z = [h, x, 1]`` gives ``v0``, ``u = (x - x*) / l``, ``S0 u``, each
-    ``S_k u``, ``v0 + kappa/2 e`` and the scaled barrier rows; the hinges
-    ``f_k = u . S_k u - w_k . u - delta_k`` and ``l grad L = 2 S0 u + sum_k 3 f_k+^2 (2 S_k u -
-    w_k)`` then take a few float operations, and the exact projection runs only when a row is
-    active.
+    On ``u = (x - x*) / l`` and ``t = v0 + kappa/2 e``, ``l grad L . t = 2 S0 u . t + sum_k
+    3 f_k+^2 (2 S_k u . t - w_k . t)`` with the hinges ``f_k = (2 S_k u) . u / 2 - w_k . u -
+    delta_k``. One matrix product on ``z = [h, x, 1]`` gives every factor that is affine in x
+    (``v0``, ``t``, ``2 S0 u``, each ``2 S_k u``, ``u``, the scaled barrier rows, ``w_k . u``
+    and ``w_k . t``); the test then costs 1 + 2 K dot products of d floats, and the exact
+    projection runs only when a row is active.
 
     Parameters
     ----------
@@ -308,51 +309,60 @@ class WsaqfFusedFilter:
         middle, half = 0.5 * (safety.low + safety.high), 0.5 * (safety.high - safety.low)
         scale = 1.0 / (gamma * half)
         base = c_offset - safety.goal_velocity
-        matrices = [np.eye(d), candidate._s0, *candidate._s]
-        n_blocks = 3 + len(matrices)
-        rows = np.zeros((n_blocks * d, n_hidden + d + 1))
-        rows[:d, :n_hidden], rows[:d, -1] = c_matrix, base
-        for block, matrix in enumerate(matrices, start=1):
-            # u-linear rows: M u = M (x - x*) / l
-            rows[block * d:(block + 1) * d, n_hidden:-1] = matrix / candidate.scale
-            rows[block * d:(block + 1) * d, -1] = -matrix @ candidate.goal / candidate.scale
-        test = (1 + len(matrices)) * d
-        rows[test:test + d, :n_hidden] = c_matrix
-        rows[test:test + d, n_hidden:-1] = 0.5 * kappa * np.eye(d)
-        rows[test:test + d, -1] = base - 0.5 * kappa * safety.goal
-        rows[test + d:, :n_hidden] = c_matrix * scale[:, None]
-        rows[test + d:, n_hidden:-1] = np.diag(gamma * scale)
-        rows[test + d:, -1] = (base - gamma * middle) * scale
+        n_terms = candidate.n_components
+        width = n_hidden + d + 1
+        v0 = np.zeros((d, width))
+        v0[:, :n_hidden], v0[:, -1] = c_matrix, base
+        test = v0.copy()
+        test[:, n_hidden:-1] = 0.5 * kappa * np.eye(d)
+        test[:, -1] -= 0.5 * kappa * safety.goal
+
+        def linear_in_u(matrix: FloatArray) -> FloatArray:
+            """Rows of ``matrix u = matrix (x - x*) / l``."""
+            rows = np.zeros((matrix.shape[0], width))
+            rows[:, n_hidden:-1] = matrix / candidate.scale
+            rows[:, -1] = -matrix @ candidate.goal / candidate.scale
+            return rows
+
+        barrier = np.zeros((d, width))
+        barrier[:, :n_hidden] = c_matrix * scale[:, None]
+        barrier[:, n_hidden:-1] = np.diag(gamma * scale)
+        barrier[:, -1] = (base - gamma * middle) * scale
+        blocks = [v0, test, linear_in_u(2.0 * candidate._s0),
+                  *[linear_in_u(2.0 * matrix) for matrix in candidate._s],
+                  linear_in_u(np.eye(d)), barrier,
+                  linear_in_u(candidate._w), candidate._w @ test]
         self.safety = safety
-        self.rows = np.ascontiguousarray(rows)
-        self.inputs = np.zeros(n_hidden + d + 1)
+        self.rows = np.ascontiguousarray(np.vstack(blocks))
+        self.inputs = np.zeros(width)
         self.inputs[-1] = 1.0
         self.hidden = self.inputs[:n_hidden]
         """Write the hidden layer here, then call with the point."""
         self._point = self.inputs[n_hidden:-1]
-        self._out = np.empty(n_blocks * d)
+        self._out = np.empty(self.rows.shape[0])
         self._shifted = self._out[:d]
-        self._terms = [(w.tolist(), float(delta)) for w, delta in
-                       zip(candidate._w, candidate.offset, strict=True)]
-        self._d, self._test = d, test
+        self._offsets = candidate.offset.tolist()
+        self._d, self._n_terms = d, n_terms
 
     def __call__(self, point: FloatArray) -> FloatArray:
         """v_safe at ``point`` (shape (d,)), the hidden layer already in :attr:`hidden`."""
         self._point[:] = point
         np.dot(self.rows, self.inputs, out=self._out)
         values = self._out.tolist()
-        d, test = self._d, self._test
-        u = values[d:2 * d]
-        gradient = [2.0 * value for value in values[2 * d:3 * d]]
-        for k, (w, delta) in enumerate(self._terms):
+        d, n_terms = self._d, self._n_terms
+        test = values[d:2 * d]
+        slope = sum(map(operator.mul, values[2 * d:3 * d], test))
+        u_start = (3 + n_terms) * d
+        u = values[u_start:u_start + d]
+        tail = u_start + 2 * d
+        for k in range(n_terms):
             su = values[(3 + k) * d:(4 + k) * d]
-            hinge = sum(map(operator.mul, su, u)) - sum(map(operator.mul, w, u)) - delta
+            hinge = (0.5 * sum(map(operator.mul, su, u)) - values[tail + k]
+                     - self._offsets[k])
             if hinge > 0.0:
-                weight = 3.0 * hinge * hinge
-                gradient = [g + weight * (2.0 * a - b)
-                            for g, a, b in zip(gradient, su, w, strict=True)]
-        if (sum(map(operator.mul, gradient, values[test:test + d])) <= 0.0
-                and max(map(abs, values[test + d:])) < _INSIDE):
+                slope += 3.0 * hinge * hinge * (sum(map(operator.mul, su, test))
+                                                - values[tail + n_terms + k])
+        if slope <= 0.0 and max(map(abs, values[u_start + d:tail])) < _INSIDE:
             return self._shifted.copy()
         return self.safety.apply(point[None], (self._shifted + self.safety.goal_velocity)[None])[0]
 

@@ -107,6 +107,10 @@ AUTO_POOL = 2
 """Stages of ``AUTO_STAGES`` always tried and compared by :func:`reproduction_score`."""
 AUTO_THREADS = 2
 """Threads the pool's stages run on."""
+AUTO_FILTER_LIMITS = {'success_fraction': 0.995}
+"""Sampling of the filter pool's stages: the filter proves the executed field whatever the
+few samples Alg. 1 leaves violating (it corrects the field there), so Alg. 1 stops once each
+draw satisfies this fraction instead of chasing the last pockets along the edges of Omega."""
 AUTO_FILTER_STAGES: tuple[tuple[str, dict[str, Any]], ...] = (
     ('wsaqf', {'lyapunov': 'wsaqf'}),
     ('wsaqf_4', {'lyapunov': 'wsaqf', 'lyapunov_components': 4}),
@@ -821,7 +825,7 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
     pool_size = len(AUTO_FILTER_STAGES) if filter_pool else AUTO_POOL
     # The filter pool proves with the run-time filter unless the caller asks for the grid.
     proof = ({} if not filter_pool or arguments_options.get('proof', 'auto') != 'auto'
-             else {'proof': 'filter'})
+             else {'proof': 'filter', **AUTO_FILTER_LIMITS})
 
     def run_stage(index: int) -> tuple[dict[str, Any], StableVectorField | None]:
         """Fit stage ``index`` (S/N_s deferred to the winner) and score it."""
