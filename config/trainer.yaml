@@ -67,7 +67,7 @@ stable_vf_trainer:
     workspace_margin: 0.1
     # Scale of the random input weights and biases (inputs normalised to the workspace). Allowed: > 0.
     input_gain: 6.0
-    # Lyapunov candidate: auto (2-D: two neural candidates, the tube one and the cost-to-go one, each read out with tube samples that lead back to the demonstrations; the certified one whose reproductions of the training demonstrations follow them best wins, else a third neural candidate, then wsaqf, then quadratic; 3-D and up: quadratic), quadratic (the paper's L_P), neural (Neumann et al. 2013, follows demonstrations that first move away from the goal) or wsaqf (Khansari-Zadeh & Billard 2014: a few asymmetric quadratic terms, a fast fit). Allowed: 'quadratic' or 'neural' or 'wsaqf' or 'auto'.
+    # Lyapunov candidate: auto (2-D: two neural candidates, the tube one and the cost-to-go one, each read out with tube samples that lead back to the demonstrations; the certified one whose reproductions of the training demonstrations follow them best wins, else a third neural candidate, then wsaqf, then quadratic; 3-D and up: wsaqf with 2 and 4 terms and quadratic, each with tube samples and the run-time filter, the one that reproduces the training demonstrations best wins), quadratic (the paper's L_P), neural (Neumann et al. 2013, follows demonstrations that first move away from the goal) or wsaqf (Khansari-Zadeh & Billard 2014: a few asymmetric quadratic terms, a fast fit). Allowed: 'quadratic' or 'neural' or 'wsaqf' or 'auto'.
     lyapunov: 'auto'
     # Regression samples around the demonstrations that teach the field to follow the nearest one and drift back to it: -1 (default) lets the Lyapunov candidate choose (auto: 1000 in its stages; an explicit candidate: none), 0 none (the paper's regression), n > 0 that many. Allowed: -1 to 100000.
     tube_samples: -1
@@ -75,7 +75,7 @@ stable_vf_trainer:
     seed: 0
     # Prove stability on the whole workspace; if the proof fails nothing is written. false: skip it and write an uncertified model.
     certify: true
-    # Stability proof when certify is true: grid (the cell cover of the learned field), filter (a run-time safety filter makes the executed field stable in any dimension; quadratic candidate) or auto (the grid up to 4-D, the filter where the grid does not certify or above). Allowed: 'auto' or 'grid' or 'filter'.
+    # Stability proof when certify is true: grid (the cell cover of the learned field), filter (a run-time safety filter makes the executed field stable in any dimension; quadratic or wsaqf candidate) or auto (the grid up to 4-D, the filter where the grid does not certify or above). Allowed: 'auto' or 'grid' or 'filter'.
     proof: 'auto'
     # Model file to write (JSON); required.
     output: ''

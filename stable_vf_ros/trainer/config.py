@@ -238,8 +238,10 @@ class TrainerConfig:
         'Lyapunov candidate: auto (2-D: two neural candidates, the tube one and the cost-to-go '
         'one, each read out with tube samples that lead back to the demonstrations; the '
         'certified one whose reproductions of the training demonstrations follow them best '
-        'wins, else a third neural candidate, then wsaqf, then quadratic; 3-D and up: '
-        'quadratic), quadratic (the paper\'s L_P), '
+        'wins, else a third neural candidate, then wsaqf, then quadratic; 3-D and up: wsaqf '
+        'with 2 and 4 terms and quadratic, each with tube samples and the run-time filter, the '
+        'one that reproduces the training demonstrations best wins), quadratic (the paper\'s '
+        'L_P), '
         'neural (Neumann et al. 2013, follows demonstrations that first move away from the '
         'goal) or wsaqf (Khansari-Zadeh & Billard 2014: a few asymmetric quadratic terms, a '
         'fast fit).',
@@ -269,7 +271,8 @@ class TrainerConfig:
         _LEARNER.proof,
         'Stability proof when certify is true: grid (the cell cover of the learned field), '
         'filter (a run-time safety filter makes the executed field stable in any dimension; '
-        'quadratic candidate) or auto (the grid up to 4-D, the filter where the grid does not '
+        'quadratic or wsaqf candidate) or auto (the grid up to 4-D, the filter where the grid '
+        'does not '
         'certify or above).',
         choices=PROOF_CHOICES,
         read_only=True,
