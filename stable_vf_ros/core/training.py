@@ -107,10 +107,13 @@ AUTO_POOL = 2
 """Stages of ``AUTO_STAGES`` always tried and compared by :func:`reproduction_score`."""
 AUTO_THREADS = 2
 """Threads the pool's stages run on."""
-AUTO_FILTER_LIMITS = {'success_fraction': 0.995}
+AUTO_FILTER_LIMITS = {'success_fraction': 0.995, 'clean_draws': 1, 'final_check_points': 2000}
 """Sampling of the filter pool's stages: the filter proves the executed field whatever the
 few samples Alg. 1 leaves violating (it corrects the field there), so Alg. 1 stops once each
-draw satisfies this fraction instead of chasing the last pockets along the edges of Omega."""
+draw satisfies this fraction instead of chasing the last pockets along the edges of Omega
+(7 stacked LASA dimensions: every stage failed in 25 iterations with p = 1, with 0.995 all
+were certified), after one clean draw and a final one of 2000 (on 4 tilted LASA shapes the
+same fields as with 2 and 10 000, 10-30 % faster)."""
 AUTO_FILTER_STAGES: tuple[tuple[str, dict[str, Any]], ...] = (
     ('wsaqf', {'lyapunov': 'wsaqf'}),
     ('wsaqf_4', {'lyapunov': 'wsaqf', 'lyapunov_components': 4}),
