@@ -826,9 +826,10 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
     filter_pool = n_dims > AUTO_NEURAL_MAX_DIMS or arguments_options.get('proof') == 'filter'
     table = AUTO_FILTER_STAGES if filter_pool else AUTO_STAGES
     pool_size = len(AUTO_FILTER_STAGES) if filter_pool else AUTO_POOL
-    # The filter pool proves with the run-time filter unless the caller asks for the grid.
+    # The filter pool proves with the run-time filter unless the caller asks for the grid;
+    # only a filtered field may leave Alg. 1 a few violating samples (certify=False: none).
     proof = ({} if not filter_pool or arguments_options.get('proof', 'auto') != 'auto'
-             else {'proof': 'filter', **AUTO_FILTER_LIMITS})
+             else {'proof': 'filter', **(AUTO_FILTER_LIMITS if certify else {})})
 
     def run_stage(index: int) -> tuple[dict[str, Any], StableVectorField | None]:
         """Fit stage ``index`` (S/N_s deferred to the winner) and score it."""
