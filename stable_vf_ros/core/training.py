@@ -107,13 +107,16 @@ AUTO_POOL = 2
 """Stages of ``AUTO_STAGES`` always tried and compared by :func:`reproduction_score`."""
 AUTO_THREADS = 2
 """Threads the pool's stages run on."""
-AUTO_FILTER_LIMITS = {'success_fraction': 0.995, 'clean_draws': 1, 'final_check_points': 2000}
-"""Sampling of the filter pool's stages: the filter proves the executed field whatever the
-few samples Alg. 1 leaves violating (it corrects the field there), so Alg. 1 stops once each
-draw satisfies this fraction instead of chasing the last pockets along the edges of Omega
-(7 stacked LASA dimensions: every stage failed in 25 iterations with p = 1, with 0.995 all
-were certified), after one clean draw and a final one of 2000 (on 4 tilted LASA shapes the
-same fields as with 2 and 10 000, 10-30 % faster)."""
+AUTO_FILTER_LIMITS = {'success_fraction': 0.999, 'clean_draws': 1, 'final_check_points': 2000,
+                      'demonstration_checks': True}
+"""Sampling of the filter pool's stages (with ``certify=True``): the filter proves the executed
+field whatever the few samples Alg. 1 leaves violating (it corrects the field there), so
+Alg. 1 stops once 99.9 % of each draw holds instead of chasing the last pockets along the
+edges of Omega (7 stacked LASA dimensions: every stage failed in 25 iterations with p = 1;
+with p < 1 all were certified), after one clean draw and a final one of 2000 (on 4 tilted
+LASA shapes the same fields as with 2 and 10 000, 10-30 % faster). The demonstrated points
+are part of every draw, so the filter leaves the field alone there (tilted Snake: it acted
+on 1.5 % of them with p = 0.999 alone, on none with them)."""
 AUTO_FILTER_STAGES: tuple[tuple[str, dict[str, Any]], ...] = (
     ('wsaqf', {'lyapunov': 'wsaqf'}),
     ('wsaqf_4', {'lyapunov': 'wsaqf', 'lyapunov_components': 4}),
@@ -263,6 +266,10 @@ class FitOptions:
     dual) or 'osqp' (polished ADMM; also the fallback of the other two)."""
     solver_eps: float = 1e-4
     """OSQP tolerance of its first attempt (tightened until the answer verifies)."""
+    demonstration_checks: bool = False
+    """Check L-dot on the demonstrated points in every draw of Alg. 1 (their violators become
+    constraints like any other): ``auto`` sets it where the run-time filter proves, so that
+    the filter need not correct the field on the demonstrations."""
     auto_stage: bool = False
     """Set by ``auto`` on its stages: measurements of the winner only (S/N_s, the filter's
     activity on Omega) are left to it."""
@@ -614,11 +621,13 @@ def _sample_constraints(builder: ConstraintBuilder, readout: ConstrainedReadout,
                         rng: np.random.Generator,
                         progress: Callable[[str], None] | None = None,
                         state: _SamplingState | None = None,
+                        anchors: NDArray[np.float64] | None = None,
                         ) -> tuple[NDArray[np.float64], dict[str, Any], _SamplingState]:
     """Alg. 1: returns the read-out W (n_dims, n_hidden), the sampling statistics and the pools.
 
     With ``state`` (the pools of an earlier call, possibly grown since), sampling resumes from
-    them instead of starting from the goal's rows alone.
+    them instead of starting from the goal's rows alone. ``anchors`` (shape (m, d), outside
+    the goal's excluded ball) join the interior samples of every draw.
     """
     n_dims = builder.elm.n_dims
     diagonal = workspace.diagonal
@@ -645,6 +654,13 @@ def _sample_constraints(builder: ConstraintBuilder, readout: ConstrainedReadout,
         # A sample satisfies its condition with half the imposed margin (see module docstring).
         interior, slack_decrease, border, normals, slack_border = _draw(
             builder, workspace, rng, size, weights, exclusion)
+        if anchors is not None and anchors.shape[0]:
+            # The demonstrated points are checked in every draw: the filter should not have
+            # to correct the field where the user showed it.
+            rows = builder.lyapunov_decrease(anchors)
+            interior = np.vstack([interior, anchors])
+            slack_decrease = np.concatenate([slack_decrease,
+                                             0.5 * rows.bounds - rows.values(weights)])
         # Corners are where the border fails first (several faces' conditions meet).
         corner_slack = 0.5 * corner_rows.bounds - corner_rows.values(weights)
         border = np.vstack([corners, border])
@@ -1031,10 +1047,15 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
     timings['certificate'] = 0.0
     run_grid = certify and (settings.proof == 'grid' or (
         settings.proof == 'auto' and n_dims <= GRID_AUTO_MAX_DIMS))
+    anchors = None
+    if settings.demonstration_checks:
+        inside = positions[omega.contains(positions)]
+        anchors = inside[np.linalg.norm(inside - target, axis=1)
+                         > settings.exclusion_radius * omega.diagonal]
     for certificate_round in range(settings.certificate_rounds + 1):
         try:
             weights, round_stats, state = _sample_constraints(
-                builder, readout, omega, settings, rng, progress, state)
+                builder, readout, omega, settings, rng, progress, state, anchors)
         except ReadoutError as error:
             raise TrainingError(str(error)) from None
         sampling = _merged_sampling_stats(sampling, round_stats)
