@@ -327,7 +327,9 @@ class FitOptions:
             ('tube_pull', _is_finite(self.tube_pull) and self.tube_pull >= 0,
              'a finite number >= 0'),
             ('tube_weight', _is_finite(self.tube_weight) and self.tube_weight > 0,
-             'a finite number > 0'))
+             'a finite number > 0'),
+            ('demonstration_checks', isinstance(self.demonstration_checks, bool), 'a bool'),
+            ('auto_stage', isinstance(self.auto_stage, bool), 'a bool'))
         for name, valid, expected in checks:
             if not valid:
                 raise TrainingError(f'option {name} must be {expected}, got '

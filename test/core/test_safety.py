@@ -471,3 +471,8 @@ def test_auto_in_3d_chooses_among_the_filter_stages_by_the_training_score() -> N
     assert model.certified and model.certificate.proof == 'filter'
     assert model.report['n_tube_samples'] > 0  # every stage reads out with tube samples
     assert model.report['safety_filter']['on_omega']['points'] == 100_000
+    # the demonstrated points are checked in every draw: the filter leaves them alone
+    assert model.report['options']['demonstration_checks']
+    assert model.report['safety_filter']['on_demonstrations']['active_fraction'] < 0.01
+    with pytest.raises(TrainingError, match='demonstration_checks must be a bool'):
+        fit(x, v, goal, demonstration_checks=1)
