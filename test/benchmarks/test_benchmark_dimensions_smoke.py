@@ -36,7 +36,8 @@ def test_benchmark_prints_the_table(tmp_path, capsys) -> None:
     outputs = [line.split('|')[1].strip() for line in table.splitlines()
                if line.startswith(('| twist', '| pose'))]
     assert outputs == ['twist', 'pose']
-    assert all('certified (grid)' in row for row in rows)
+    # 2-D: auto's neural candidate, proven by the grid; 3-D: auto's filter pool
+    assert 'certified (grid)' in rows[0] and 'certified (filter)' in rows[1]
 
 
 def test_above_four_dimensions_the_filter_proves(capsys) -> None:
