@@ -121,11 +121,15 @@ AUTO_FILTER_STAGES: tuple[tuple[str, dict[str, Any]], ...] = (
     ('wsaqf', {'lyapunov': 'wsaqf'}),
     ('wsaqf_4', {'lyapunov': 'wsaqf', 'lyapunov_components': 4}),
     ('quadratic_tube', {'lyapunov': 'quadratic'}),
+    ('quadratic_no_tube', {'lyapunov': 'quadratic', 'tube_samples': 0}),
 )
 """Stages of ``auto`` where the neural ones do not run (d > ``AUTO_NEURAL_MAX_DIMS``, or
 ``proof='filter'``): all are tried, with tube samples, each proven by the run-time filter
 (:mod:`~stable_vf_ros.core.safety`: both candidates rise along every ray from x*, which gives
 the proof in every d without a grid), and the one reproducing the training data best wins.
+The last is the paper's regression (no tube samples): on some shapes the tube costs more
+than it gives (tilted JShape 698 mm with it, 480 without), and on two threads a fourth stage
+runs beside the third, at little extra wall time.
 On 7 LASA shapes rotated into a tilted plane in 3-D (seed 0, certify=False) the WSAQF
 candidate with 2 terms gave a mean held-out DTWD of 2332 mm against 4497 for the quadratic
 one without tubes; 4 terms won on some shapes (BendedLine 1065 against 2287) and lost badly
