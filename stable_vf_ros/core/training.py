@@ -57,7 +57,12 @@ from stable_vf_ros.core.lyapunov import (
 )
 from stable_vf_ros.core.model import StableVectorField, validated_metadata
 from stable_vf_ros.core.readout import SOLVERS, ConstrainedReadout, ReadoutError
-from stable_vf_ros.core.safety import SafetyFilter, design_filter, filter_statement
+from stable_vf_ros.core.safety import (
+    RADIAL_KINDS,
+    SafetyFilter,
+    design_filter,
+    filter_statement,
+)
 from stable_vf_ros.core.tube import tube_samples
 from stable_vf_ros.core.workspace import Workspace
 
@@ -100,10 +105,40 @@ earlier: with the reference stage in the pool neither was chosen on 26 shapes x 
 they cost up to 6 s each when they stall.)"""
 AUTO_POOL = 2
 """Stages of ``AUTO_STAGES`` always tried and compared by :func:`reproduction_score`."""
+AUTO_THREADS = 2
+"""Threads the pool's stages run on."""
+AUTO_FILTER_LIMITS = {'success_fraction': 0.999, 'clean_draws': 1, 'final_check_points': 2000,
+                      'demonstration_checks': True}
+"""Sampling of the filter pool's stages (with ``certify=True``): the filter proves the executed
+field whatever the few samples Alg. 1 leaves violating (it corrects the field there), so
+Alg. 1 stops once 99.9 % of each draw holds instead of chasing the last pockets along the
+edges of Omega (7 stacked LASA dimensions: every stage failed in 25 iterations with p = 1;
+with p < 1 all were certified), after one clean draw and a final one of 2000 (on 4 tilted
+LASA shapes the same fields as with 2 and 10 000, 10-30 % faster). The demonstrated points
+are part of every draw, so the filter leaves the field alone there (tilted Snake: it acted
+on 1.5 % of them with p = 0.999 alone, on none with them)."""
+AUTO_FILTER_STAGES: tuple[tuple[str, dict[str, Any]], ...] = (
+    ('wsaqf', {'lyapunov': 'wsaqf'}),
+    ('wsaqf_4', {'lyapunov': 'wsaqf', 'lyapunov_components': 4}),
+    ('quadratic_tube', {'lyapunov': 'quadratic'}),
+    ('quadratic_no_tube', {'lyapunov': 'quadratic', 'tube_samples': 0}),
+)
+"""Stages of ``auto`` where the neural ones do not run (d > ``AUTO_NEURAL_MAX_DIMS``, or
+``proof='filter'``): all are tried, with tube samples, each proven by the run-time filter
+(:mod:`~stable_vf_ros.core.safety`: both candidates rise along every ray from x*, which gives
+the proof in every d without a grid), and the one reproducing the training data best wins.
+The last is the paper's regression (no tube samples): on some shapes the tube costs more
+than it gives (tilted JShape 698 mm with it, 480 without), and on two threads a fourth stage
+runs beside the third, at little extra wall time.
+On 7 LASA shapes rotated into a tilted plane in 3-D (seed 0, certify=False) the WSAQF
+candidate with 2 terms gave a mean held-out DTWD of 2332 mm against 4497 for the quadratic
+one without tubes; 4 terms won on some shapes (BendedLine 1065 against 2287) and lost badly
+on others (Leaf_1 9690 against 2417), hence both, chosen per data set."""
 AUTO_NEURAL_MAX_DIMS = 2
 """Largest d for which ``auto`` tries the neural stages. Their LP samples a grid of Omega (41^d
-points): a 3-D spiral took 13.6 s and 766 MB against 5.8 s for the quadratic candidate, and in
-d >= 5 only the quadratic candidate has the run-time filter's proof."""
+points): a 3-D spiral took 13.6 s and 766 MB against 5.8 s for the quadratic candidate, and
+the neural candidate has no run-time filter proof (it need not rise along rays from x*);
+above, ``AUTO_FILTER_STAGES`` run."""
 AUTO_STAGE_LIMITS = {'max_iterations': 25, 'certificate_rounds': 2, 'stall_iterations': 8,
                      'lyapunov_screen': True}
 """Effort caps of the neural stages of ``auto`` (the quadratic fallback runs uncapped)."""
@@ -155,7 +190,9 @@ class FitOptions:
     Billard 2014, cubed hinge: a few asymmetric quadratic terms, see ``lyapunov_components``)
     or 'auto' (the default: in 2-D two neural stages, the certified one reproducing the
     training data best wins, else a third neural stage, then wsaqf, then quadratic; in d >= 3
-    quadratic, see ``AUTO_STAGES`` and ``AUTO_NEURAL_MAX_DIMS``)."""
+    and with ``proof='filter'`` wsaqf with 2 and 4 terms and quadratic, all with tube samples
+    and the run-time filter, the one reproducing the training data best wins; see
+    ``AUTO_STAGES``, ``AUTO_FILTER_STAGES`` and ``AUTO_NEURAL_MAX_DIMS``)."""
     lyapunov_alpha: float = 0.1
     """Lower bound of P's eigenvalues (the largest is 1)."""
     lyapunov_restarts: int = 2
@@ -233,6 +270,13 @@ class FitOptions:
     dual) or 'osqp' (polished ADMM; also the fallback of the other two)."""
     solver_eps: float = 1e-4
     """OSQP tolerance of its first attempt (tightened until the answer verifies)."""
+    demonstration_checks: bool = False
+    """Check L-dot on the demonstrated points in every draw of Alg. 1 (their violators become
+    constraints like any other): ``auto`` sets it where the run-time filter proves, so that
+    the filter need not correct the field on the demonstrations."""
+    auto_stage: bool = False
+    """Set by ``auto`` on its stages: measurements of the winner only (S/N_s, the filter's
+    activity on Omega) are left to it."""
     evaluation_starts: int = 100
     """N_s random starts for the S/N_s report (0 skips the evaluation)."""
     certificate_cell_budget: int = 500_000
@@ -252,9 +296,9 @@ class FitOptions:
     proof: str = 'auto'
     """Stability proof: 'grid' (the rigorous cell cover of the learned field; the executed
     field is the network), 'filter' (the run-time safety filter of :mod:`~stable_vf_ros.core.
-    safety`: the executed field is v_safe, proven in any d; quadratic candidate only) or 'auto'
-    (the grid up to ``GRID_AUTO_MAX_DIMS``; the filter where the grid does not certify or
-    above that)."""
+    safety`: the executed field is v_safe, proven in any d; quadratic and wsaqf candidates,
+    whose L rises along every ray from x*) or 'auto' (the grid up to ``GRID_AUTO_MAX_DIMS``;
+    the filter where the grid does not certify or above that)."""
 
     def __post_init__(self) -> None:
         positive = ('hidden_neurons', 'regularization', 'input_gain', 'n_candidates',
@@ -287,7 +331,9 @@ class FitOptions:
             ('tube_pull', _is_finite(self.tube_pull) and self.tube_pull >= 0,
              'a finite number >= 0'),
             ('tube_weight', _is_finite(self.tube_weight) and self.tube_weight > 0,
-             'a finite number > 0'))
+             'a finite number > 0'),
+            ('demonstration_checks', isinstance(self.demonstration_checks, bool), 'a bool'),
+            ('auto_stage', isinstance(self.auto_stage, bool), 'a bool'))
         for name, valid, expected in checks:
             if not valid:
                 raise TrainingError(f'option {name} must be {expected}, got '
@@ -309,10 +355,10 @@ class FitOptions:
         if self.proof not in PROOF_CHOICES:
             raise TrainingError(f'option proof must be one of {PROOF_CHOICES}, got '
                                 f'{self.proof!r}')
-        if self.proof == 'filter' and self.lyapunov in ('neural', 'wsaqf'):
-            raise TrainingError("option proof='filter' needs the quadratic candidate (lyapunov "
-                                f"'quadratic' or 'auto'); the {self.lyapunov} candidate is "
-                                'proven by the grid only')
+        if self.proof == 'filter' and self.lyapunov == 'neural':
+            raise TrainingError("option proof='filter' needs a candidate that rises along every "
+                                f"ray from x* (lyapunov one of {RADIAL_KINDS} or 'auto'); the "
+                                'neural candidate is proven by the grid only')
         if self.solver not in SOLVERS:
             raise TrainingError(f'option solver must be one of {SOLVERS}, got {self.solver!r}')
         if (self.border_margin < 0 or self.violator_separation < 0
@@ -581,11 +627,13 @@ def _sample_constraints(builder: ConstraintBuilder, readout: ConstrainedReadout,
                         rng: np.random.Generator,
                         progress: Callable[[str], None] | None = None,
                         state: _SamplingState | None = None,
+                        anchors: NDArray[np.float64] | None = None,
                         ) -> tuple[NDArray[np.float64], dict[str, Any], _SamplingState]:
     """Alg. 1: returns the read-out W (n_dims, n_hidden), the sampling statistics and the pools.
 
     With ``state`` (the pools of an earlier call, possibly grown since), sampling resumes from
-    them instead of starting from the goal's rows alone.
+    them instead of starting from the goal's rows alone. ``anchors`` (shape (m, d), outside
+    the goal's excluded ball) join the interior samples of every draw.
     """
     n_dims = builder.elm.n_dims
     diagonal = workspace.diagonal
@@ -612,6 +660,13 @@ def _sample_constraints(builder: ConstraintBuilder, readout: ConstrainedReadout,
         # A sample satisfies its condition with half the imposed margin (see module docstring).
         interior, slack_decrease, border, normals, slack_border = _draw(
             builder, workspace, rng, size, weights, exclusion)
+        if anchors is not None and anchors.shape[0]:
+            # The demonstrated points are checked in every draw: the filter should not have
+            # to correct the field where the user showed it.
+            rows = builder.lyapunov_decrease(anchors)
+            interior = np.vstack([interior, anchors])
+            slack_decrease = np.concatenate([slack_decrease,
+                                             0.5 * rows.bounds - rows.values(weights)])
         # Corners are where the border fails first (several faces' conditions meet).
         corner_slack = 0.5 * corner_rows.bounds - corner_rows.values(weights)
         border = np.vstack([corners, border])
@@ -762,10 +817,13 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
               progress: Callable[[str], None] | None, **arguments: Any) -> StableVectorField:
     """``lyapunov='auto'``: the stages of ``AUTO_STAGES`` with capped effort, then quadratic.
 
-    The first ``AUTO_POOL`` stages are all tried; of those certified (with ``certify=False``:
-    trained) the one whose reproductions of the training demonstrations follow them best
-    (:func:`reproduction_score`, training data only) wins. If none is, the later stages are
-    tried in order and the first certified wins, else the quadratic candidate. The pool's
+    Above ``AUTO_NEURAL_MAX_DIMS`` (or with ``proof='filter'``) the stages are
+    ``AUTO_FILTER_STAGES``, all tried as a pool, proven by the run-time filter unless the
+    caller sets ``proof``. The first ``AUTO_POOL`` stages are all tried; of those certified
+    (with ``certify=False``: trained) the one whose reproductions of the training
+    demonstrations follow them best (:func:`reproduction_score`, training data only) wins.
+    If none is, the later stages are tried in order and the first certified wins, else the
+    quadratic candidate. The pool's
     stages run on two threads; every stage reads out with ``AUTO_TUBE`` unless the caller sets
     ``tube_samples``; S/N_s is measured on the winner only. The report's ``auto`` entry
     lists every stage tried, its outcome, its score and its time.
@@ -786,22 +844,21 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
         model.report['timings']['auto_total'] = time.perf_counter() - started
         return model
 
-    if positions.shape[1] > AUTO_NEURAL_MAX_DIMS or arguments_options.get('proof') == 'filter':
-        model = _fit(x, v, goal, certify=certify, progress=progress, **base,
-                     **quadratic_options)
-        return finish(model, 'quadratic', (
-            "proof='filter' needs the quadratic candidate"
-            if positions.shape[1] <= AUTO_NEURAL_MAX_DIMS else
-            f'd = {positions.shape[1]} > {AUTO_NEURAL_MAX_DIMS}: the quadratic candidate (the '
-            'neural LP grows as 41^d, and above 4-D only the quadratic one has the filter '
-            'proof)'))
+    n_dims = positions.shape[1]
+    filter_pool = n_dims > AUTO_NEURAL_MAX_DIMS or arguments_options.get('proof') == 'filter'
+    table = AUTO_FILTER_STAGES if filter_pool else AUTO_STAGES
+    pool_size = len(AUTO_FILTER_STAGES) if filter_pool else AUTO_POOL
+    # The filter pool proves with the run-time filter unless the caller asks for the grid;
+    # only a filtered field may leave Alg. 1 a few violating samples (certify=False: none).
+    proof = ({} if not filter_pool or arguments_options.get('proof', 'auto') != 'auto'
+             else {'proof': 'filter', **(AUTO_FILTER_LIMITS if certify else {})})
 
     def run_stage(index: int) -> tuple[dict[str, Any], StableVectorField | None]:
         """Fit stage ``index`` (S/N_s deferred to the winner) and score it."""
-        name, overrides = AUTO_STAGES[index]
+        name, overrides = table[index]
         tick = time.perf_counter()
-        trial = {**AUTO_TUBE, **arguments_options, **AUTO_STAGE_LIMITS, **overrides,
-                 'evaluation_starts': 0}
+        trial = {**AUTO_TUBE, **arguments_options, **AUTO_STAGE_LIMITS, **overrides, **proof,
+                 'evaluation_starts': 0, 'auto_stage': True}
         # The pool's stages log at once: each line names its stage.
         labelled = None if progress is None else (
             lambda line: progress(f'auto [{name}]: {line}'))
@@ -825,9 +882,9 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
     # DAQP release the GIL (measured: 0.86 s -> 0.65 s for both on an idle 2-core machine).
     # An interrupt (Ctrl-C) surfaces once both stages have ended (~1 s): threads cannot be
     # cancelled.
-    with ThreadPoolExecutor(max_workers=AUTO_POOL) as executor:
-        outcomes = list(executor.map(run_stage, range(min(AUTO_POOL, len(AUTO_STAGES)))))
-    for index in range(AUTO_POOL, len(AUTO_STAGES)):
+    with ThreadPoolExecutor(max_workers=AUTO_THREADS) as executor:
+        outcomes = list(executor.map(run_stage, range(min(pool_size, len(table)))))
+    for index in range(pool_size, len(table)):
         if any(model is not None for _, model in outcomes):
             break
         outcomes.append(run_stage(index))
@@ -835,15 +892,22 @@ def _fit_auto(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, certify: bool,
     pool = [(stage['reproduction_score'], stage['name'], model)
             for stage, model in outcomes if model is not None]
     if pool:
-        score, name, model = min(pool, key=lambda item: item[0])
+        _, name, model = min(pool, key=lambda item: item[0])
         model.report['options']['evaluation_starts'] = evaluation_starts  # the caller's
+        model.report['options']['auto_stage'] = False
+        if model.safety_filter is not None:
+            tick = time.perf_counter()
+            model.report['safety_filter']['on_omega'] = filter_activity_on_omega(
+                model.safety_filter, model.elm, model.workspace, arguments.get('seed', 0))
+            model.report['timings']['safety_filter'] += time.perf_counter() - tick
         if evaluation_starts > 0:
             _evaluate_convergence(model, evaluation_starts, arguments.get('seed', 0),
                                   model.report, model.report['timings'])
         done = 'certified' if certify else 'trained (certify=False)'
+        scores = ', '.join(f'{item[1]} {item[0]:.4g}' for item in pool)
         return finish(model, name, f'stage {name} was {done} and reproduces the training '
-                      f'demonstrations best of {[item[1] for item in pool]} (score '
-                      f'{score:.4g}, DTW on 100 points per demonstration, in units)')
+                      f'demonstrations best of {[item[1] for item in pool]} (scores: {scores}; '
+                      'DTW on 100 points per demonstration, in units)')
     tick = time.perf_counter()
     model = _fit(x, v, goal, certify=certify, progress=progress, **base, **quadratic_options)
     stages.append({'name': 'quadratic', 'outcome': 'certified' if model.certified else
@@ -991,10 +1055,15 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
     timings['certificate'] = 0.0
     run_grid = certify and (settings.proof == 'grid' or (
         settings.proof == 'auto' and n_dims <= GRID_AUTO_MAX_DIMS))
+    anchors = None
+    if settings.demonstration_checks:
+        inside = positions[omega.contains(positions)]
+        anchors = inside[np.linalg.norm(inside - target, axis=1)
+                         > settings.exclusion_radius * omega.diagonal]
     for certificate_round in range(settings.certificate_rounds + 1):
         try:
             weights, round_stats, state = _sample_constraints(
-                builder, readout, omega, settings, rng, progress, state)
+                builder, readout, omega, settings, rng, progress, state, anchors)
         except ReadoutError as error:
             raise TrainingError(str(error)) from None
         sampling = _merged_sampling_stats(sampling, round_stats)
@@ -1045,10 +1114,11 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
     }
     report['E_tr'] = report['training_error']['relative']
     safety: SafetyFilter | None = None
-    if (certify and settings.proof != 'grid' and lyapunov.kind == 'quadratic'
+    if (certify and settings.proof != 'grid' and lyapunov.kind in RADIAL_KINDS
             and (certificate is None or not certificate.certified)):
         tick = time.perf_counter()
-        safety, report['safety_filter'] = _safety_filter(elm, lyapunov, omega, positions, seed)
+        safety, report['safety_filter'] = _safety_filter(
+            elm, lyapunov, omega, positions, seed, measure_omega=not settings.auto_stage)
         timings['safety_filter'] = time.perf_counter() - tick
         if progress is not None:
             progress(f"safety filter: kappa = {safety.decay_rate:.3g}/s, gamma = "
@@ -1169,19 +1239,30 @@ def _add_counterexamples(state: _SamplingState, builder: ConstraintBuilder,
 
 def _safety_filter(elm: ExtremeLearningMachine, lyapunov: CertifiableCandidate,
                    space: Workspace, positions: NDArray[np.float64],
-                   seed: int) -> tuple[SafetyFilter, dict[str, Any]]:
-    """Design the run-time filter on the demonstrations and Omega; measure how often it acts."""
+                   seed: int, measure_omega: bool = True) -> tuple[SafetyFilter, dict[str, Any]]:
+    """Design the run-time filter on the demonstrations and Omega; measure how often it acts.
+
+    ``measure_omega`` False leaves out the ``FILTER_ACTIVITY_POINTS`` uniform points (``auto``
+    measures them on its winner only, :func:`filter_activity_on_omega`).
+    """
     rng = np.random.default_rng([seed, 7])
     inside = positions[space.contains(positions)]
     design = np.vstack([inside, space.sample_interior(rng, FILTER_DESIGN_POINTS)])
     safety = design_filter(lyapunov.P, lyapunov.goal, space.low, space.high, elm.velocity,
-                           design)
-    uniform = space.sample_interior(rng, FILTER_ACTIVITY_POINTS)
+                           design, candidate=None if lyapunov.kind == 'quadratic' else lyapunov)
     report = {'decay_rate': safety.decay_rate, 'barrier_rate': safety.barrier_rate,
               'goal_velocity_norm': float(np.linalg.norm(safety.goal_velocity)),
-              'on_demonstrations': safety.activity(inside, elm.velocity(inside)),
-              'on_omega': safety.activity(uniform, elm.velocity(uniform))}
+              'on_demonstrations': safety.activity(inside, elm.velocity(inside))}
+    if measure_omega:
+        report['on_omega'] = filter_activity_on_omega(safety, elm, space, seed)
     return safety, report
+
+
+def filter_activity_on_omega(safety: SafetyFilter, elm: ExtremeLearningMachine,
+                             space: Workspace, seed: int) -> dict[str, Any]:
+    """How often the filter acts on ``FILTER_ACTIVITY_POINTS`` uniform points of Omega."""
+    uniform = space.sample_interior(np.random.default_rng([seed, 8]), FILTER_ACTIVITY_POINTS)
+    return safety.activity(uniform, elm.velocity(uniform))
 
 
 def _filter_certificate(safety: SafetyFilter, elm: ExtremeLearningMachine,
@@ -1200,7 +1281,8 @@ def _filter_certificate(safety: SafetyFilter, elm: ExtremeLearningMachine,
         worst_interior_bound=None, border_cells_checked=0, border_cells_failed=0,
         border_cells_unresolved=0, failing_border_cells=[], worst_border_bound=None, faces={},
         min_cell_size=0.0, time_s=0.0, time_budget_s=0.0, timed_out=False,
-        lyapunov='quadratic', proof='filter')
+        lyapunov='quadratic' if safety.candidate is None else safety.candidate.kind,
+        proof='filter')
 
 
 def _certify(model: StableVectorField, lyapunov: CertifiableCandidate,
