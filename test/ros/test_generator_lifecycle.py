@@ -118,3 +118,36 @@ def test_a_transition_that_raises_goes_through_error_processing(
         monkeypatch.undo()
         assert manager.transition('configure') and manager.transition('activate')
         assert harness.stream_until(harness.running)
+
+
+def test_a_skill_library_refuses_duplicates_other_frames_and_uncertified_skills(
+        models: dict[str, pathlib.Path], tmp_path: pathlib.Path, ros_context: Any) -> None:
+    """Each refusal names the skill or file; the node does not start."""
+    from rclpy.parameter import Parameter
+
+    import stable_vf_ros
+    from stable_vf_ros.ros.generator_node import GeneratorNode, GeneratorStartupError
+
+    model = stable_vf_ros.load_model(models['task'])
+    cases = {}
+    for case, edit in (('duplicate', 'name'), ('frame', 'frame'), ('uncertified', 'proof')):
+        directory = tmp_path / case
+        directory.mkdir()
+        model.save(directory / 'approach.json')
+        other = stable_vf_ros.load_model(models['task'])
+        if edit == 'name':
+            other.report = {**other.report, 'skill': 'approach'}
+        elif edit == 'frame':
+            other.frame_id = 'tool'
+        else:
+            other.certificate = None
+        other.save(directory / 'insert.json')
+        cases[case] = directory
+    for case, reason in (('duplicate', "two skills named 'approach'"),
+                         ('frame', "skill 'insert' is in frame 'tool'"),
+                         ('uncertified', "skill 'insert'")):
+        with pytest.raises(GeneratorStartupError, match=reason) as raised:
+            GeneratorNode(context=ros_context, parameter_overrides=[
+                Parameter('model_paths', value=[str(cases[case])])])
+        if case == 'uncertified':
+            assert 'no stability certificate' in str(raised.value)
