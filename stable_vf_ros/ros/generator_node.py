@@ -42,6 +42,7 @@ from geometry_msgs.msg import Point, PoseStamped, TwistStamped
 from nav_msgs.msg import Path
 from rclpy.action.server import ActionServer, CancelResponse, GoalResponse
 from rclpy.duration import Duration
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.publisher import Publisher
 from rclpy.qos import (
@@ -119,6 +120,11 @@ class GeneratorStartupError(RuntimeError):
 
 
 #: omega_exit is latched: a late subscriber (a supervisor, a recorder) hears the last value.
+#: The display and diagnostics publishers go without QoS event handlers: each is a waitable
+#: the executor walks on every wake-up (at 1 kHz it is a sizeable share of the CPU), and a
+#: mismatched display QoS is not worth that; commands and inputs keep rclpy's warnings.
+DISPLAY_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
+
 OMEGA_EXIT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                             reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -372,8 +378,10 @@ class GeneratorNode(LifecycleNode):
             self._cmd_pub = self._track(self.create_publisher(PoseStamped, 'cmd_pose', 10))
             self._pose_msg = PoseStamped()
             self._pose_msg.header.frame_id = self.logic.frame_id
-        self._path_pub = self._track(self.create_publisher(Path, '~/planned_path', 1))
-        self._diag_pub = self._track(self.create_publisher(DiagnosticArray, '/diagnostics', 10))
+        self._path_pub = self._track(self.create_publisher(
+            Path, '~/planned_path', 1, event_callbacks=DISPLAY_EVENTS))
+        self._diag_pub = self._track(self.create_publisher(
+            DiagnosticArray, '/diagnostics', 10, event_callbacks=DISPLAY_EVENTS))
         self._track(self.create_service(Trigger, '~/reset',
                                         self._guarded('reset', self._on_reset, service=True)))
         self._track(self.create_service(SetBool, '~/enable',
@@ -384,7 +392,8 @@ class GeneratorNode(LifecycleNode):
             self._track(self.create_timer(1.0 / config.path_rate_hz,
                                           self._guarded('planned path', self._publish_path)))
         if config.markers_rate_hz > 0.0:
-            self._markers_pub = self._track(self.create_publisher(MarkerArray, '~/markers', 1))
+            self._markers_pub = self._track(self.create_publisher(
+                MarkerArray, '~/markers', 1, event_callbacks=DISPLAY_EVENTS))
             self._track(self.create_timer(1.0 / config.markers_rate_hz,
                                           self._guarded('markers', self._publish_markers)))
         self._goal: RunningGoal | None = None
