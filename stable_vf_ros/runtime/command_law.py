@@ -160,11 +160,7 @@ class CommandLaw:
 
     def field(self, x: FloatArray) -> FloatArray:
         """Return the executed field at model-axis state x (moved frame), modified, limited."""
-        tracked = self.tracked
-        v = self.model.velocity_at(x - tracked.offset if tracked.goal_moved else x)
-        v *= self.config.speed_scale
-        for modifier in self.modifiers:
-            v = modifier.modify(x, v)
+        v = self._unlimited_field(x)
         v *= limit_factor(norm(v), self.limits.linear)  # always: a nan factor reaches the check
         return v
 
