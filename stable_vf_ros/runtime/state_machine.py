@@ -36,6 +36,8 @@ class StopReason(StrEnum):
     INVALID_COMMAND = 'invalid_command'
     INACTIVE = 'inactive'
     CANCELED = 'canceled'
+    GOAL_BLOCKED = 'goal_blocked'
+    INSIDE_OBSTACLE = 'inside_obstacle'
 
 
 #: Stops somebody asked for (logged as warnings, not errors).

@@ -187,6 +187,7 @@ class GeneratorLogic:
             raise GeneratorConfigError(f'model demonstrated_speed {demonstrated!r} is not a '
                                        'positive number: the hard speed cap needs it')
         self.law = CommandLaw(model, config, self.tracked, demonstrated, modifiers)
+        self._bind_modifiers(modifiers)
         self.machine = StateMachine(clock)
         self._wrong_frame_count = 0
         self._last_wrong_frame_warning = -math.inf
@@ -203,6 +204,42 @@ class GeneratorLogic:
         if not config.start_enabled:
             self.machine.enabled = False
             self.machine.stop(StopReason.DISABLED, 'start_enabled is false')
+
+    def _bind_modifiers(self, modifiers: Sequence[FieldModifier]) -> None:
+        """Hooks of modifiers that have them (see :mod:`~stable_vf_ros.runtime.modifiers`).
+
+        ``attach(tracked)`` gives the goal and Omega as goal messages move them;
+        ``stop_condition(x)`` returns ``(reason, detail)`` to stop with; ``needs_recompute()``
+        asks for a new command without a new pose (obstacles changed or moving).
+        """
+        self._stop_conditions: list[Callable[[FloatArray], tuple[str, str] | None]] = []
+        self._recompute_checks: list[Callable[[], bool]] = []
+        for modifier in modifiers:
+            attach = getattr(modifier, 'attach', None)
+            if attach is not None:
+                attach(self.tracked)
+            condition = getattr(modifier, 'stop_condition', None)
+            if condition is not None:
+                self._stop_conditions.append(condition)
+            recompute = getattr(modifier, 'needs_recompute', None)
+            if recompute is not None:
+                self._recompute_checks.append(recompute)
+
+    def certificate_statement(self) -> str:
+        """The model's certificate statement and what each field modifier changes of it."""
+        parts = [self.model.certificate_statement()]
+        parts += [modifier.describe() for modifier in self.law.modifiers]
+        return '; '.join(parts)
+
+    def _modifier_stop(self) -> Command | None | bool:
+        """Stop if a modifier's condition holds at the latest state; False when none does."""
+        x = self.tracked.model_state()
+        for condition in self._stop_conditions:
+            found = condition(x)
+            if found is not None:
+                self.machine.stop(StopReason(found[0]), found[1])
+                return self._stop_command()
+        return False
 
     # ----------------------------------------------------------------------------- views
     @property
@@ -617,7 +654,14 @@ class GeneratorLogic:
         # The command is a function of the latest pose and goal only: compute it once per new
         # input, not once per tick (poses often arrive slower than the command rate).
         serial = self.tracked.serial
-        if self._computed_serial != serial:
+        recompute = False
+        for check in self._recompute_checks:
+            recompute = check() or recompute
+        if self._computed_serial != serial or recompute:
+            if self._stop_conditions:
+                stopped = self._modifier_stop()
+                if stopped is not False:
+                    return stopped
             command, values = self.law.compute()
             if not finite(values):
                 # Never publish what the field cannot vouch for: stop with the reason.
@@ -631,6 +675,11 @@ class GeneratorLogic:
     def _dry_tick(self, check: Callable[[Command], object] | None) -> str:
         """Compute the command the next tick would publish; return why it fails ('' if not)."""
         try:
+            x = self.tracked.model_state()
+            for condition in self._stop_conditions:
+                found = condition(x)
+                if found is not None:
+                    return f'{found[0]}: {found[1]}'
             command, values = self.law.compute()
             if not finite(values):
                 return f'the command would not be finite: {command.kind} {values}'

@@ -1,0 +1,692 @@
+"""Obstacle avoidance by modulation of the executed field, with what it still guarantees.
+
+Obstacles are spheres, boxes and cylinders in the model's frame (the frame of its positions;
+a goal message moves the field, not the obstacles), each inflated by a safety margin: the
+*inflated obstacle* is the set of points closer than ``margin`` to the shape (a rounded, still
+convex shape). :class:`ObstacleAvoidance` is a :class:`~stable_vf_ros.runtime.modifiers.FieldModifier`:
+it changes the executed field ``v`` (learned field, safety filter, ``speed_scale``) at the
+position part ``x`` of the state (task-space models, and the position part of pose-space
+models; joint-space models are refused) by the modulation of Khansari-Zadeh & Billard
+(Autonomous Robots 2012), in the form of Huber, Billard & Slotine (RA-L 2019) for moving ones::
+
+    v_out = v_o + M(x) (v - v_o),   M = M_1 ... M_n,   M_i = E_i D_i E_i^-1,
+
+with ``E_i = [r_i, t_1 .. t_{d-1}]`` (``r_i`` the direction from the obstacle's centre, the
+``t`` orthogonal to the surface normal ``n_i``), ``D_i = diag(1 - w_i eta_i, 1 + w_i eta_i, ...)``,
+``eta_i = (1 - d_i / D_i)^2`` for the distance ``d_i`` to the inflated surface within the
+influence distance ``D_i`` (0 beyond: far from every obstacle the field is left exactly alone),
+the weights ``w_i = prod_{j != i} d_j / (d_i + d_j)`` of Khansari-Zadeh & Billard (1 at obstacle
+i's surface, 0 there for the others), and ``v_o = sum_i w_i v_o,i`` the obstacles' weighted
+velocity. ``M v`` is computed without E: with ``a = (v . n) / (r . n)``, ``M_i v = (1 - w eta) a r
++ (1 + w eta) (v - a r)``. Then Omega's face rows of the safety filter (``-gamma (x_k - low_k)
+<= u_k <= gamma (high_k - x_k)``, gamma the model filter's ``barrier_rate``, else
+:data:`DEFAULT_BARRIER_RATE` x demonstrated speed / size of Omega) are re-imposed on the
+position part by the exact projection of :mod:`stable_vf_ros.core.safety` onto these rows and
+one more, ``n . (u - v_o) >= min(0, n . (v_out - v_o))`` of the nearest obstacle, so the clip
+cannot turn the motion into it.
+
+What still holds (the statement :meth:`ObstacleAvoidance.describe` and ``doc/obstacles.md``
+give), for the exact flow of the executed field:
+
+* **Omega stays positively invariant** and the speed limits and hard cap still hold (the face
+  rows are re-imposed last in the modifier; the limits scale the result by a positive factor).
+* **Never inside an inflated obstacle**, for a start outside every inflated obstacle: at obstacle
+  i's surface ``w_i = 1`` and ``1 - eta_i = 0``, so the velocity relative to the obstacle has no
+  component along ``n_i``, and the re-imposed rows keep it so. For a static obstacle this holds
+  whatever the faces (``u = 0`` meets all rows). For a moving one it holds while the
+  projection is feasible: the obstacle moves slower than :data:`SPEED_FRACTION` of the speed
+  limit and its inflated surface stays at least :data:`FACE_CLEARANCE` x its influence distance
+  from every face of Omega (an obstacle pushing the robot into a face cannot be avoided; the
+  face wins and the case is counted, :attr:`ObstacleAvoidance.violations`).
+* **Convergence** to x*: as the anchors prove it (isolated, convex or star-shaped obstacles,
+  not containing x*, not touching each other; every start except a set of measure zero, the
+  saddle trajectories that meet the obstacle head-on), for our cut-off weighting ``eta`` (which
+  keeps their sign and boundary properties); otherwise as measured by
+  ``test/benchmarks/benchmark_obstacles.py``. The learned field's certificate (``L`` decreasing)
+  holds only where the field is left alone: beyond every influence distance.
+* **Obstacle over x*** (x* inside an inflated obstacle): the motion goes to its surface and the
+  generator stops there with ``goal_blocked`` (within :attr:`ObstacleAvoidance.contact_distance`
+  of the surface). **Obstacle over the current position**: stop with ``inside_obstacle``.
+* **Touching obstacles** (inflated obstacles that overlap): accepted (refusing a real obstacle
+  would be worse) and named in :meth:`describe` with a warning: each is still kept out of,
+  except on the contact set where the weights are 0/0 (taken as 1 for each, so both normal
+  components are removed), but the union is not convex: convergence is not covered, the motion
+  may stall in the notch between them.
+
+A moving obstacle's position is extrapolated from its last update with its velocity (given, or
+from the last two updates' stamps) for at most :data:`EXTRAPOLATION_LIMIT` s. Only translations
+are modelled (a turning obstacle is treated as translating). A model with fewer than three
+position axes sees the slice of each obstacle through its centre in the missing axes.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from stable_vf_ros.core.quaternion import rotate
+from stable_vf_ros.core.safety import _project
+from stable_vf_ros.runtime.tracking import AXIS_INDEX
+
+FloatArray = NDArray[np.float64]
+
+SHAPES = ('sphere', 'box', 'cylinder')
+"""The obstacle shapes (visualization_msgs SPHERE, CUBE, CYLINDER)."""
+DEFAULT_BARRIER_RATE = 1.0
+"""gamma of the face rows for a model without a safety filter, x demonstrated speed / size."""
+DEFAULT_INFLUENCE = 1.0
+"""Default influence distance, x the inflated obstacle's largest half-extent."""
+SPEED_FRACTION = 0.25
+"""Moving obstacles faster than this fraction of the speed limit break the guarantee."""
+FACE_CLEARANCE = 1.0
+"""An inflated obstacle closer to a face of Omega than this x its influence distance breaks
+the guarantee for moving obstacles (and is counted by the benchmark)."""
+EXTRAPOLATION_LIMIT = 1.0
+"""Seconds a moving obstacle is extrapolated after its last update (then it stands still)."""
+SIZE_FLOOR = 1e-9
+"""Half-extents below this (model units) are degenerate."""
+
+
+class ObstacleError(ValueError):
+    """An obstacle cannot be used; the message names it and the field."""
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """One obstacle in the model's frame.
+
+    Attributes
+    ----------
+    name : str
+        Names it in warnings and the certificate statement (a marker: ``ns/id``).
+    shape : str
+        ``'sphere'``, ``'box'`` or ``'cylinder'`` (axis along the local z).
+    center : tuple of 3 float
+        Position of its centre, model units.
+    half_extents : tuple of 3 float
+        Sphere ``(r, r, r)``; box half edge lengths; cylinder ``(r, r, h / 2)``.
+    orientation : tuple of 4 float
+        Quaternion ``(x, y, z, w)`` of its local axes.
+    margin : float
+        Safety margin added all round, model units (>= 0).
+    velocity : tuple of 3 float or None
+        Its velocity, model units/s; None: from successive updates.
+    frame_id : str
+        Frame of ``center`` ('' : the model's).
+    lifetime : float
+        Seconds it lives after its update (0: until deleted).
+    """
+
+    name: str
+    shape: str
+    center: tuple[float, float, float]
+    half_extents: tuple[float, float, float]
+    orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+    margin: float = 0.0
+    velocity: tuple[float, float, float] | None = None
+    frame_id: str = ''
+    lifetime: float = 0.0
+
+    def checked(self, frame_id: str) -> Obstacle:
+        """Return it with a normalised quaternion, or raise naming what is wrong.
+
+        Parameters
+        ----------
+        frame_id : str
+            The model's frame ('' : any).
+
+        Raises
+        ------
+        ObstacleError
+            Unknown shape, wrong frame, NaN/inf, a size <= :data:`SIZE_FLOOR`, negative margin.
+        """
+        where = f'obstacle {self.name!r}'
+        if self.shape not in SHAPES:
+            raise ObstacleError(f'{where}: shape {self.shape!r} is not one of {SHAPES}')
+        if frame_id and self.frame_id and self.frame_id != frame_id:
+            raise ObstacleError(f'{where}: frame {self.frame_id!r}, expected the model frame '
+                                f'{frame_id!r}')
+        values = {'center': self.center, 'half_extents': self.half_extents,
+                  'orientation': self.orientation, 'margin': (self.margin,),
+                  'lifetime': (self.lifetime,), 'velocity': self.velocity or (0.0, 0.0, 0.0)}
+        for name, numbers in values.items():
+            if not all(math.isfinite(float(value)) for value in numbers):
+                raise ObstacleError(f'{where}: {name} {list(numbers)} is not finite')
+        if len(self.center) != 3 or len(self.half_extents) != 3 or len(self.orientation) != 4:
+            raise ObstacleError(f'{where}: center and half_extents need 3 values, orientation 4')
+        if min(self.half_extents) <= SIZE_FLOOR:
+            raise ObstacleError(f'{where}: degenerate size {list(self.half_extents)} (every '
+                                f'half-extent must exceed {SIZE_FLOOR:g})')
+        if self.margin < 0.0 or self.lifetime < 0.0:
+            raise ObstacleError(f'{where}: margin {self.margin} and lifetime {self.lifetime} '
+                                'must be >= 0')
+        q = np.asarray(self.orientation, dtype=float)
+        length = float(np.linalg.norm(q))
+        if not length > 0.5:
+            raise ObstacleError(f'{where}: orientation {list(self.orientation)} is not a '
+                                'rotation (norm far from 1)')
+        unit = tuple(float(value) for value in q / length)
+        return replace(self, orientation=(unit[0], unit[1], unit[2], unit[3]),
+                       center=(float(self.center[0]), float(self.center[1]),
+                               float(self.center[2])))
+
+    def summary(self) -> str:
+        """``name (shape at [..], half-extents [..], margin m)`` for statements."""
+        center = ', '.join(f'{value:.4g}' for value in self.center)
+        extents = ', '.join(f'{value:.4g}' for value in self.half_extents)
+        moving = '' if not self.velocity or not any(self.velocity) else ', moving'
+        return (f'{self.name} ({self.shape} at [{center}], half-extents [{extents}], margin '
+                f'{self.margin:.4g}{moving})')
+
+
+@dataclass
+class _Compiled:
+    """One obstacle as plain floats for the per-tick path."""
+
+    obstacle: Obstacle
+    code: int  # index into SHAPES
+    center: list[float]  # at base_time
+    rotation: list[float]  # row-major 3x3, local -> model frame
+    extents: list[float]
+    margin: float
+    influence: float
+    velocity: list[float]
+    base_time: float  # logic clock of the update
+    expires_at: float
+    moving: bool = False
+    slice_axes: list[int] = field(default_factory=list)  # model position axes (0..2)
+
+
+def shape_distance(code: int, local: Sequence[float],
+                   extents: Sequence[float]) -> tuple[float, float, float, float]:
+    """Signed distance to a shape's surface and its gradient, in the shape's local frame.
+
+    Parameters
+    ----------
+    code : int
+        Index into :data:`SHAPES`.
+    local : sequence of 3 float
+        The point in the local frame (centre at the origin).
+    extents : sequence of 3 float
+        Half-extents.
+
+    Returns
+    -------
+    (d, gx, gy, gz)
+        d < 0 inside; the gradient has unit length (outside: the direction from the nearest
+        surface point).
+    """
+    px, py, pz = local
+    if code == 0:
+        rho = math.sqrt(px * px + py * py + pz * pz)
+        if rho == 0.0:
+            return -extents[0], 1.0, 0.0, 0.0
+        return rho - extents[0], px / rho, py / rho, pz / rho
+    if code == 1:
+        qx, qy, qz = abs(px) - extents[0], abs(py) - extents[1], abs(pz) - extents[2]
+        ox, oy, oz = max(qx, 0.0), max(qy, 0.0), max(qz, 0.0)
+        outside = math.sqrt(ox * ox + oy * oy + oz * oz)
+        if outside > 0.0:
+            return (outside, math.copysign(ox, px) / outside, math.copysign(oy, py) / outside,
+                    math.copysign(oz, pz) / outside)
+        if qx >= qy and qx >= qz:
+            return qx, math.copysign(1.0, px), 0.0, 0.0
+        if qy >= qz:
+            return qy, 0.0, math.copysign(1.0, py), 0.0
+        return qz, 0.0, 0.0, math.copysign(1.0, pz)
+    rho = math.hypot(px, py)
+    ux, uy = (px / rho, py / rho) if rho > 0.0 else (1.0, 0.0)
+    qr, qz = rho - extents[0], abs(pz) - extents[2]
+    orr, oz = max(qr, 0.0), max(qz, 0.0)
+    outside = math.hypot(orr, oz)
+    if outside > 0.0:
+        radial = orr / outside
+        return outside, ux * radial, uy * radial, math.copysign(oz, pz) / outside
+    if qr >= qz:
+        return qr, ux, uy, 0.0
+    return qz, 0.0, 0.0, math.copysign(1.0, pz)
+
+
+class ObstacleAvoidance:
+    """The modulation modifier (see the module docstring).
+
+    Parameters
+    ----------
+    model : VectorFieldModel
+        The learned model: frame, axes, goal, Omega, ``demonstrated_speed``, safety filter.
+    clock : callable returning float, optional
+        The generator's clock (moving obstacles are extrapolated with it, lifetimes judged).
+    margin : float, optional
+        Default safety margin, model units (an obstacle's own margin is added to it).
+    influence : float, optional
+        Influence distance, x the inflated obstacle's largest half-extent.
+    contact_distance : float, optional
+        ``goal_blocked`` stops within this distance of the surface of an inflated obstacle
+        holding x* (default 1e-3 x the size of Omega).
+    barrier_rate : float, optional
+        gamma of the face rows (default: the model filter's, else
+        :data:`DEFAULT_BARRIER_RATE` x demonstrated speed / size of Omega).
+
+    Raises
+    ------
+    ObstacleError
+        A joint-space model (obstacles are positions).
+    """
+
+    def __init__(self, model: Any, *, clock: Callable[[], float] = time.monotonic,
+                 margin: float = 0.0, influence: float = DEFAULT_INFLUENCE,
+                 contact_distance: float | None = None,
+                 barrier_rate: float | None = None) -> None:
+        space = getattr(model, 'space', 'task')
+        if space == 'joint':
+            raise ObstacleError('obstacles refused: the model is a joint-space model (its axes '
+                                f'{list(model.axes)} are joints, obstacles are positions)')
+        if not (math.isfinite(margin) and margin >= 0.0 and math.isfinite(influence)
+                and influence > 0.0):
+            raise ObstacleError(f'obstacle margin {margin} must be >= 0 and influence '
+                                f'{influence} > 0')
+        axes = tuple(model.axes)
+        position_axes = axes[:-3] if space == 'pose' else axes
+        self.frame_id = str(getattr(model, 'frame_id', '') or '')
+        #: Pose index (0..2) of each position dimension of the model state.
+        self.position_axes = [AXIS_INDEX[name] for name in position_axes]
+        self.n_pos = len(self.position_axes)
+        self.margin = float(margin)
+        self.influence = float(influence)
+        self._clock = clock
+        self._goal_source: Any = model
+        low = np.asarray(model.workspace_low, dtype=float)
+        high = np.asarray(model.workspace_high, dtype=float)
+        size = float(np.max(high[:self.n_pos] - low[:self.n_pos]))
+        safety = getattr(model, 'safety_filter', None)
+        if barrier_rate is None:
+            barrier_rate = (float(safety.barrier_rate) if safety is not None else
+                            DEFAULT_BARRIER_RATE * float(model.demonstrated_speed) / size)
+        self.barrier_rate = float(barrier_rate)
+        self.contact_distance = float(1e-3 * size if contact_distance is None
+                                      else contact_distance)
+        self._compiled: list[_Compiled] = []
+        self._previous: dict[str, tuple[float, tuple[float, float, float]]] = {}
+        self._next_expiry = math.inf
+        self._geometry_key: tuple[int, int, int] = (0, 0, 0)
+        self._low: list[float] = []
+        self._high: list[float] = []
+        self._goal: list[float] = []
+        #: Set when the obstacles change; the coordinator recomputes the command then.
+        self.changed = False
+        #: Ticks where the re-imposed face rows could not also keep the motion out of a moving
+        #: obstacle (an assumption of the guarantee broken; the face won).
+        self.violations = 0
+        #: Warnings not yet logged (touching obstacles, refusals, expiries).
+        self.warnings: list[str] = []
+
+    # ----------------------------------------------------------------------------- wiring
+    def attach(self, tracked: Any) -> None:
+        """Take the goal and Omega from the generator's tracked state (goal messages move them)."""
+        self._goal_source = tracked
+
+    def _refresh_geometry(self) -> None:
+        source = self._goal_source
+        low = getattr(source, 'low', None)
+        if low is None:
+            low, high, goal = source.workspace_low, source.workspace_high, source.goal
+        else:
+            high, goal = source.high, source.goal
+        key = (id(low), id(high), id(goal))
+        if key != self._geometry_key:
+            self._geometry_key = key
+            n = self.n_pos
+            self._low = [float(value) for value in low[:n]]
+            self._high = [float(value) for value in high[:n]]
+            self._goal = [float(value) for value in goal[:n]]
+
+    # ----------------------------------------------------------------------------- obstacles
+    @property
+    def obstacles(self) -> list[Obstacle]:
+        """The obstacles applied now (expired ones dropped)."""
+        self._expire(self._clock())
+        return [entry.obstacle for entry in self._compiled]
+
+    def set_obstacles(self, obstacles: Iterable[Obstacle], *, stamp: float | None = None,
+                      stamps: Sequence[float | None] | None = None) -> list[str]:
+        """Replace the obstacle set; return the refusals (one line each, naming the obstacle).
+
+        A refused obstacle is left out whole; the others are applied. An obstacle named as one
+        before gets its velocity from the two updates' stamps (unless it has its own).
+
+        Parameters
+        ----------
+        obstacles : iterable of Obstacle
+        stamp : float, optional
+            Source stamp of this update, s (default: the clock).
+        stamps : sequence of float or None, optional
+            One stamp per obstacle (a MarkerArray's markers each have one); overrides ``stamp``.
+        """
+        now = self._clock()
+        items = list(obstacles)
+        refusals: list[str] = []
+        compiled: list[_Compiled] = []
+        seen: dict[str, tuple[float, tuple[float, float, float]]] = {}
+        for k, obstacle in enumerate(items):
+            own = stamps[k] if stamps is not None else None
+            when = own if own is not None else (stamp if stamp is not None else now)
+            try:
+                entry = self._compile(obstacle.checked(self.frame_id), now, when)
+            except ObstacleError as error:
+                refusals.append(str(error))
+                continue
+            seen[entry.obstacle.name] = (when, entry.obstacle.center)
+            compiled.append(entry)
+        self._previous = seen
+        self._compiled = compiled
+        self._next_expiry = min((entry.expires_at for entry in compiled), default=math.inf)
+        self.changed = True
+        self.warnings.extend(refusals)
+        self.warnings.extend(self._touching())
+        return refusals
+
+    def _compile(self, obstacle: Obstacle, now: float, when: float) -> _Compiled:
+        velocity = obstacle.velocity
+        previous = self._previous.get(obstacle.name)
+        if velocity is None:
+            velocity = (0.0, 0.0, 0.0)
+            if previous is not None and when > previous[0]:
+                elapsed = when - previous[0]
+                velocity = (
+                    (obstacle.center[0] - previous[1][0]) / elapsed,
+                    (obstacle.center[1] - previous[1][1]) / elapsed,
+                    (obstacle.center[2] - previous[1][2]) / elapsed)
+        # Columns: the local axes in the model frame (row-major local -> model).
+        rotation = rotate(np.asarray(obstacle.orientation, dtype=float), np.eye(3)).T
+        extents = [float(value) for value in obstacle.half_extents]
+        margin = self.margin + obstacle.margin
+        influence = self.influence * (max(extents) + margin)
+        return _Compiled(
+            obstacle=replace(obstacle, velocity=velocity, margin=margin),
+            code=SHAPES.index(obstacle.shape), center=list(obstacle.center),
+            rotation=[float(value) for value in rotation.ravel()], extents=extents,
+            margin=margin, influence=influence, velocity=[float(value) for value in velocity],
+            base_time=now, expires_at=now + obstacle.lifetime if obstacle.lifetime > 0.0
+            else math.inf, moving=any(value != 0.0 for value in velocity),
+            slice_axes=self.position_axes)
+
+    def _expire(self, now: float) -> None:
+        if now < self._next_expiry:
+            return
+        kept = [entry for entry in self._compiled if entry.expires_at > now]
+        for entry in self._compiled:
+            if entry.expires_at <= now:
+                self.warnings.append(f'obstacle {entry.obstacle.name!r} expired (lifetime '
+                                     f'{entry.obstacle.lifetime:g} s)')
+        self._compiled = kept
+        self._next_expiry = min((entry.expires_at for entry in kept), default=math.inf)
+        self.changed = True
+
+    def _touching(self) -> list[str]:
+        """Warnings for inflated obstacles that overlap (checked on a sample of the surface)."""
+        lines = []
+        for i, first in enumerate(self._compiled):
+            for second in self._compiled[i + 1:]:
+                if self._overlap(first, second):
+                    lines.append(f'obstacles {first.obstacle.name!r} and '
+                                 f'{second.obstacle.name!r} touch: each is still kept out of, '
+                                 'but convergence is not covered (the motion may stall '
+                                 'between them)')
+        return lines
+
+    def _overlap(self, first: _Compiled, second: _Compiled) -> bool:
+        # Walk from second's centre toward first's nearest point: a conservative few probes.
+        point = list(second.center)
+        for _ in range(32):
+            d_first, normal = self._distance_3d(first, point, 0.0)
+            d_second, _ = self._distance_3d(second, point, 0.0)
+            if d_first <= 0.0 and d_second <= 0.0:
+                return True
+            if d_first <= 1e-12:
+                return False
+            step = max(d_first, 1e-9)
+            point = [point[k] - step * normal[k] for k in range(3)]
+        return False
+
+    def _distance_3d(self, entry: _Compiled, point: Sequence[float],
+                     elapsed: float) -> tuple[float, list[float]]:
+        """Distance to the inflated surface and the unit normal, 3-D model frame."""
+        c = entry.center
+        if entry.moving and elapsed > 0.0:
+            shift = min(elapsed, EXTRAPOLATION_LIMIT)
+            c = [c[k] + entry.velocity[k] * shift for k in range(3)]
+        r = entry.rotation
+        dx, dy, dz = point[0] - c[0], point[1] - c[1], point[2] - c[2]
+        local = (r[0] * dx + r[3] * dy + r[6] * dz, r[1] * dx + r[4] * dy + r[7] * dz,
+                 r[2] * dx + r[5] * dy + r[8] * dz)
+        d, gx, gy, gz = shape_distance(entry.code, local, entry.extents)
+        normal = [r[0] * gx + r[1] * gy + r[2] * gz, r[3] * gx + r[4] * gy + r[5] * gz,
+                  r[6] * gx + r[7] * gy + r[8] * gz]
+        return d - entry.margin, normal
+
+    # ----------------------------------------------------------------------------- per point
+    def _geometry(self, x: Sequence[float], now: float
+                  ) -> list[tuple[float, list[float], list[float], _Compiled]]:
+        """Per obstacle: distance d to the inflated surface, normal n, direction r (model dims)."""
+        axes = self.position_axes
+        result = []
+        for entry in self._compiled:
+            elapsed = now - entry.base_time
+            center = entry.center
+            if entry.moving and elapsed > 0.0:
+                shift = min(elapsed, EXTRAPOLATION_LIMIT)
+                center = [center[k] + entry.velocity[k] * shift for k in range(3)]
+            point = list(center)  # the slice through the centre in the missing axes
+            for k, axis in enumerate(axes):
+                point[axis] = x[k]
+            d, normal3 = self._distance_3d(entry, point, elapsed)
+            normal = [normal3[axis] for axis in axes]
+            length = math.sqrt(sum(value * value for value in normal))
+            if length > 0.0:
+                normal = [value / length for value in normal]
+            reference = [x[k] - center[axes[k]] for k in range(len(axes))]
+            length = math.sqrt(sum(value * value for value in reference))
+            reference = [value / length for value in reference] if length > 0.0 else normal
+            result.append((d, normal, reference, entry))
+        return result
+
+    def modify(self, x: FloatArray, v: FloatArray) -> FloatArray:
+        """Return the modulated velocity at model state x (shape (d,)); v (shape (d,)) in place."""
+        if not self._compiled:
+            return v
+        now = self._clock()
+        self._expire(now)
+        n = self.n_pos
+        position = x[:n].tolist()
+        # Cheap exit: far from every obstacle (beyond its influence) the field is untouched.
+        geometry = self._geometry(position, now)
+        active = [item for item in geometry if item[0] < item[3].influence]
+        if not active:
+            return v
+        velocity = v[:n].tolist()
+        out = self._modulate(velocity, active)
+        out = self._reimpose_faces(position, out, active)
+        for k in range(n):
+            v[k] = out[k]
+        return v
+
+    def _modulate(self, velocity: list[float],
+                  active: list[tuple[float, list[float], list[float], _Compiled]]
+                  ) -> list[float]:
+        n = len(velocity)
+        relative_distances = [max(item[0], 0.0) / item[3].influence for item in active]
+        weights = []
+        for i, s_i in enumerate(relative_distances):
+            weight = 1.0
+            for j, s_j in enumerate(relative_distances):
+                if j != i:
+                    total = s_i + s_j
+                    weight *= s_j / total if total > 0.0 else 1.0
+            weights.append(weight)
+        obstacle_velocity = [0.0] * n
+        for weight, item in zip(weights, active, strict=True):
+            entry = item[3]
+            if entry.moving:
+                for k, axis in enumerate(self.position_axes):
+                    obstacle_velocity[k] += weight * entry.velocity[axis]
+        u = [velocity[k] - obstacle_velocity[k] for k in range(n)]
+        for weight, s, item in zip(weights, relative_distances, active, strict=True):
+            _, normal, reference, _ = item
+            eta = weight * (1.0 - s) * (1.0 - s) if s < 1.0 else 0.0
+            if eta == 0.0:
+                continue
+            along = sum(reference[k] * normal[k] for k in range(n))
+            a = sum(u[k] * normal[k] for k in range(n)) / along if along > 1e-12 else 0.0
+            if along <= 1e-12:  # reference tangent to the surface: use the normal itself
+                a = sum(u[k] * normal[k] for k in range(n))
+                reference = normal
+            radial, tangential = (1.0 - eta) * a, 1.0 + eta
+            u = [radial * reference[k] + tangential * (u[k] - a * reference[k])
+                 for k in range(n)]
+        return [u[k] + obstacle_velocity[k] for k in range(n)]
+
+    def _reimpose_faces(self, position: list[float], u: list[float],
+                        active: list[tuple[float, list[float], list[float], _Compiled]]
+                        ) -> list[float]:
+        self._refresh_geometry()
+        gamma = self.barrier_rate
+        lower = [-gamma * (position[k] - self._low[k]) for k in range(len(u))]
+        upper = [gamma * (self._high[k] - position[k]) for k in range(len(u))]
+        clipped = [min(max(u[k], lower[k]), upper[k]) for k in range(len(u))]
+        if clipped == u:
+            return u
+        # The clip changed the motion: keep the nearest obstacle's normal component too.
+        d, normal, _, entry = min(active, key=lambda item: item[0])
+        obstacle_velocity = ([entry.velocity[axis] for axis in self.position_axes]
+                             if entry.moving else [0.0] * len(u))
+        relative = sum(normal[k] * (u[k] - obstacle_velocity[k]) for k in range(len(u)))
+        # Row g.u <= c with g = -n: n.u >= n.v_o + min(0, n.(u - v_o)).
+        bound = -(sum(normal[k] * obstacle_velocity[k] for k in range(len(u)))
+                  + min(0.0, relative))
+        best = sum(min(-normal[k] * lower[k], -normal[k] * upper[k]) for k in range(len(u)))
+        if best > bound:
+            self.violations += 1
+            return clipped
+        projected = _project(np.array([u]), np.array([[-value for value in normal]]),
+                             np.array([bound]), np.array([lower]), np.array([upper]))
+        return [float(value) for value in projected[0]]
+
+    # ----------------------------------------------------------------------------- stops
+    def stop_condition(self, x: FloatArray) -> tuple[str, str] | None:
+        """Return ``(reason, detail)`` when the generator must stop at model state x, else None.
+
+        ``inside_obstacle``: x inside an inflated obstacle; ``goal_blocked``: x* inside one
+        and x within :attr:`contact_distance` of its surface.
+        """
+        if not self._compiled:
+            return None
+        now = self._clock()
+        self._expire(now)
+        position = x[:self.n_pos].tolist()
+        self._refresh_geometry()
+        for d, _, _, entry in self._geometry(position, now):
+            if d < 0.0:
+                return 'inside_obstacle', (
+                    f'the state {position} is inside obstacle {entry.obstacle.summary()} '
+                    f'({-d:.4g} inside its inflated surface)')
+        for d_goal, _, _, entry in self._geometry(self._goal, now):
+            if d_goal < 0.0:
+                d, _ = self._distance_3d(entry, self._embedded(position, entry, now),
+                                         now - entry.base_time)
+                if d <= self.contact_distance:
+                    return 'goal_blocked', (
+                        f'the goal {self._goal} is inside obstacle {entry.obstacle.summary()}: '
+                        f'stopped at its surface ({d:.4g} away)')
+        return None
+
+    def _embedded(self, position: list[float], entry: _Compiled, now: float) -> list[float]:
+        center = list(entry.center)
+        elapsed = now - entry.base_time
+        if entry.moving and elapsed > 0.0:
+            shift = min(elapsed, EXTRAPOLATION_LIMIT)
+            center = [center[k] + entry.velocity[k] * shift for k in range(3)]
+        for k, axis in enumerate(self.position_axes):
+            center[axis] = position[k]
+        return center
+
+    def needs_recompute(self) -> bool:
+        """Whether the command must be computed anew although no pose came (obstacles)."""
+        if self.changed:
+            self.changed = False
+            return True
+        return any(entry.moving for entry in self._compiled)
+
+    def describe(self) -> str:
+        """One line for the certificate statement: the obstacles and what still holds."""
+        obstacles = self.obstacles
+        if not obstacles:
+            return 'obstacle avoidance: no obstacles'
+        names = '; '.join(obstacle.summary() for obstacle in obstacles)
+        touching = [line for line in self._touching()]
+        extra = f' ({len(touching)} touching pair(s): convergence not covered)' if touching \
+            else ''
+        return (f'obstacle avoidance (modulation, Khansari-Zadeh & Billard 2012) with '
+                f'{len(obstacles)} obstacle(s): {names}{extra}; Omega stays invariant and the '
+                'motion never enters an inflated obstacle (moving ones: slower than '
+                f'{SPEED_FRACTION:g} x the speed limit, >= {FACE_CLEARANCE:g} x influence from '
+                "Omega's faces); convergence as the anchors prove it for isolated convex "
+                'obstacles not holding x*, measured otherwise; the certificate covers the '
+                'field beyond every influence distance')
+
+
+def obstacles_from_yaml(document: Any, source: str) -> list[Obstacle]:
+    """Obstacles from a YAML document: ``obstacles: [{name, shape, center, size, ...}]``.
+
+    Each entry: ``name``, ``shape`` (sphere/box/cylinder), ``center`` (3 values), ``size``
+    (sphere: ``radius``; box: 3 half-extents; cylinder: ``[radius, half_height]``),
+    optional ``orientation`` (x, y, z, w), ``margin``, ``velocity``, ``frame_id``.
+
+    Raises
+    ------
+    ObstacleError
+        Malformed entry, naming the file and the entry.
+    """
+    entries = document.get('obstacles') if isinstance(document, dict) else None
+    if not isinstance(entries, list):
+        raise ObstacleError(f'{source}: expected a top-level "obstacles:" list')
+    result = []
+    for k, entry in enumerate(entries):
+        where = f'{source}: obstacles[{k}]'
+        if not isinstance(entry, dict):
+            raise ObstacleError(f'{where} is not a mapping')
+        try:
+            shape = str(entry['shape'])
+            size = entry['size']
+            sizes = [float(size)] if not isinstance(size, list) else [float(v) for v in size]
+            if shape == 'sphere':
+                extents = (sizes[0], sizes[0], sizes[0])
+            elif shape == 'cylinder':
+                extents = (sizes[0], sizes[0], sizes[1])
+            else:
+                extents = (sizes[0], sizes[1], sizes[2])
+            center = [float(value) for value in entry['center']]
+            orientation = [float(value) for value in entry.get('orientation', [0, 0, 0, 1])]
+            velocity = entry.get('velocity')
+            obstacle = Obstacle(
+                name=str(entry.get('name', f'obstacle_{k}')), shape=shape,
+                center=(center[0], center[1], center[2]), half_extents=extents,
+                orientation=(orientation[0], orientation[1], orientation[2], orientation[3]),
+                margin=float(entry.get('margin', 0.0)),
+                velocity=None if velocity is None else (float(velocity[0]), float(velocity[1]),
+                                                        float(velocity[2])),
+                frame_id=str(entry.get('frame_id', '')))
+        except (KeyError, IndexError, TypeError, ValueError) as error:
+            raise ObstacleError(f'{where}: {type(error).__name__}: {error}') from None
+        result.append(obstacle.checked(''))
+    return result
+
+
+__all__ = ['DEFAULT_BARRIER_RATE', 'DEFAULT_INFLUENCE', 'EXTRAPOLATION_LIMIT', 'FACE_CLEARANCE',
+           'SHAPES', 'SPEED_FRACTION', 'Obstacle', 'ObstacleAvoidance', 'ObstacleError',
+           'obstacles_from_yaml', 'shape_distance']
