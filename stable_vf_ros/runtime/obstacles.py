@@ -181,8 +181,12 @@ class Obstacle:
         center = ', '.join(f'{value:.4g}' for value in self.center)
         extents = ', '.join(f'{value:.4g}' for value in self.half_extents)
         moving = '' if not self.velocity or not any(self.velocity) else ', moving'
-        return (f'{self.name} ({self.shape} at [{center}], half-extents [{extents}], margin '
+        return (f'{self.name!r} ({self.shape} at [{center}], half-extents [{extents}], margin '
                 f'{self.margin:.4g}{moving})')
+
+
+_Near = tuple[float, float, float, float, float, float, float, '_Compiled']
+"""d, normal (x, y, z), reference direction (x, y, z), the obstacle."""
 
 
 @dataclass
@@ -297,6 +301,9 @@ class ObstacleAvoidance:
         #: Pose index (0..2) of each position dimension of the model state.
         self.position_axes = [AXIS_INDEX[name] for name in position_axes]
         self.n_pos = len(self.position_axes)
+        self._full = self.position_axes == [0, 1, 2]
+        mask = [1.0 if axis in self.position_axes else 0.0 for axis in range(3)]
+        self._mask = (mask[0], mask[1], mask[2])
         self.margin = float(margin)
         self.influence = float(influence)
         self._clock = clock
@@ -315,9 +322,18 @@ class ObstacleAvoidance:
         self._previous: dict[str, tuple[float, tuple[float, float, float]]] = {}
         self._next_expiry = math.inf
         self._geometry_key: tuple[int, int, int] = (0, 0, 0)
+        self._low_ref: Any = None
+        self._high_ref: Any = None
+        self._goal_ref: Any = None
         self._low: list[float] = []
         self._high: list[float] = []
         self._goal: list[float] = []
+        self._version = 0  # bumped by every change of the obstacles
+        self._any_moving = False
+        self._cache_key: tuple[float, ...] = ()
+        self._cache: list[_Near] = []
+        self._goal_key: tuple[Any, ...] = ()
+        self._goal_holders: list[bool] = []
         #: Set when the obstacles change; the coordinator recomputes the command then.
         self.changed = False
         #: Ticks where the re-imposed face rows could not also keep the motion out of a moving
@@ -325,6 +341,7 @@ class ObstacleAvoidance:
         self.violations = 0
         #: Warnings not yet logged (touching obstacles, refusals, expiries).
         self.warnings: list[str] = []
+        self._touching_reported: set[str] = set()
 
     # ----------------------------------------------------------------------------- wiring
     def attach(self, tracked: Any) -> None:
@@ -332,19 +349,24 @@ class ObstacleAvoidance:
         self._goal_source = tracked
 
     def _refresh_geometry(self) -> None:
+        """Plain-float copies of x* and Omega, renewed when a goal message replaced them."""
         source = self._goal_source
-        low = getattr(source, 'low', None)
-        if low is None:
-            low, high, goal = source.workspace_low, source.workspace_high, source.goal
-        else:
-            high, goal = source.high, source.goal
-        key = (id(low), id(high), id(goal))
-        if key != self._geometry_key:
-            self._geometry_key = key
-            n = self.n_pos
-            self._low = [float(value) for value in low[:n]]
-            self._high = [float(value) for value in high[:n]]
-            self._goal = [float(value) for value in goal[:n]]
+        tracked = hasattr(source, 'low')
+        low = source.low if tracked else source.workspace_low
+        high = source.high if tracked else source.workspace_high
+        goal = source.goal
+        if (low is self._low_ref and high is self._high_ref and goal is self._goal_ref):
+            return
+        self._low_ref, self._high_ref, self._goal_ref = low, high, goal
+        self._geometry_key = (self._geometry_key[0] + 1, 0, 0)
+        n = self.n_pos
+        self._low = [float(value) for value in low[:n]]
+        self._high = [float(value) for value in high[:n]]
+        self._goal = [float(value) for value in goal[:n]]
+
+    def now(self) -> float:
+        """The avoidance's clock (the generator's)."""
+        return self._clock()
 
     # ----------------------------------------------------------------------------- obstacles
     @property
@@ -373,9 +395,17 @@ class ObstacleAvoidance:
         refusals: list[str] = []
         compiled: list[_Compiled] = []
         seen: dict[str, tuple[float, tuple[float, float, float]]] = {}
+        kept = {entry.obstacle.name: entry for entry in self._compiled}
         for k, obstacle in enumerate(items):
             own = stamps[k] if stamps is not None else None
             when = own if own is not None else (stamp if stamp is not None else now)
+            previous = self._previous.get(obstacle.name)
+            old = kept.get(obstacle.name)
+            if old is not None and previous is not None and when == previous[0]:
+                # Not updated since (same stamp): keep its lifetime, base time and velocity.
+                seen[obstacle.name] = previous
+                compiled.append(old)
+                continue
             try:
                 entry = self._compile(obstacle.checked(self.frame_id), now, when)
             except ObstacleError as error:
@@ -387,8 +417,13 @@ class ObstacleAvoidance:
         self._compiled = compiled
         self._next_expiry = min((entry.expires_at for entry in compiled), default=math.inf)
         self.changed = True
+        self._version += 1
+        self._any_moving = any(entry.moving for entry in compiled)
         self.warnings.extend(refusals)
-        self.warnings.extend(self._touching())
+        touching = self._touching()
+        if set(touching) != self._touching_reported:  # warn on a change, not every update
+            self._touching_reported = set(touching)
+            self.warnings.extend(touching)
         return refusals
 
     def _compile(self, obstacle: Obstacle, now: float, when: float) -> _Compiled:
@@ -427,6 +462,7 @@ class ObstacleAvoidance:
         self._compiled = kept
         self._next_expiry = min((entry.expires_at for entry in kept), default=math.inf)
         self.changed = True
+        self._version += 1
 
     def _touching(self) -> list[str]:
         """Warnings for inflated obstacles that overlap (checked on a sample of the surface)."""
@@ -441,17 +477,22 @@ class ObstacleAvoidance:
         return lines
 
     def _overlap(self, first: _Compiled, second: _Compiled) -> bool:
-        # Walk from second's centre toward first's nearest point: a conservative few probes.
+        """Whether two inflated obstacles share a point (alternating projections, 3-D).
+
+        Projecting in turn onto two convex sets converges to a common point when there is one,
+        else to the closest pair: the gap left tells (1e-6 of the smaller influence distance).
+        """
         point = list(second.center)
-        for _ in range(32):
-            d_first, normal = self._distance_3d(first, point, 0.0)
-            d_second, _ = self._distance_3d(second, point, 0.0)
-            if d_first <= 0.0 and d_second <= 0.0:
+        tolerance = 1e-6 * min(first.influence, second.influence)
+        for _ in range(200):
+            moved = 0.0
+            for entry in (first, second):
+                d, normal = self._distance_3d(entry, point, 0.0)
+                if d > 0.0:
+                    point = [point[k] - d * normal[k] for k in range(3)]
+                    moved = max(moved, d)
+            if moved <= tolerance:
                 return True
-            if d_first <= 1e-12:
-                return False
-            step = max(d_first, 1e-9)
-            point = [point[k] - step * normal[k] for k in range(3)]
         return False
 
     def _distance_3d(self, entry: _Compiled, point: Sequence[float],
@@ -471,105 +512,142 @@ class ObstacleAvoidance:
         return d - entry.margin, normal
 
     # ----------------------------------------------------------------------------- per point
-    def _geometry(self, x: Sequence[float], now: float
-                  ) -> list[tuple[float, list[float], list[float], _Compiled]]:
-        """Per obstacle: distance d to the inflated surface, normal n, direction r (model dims)."""
+    def _geometry(self, x: Sequence[float], now: float) -> list[_Near]:
+        """Per obstacle: distance d to its inflated surface, normal n and direction r there.
+
+        Plain floats in the 3-D model frame (a model's missing axes: the slice through the
+        obstacle's centre, their components zero): a handful of numpy calls per obstacle would
+        cost more than this arithmetic.
+        """
+        key = (*x, now if self._any_moving else 0.0, self._version)
+        if key == self._cache_key:
+            return self._cache  # the stop check and the field at the same state
         axes = self.position_axes
-        result = []
+        full = self._full
+        mx, my, mz = self._mask
+        result: list[_Near] = []
         for entry in self._compiled:
-            elapsed = now - entry.base_time
-            center = entry.center
-            if entry.moving and elapsed > 0.0:
-                shift = min(elapsed, EXTRAPOLATION_LIMIT)
-                center = [center[k] + entry.velocity[k] * shift for k in range(3)]
-            point = list(center)  # the slice through the centre in the missing axes
-            for k, axis in enumerate(axes):
-                point[axis] = x[k]
-            d, normal3 = self._distance_3d(entry, point, elapsed)
-            normal = [normal3[axis] for axis in axes]
-            length = math.sqrt(sum(value * value for value in normal))
+            cx, cy, cz = entry.center
+            if entry.moving:
+                elapsed = now - entry.base_time
+                if elapsed > 0.0:
+                    shift = min(elapsed, EXTRAPOLATION_LIMIT)
+                    vx, vy, vz = entry.velocity
+                    cx, cy, cz = cx + vx * shift, cy + vy * shift, cz + vz * shift
+            if full:
+                px, py, pz = x[0], x[1], x[2]
+            else:
+                point = [cx, cy, cz]
+                for k, axis in enumerate(axes):
+                    point[axis] = x[k]
+                px, py, pz = point
+            dx, dy, dz = px - cx, py - cy, pz - cz
+            r = entry.rotation
+            d, gx, gy, gz = shape_distance(
+                entry.code, (r[0] * dx + r[3] * dy + r[6] * dz, r[1] * dx + r[4] * dy
+                             + r[7] * dz, r[2] * dx + r[5] * dy + r[8] * dz), entry.extents)
+            nx = (r[0] * gx + r[1] * gy + r[2] * gz) * mx
+            ny = (r[3] * gx + r[4] * gy + r[5] * gz) * my
+            nz = (r[6] * gx + r[7] * gy + r[8] * gz) * mz
+            if not full:
+                length = math.sqrt(nx * nx + ny * ny + nz * nz)
+                if length > 0.0:
+                    nx, ny, nz = nx / length, ny / length, nz / length
+            length = math.sqrt(dx * dx + dy * dy + dz * dz)
             if length > 0.0:
-                normal = [value / length for value in normal]
-            reference = [x[k] - center[axes[k]] for k in range(len(axes))]
-            length = math.sqrt(sum(value * value for value in reference))
-            reference = [value / length for value in reference] if length > 0.0 else normal
-            result.append((d, normal, reference, entry))
+                rx, ry, rz = dx / length, dy / length, dz / length
+            else:
+                rx, ry, rz = nx, ny, nz
+            result.append((d - entry.margin, nx, ny, nz, rx, ry, rz, entry))
+        self._cache_key, self._cache = key, result
         return result
+
+    def distances(self, x: Sequence[float]) -> list[float]:
+        """Distance of position x (the model's position axes) to each inflated surface, now."""
+        return [item[0] for item in self._geometry(x, self._clock())]
 
     def modify(self, x: FloatArray, v: FloatArray) -> FloatArray:
         """Return the modulated velocity at model state x (shape (d,)); v (shape (d,)) in place."""
         if not self._compiled:
             return v
         now = self._clock()
-        self._expire(now)
+        if now >= self._next_expiry:
+            self._expire(now)
         n = self.n_pos
         position = x[:n].tolist()
         # Cheap exit: far from every obstacle (beyond its influence) the field is untouched.
-        geometry = self._geometry(position, now)
-        active = [item for item in geometry if item[0] < item[3].influence]
+        active = [item for item in self._geometry(position, now)
+                  if item[0] < item[7].influence]
         if not active:
             return v
-        velocity = v[:n].tolist()
+        velocity = [0.0, 0.0, 0.0]
+        for k, axis in enumerate(self.position_axes):
+            velocity[axis] = float(v[k])
         out = self._modulate(velocity, active)
-        out = self._reimpose_faces(position, out, active)
+        result = self._reimpose_faces(position, [out[axis] for axis in self.position_axes],
+                                      active)
         for k in range(n):
-            v[k] = out[k]
+            v[k] = result[k]
         return v
 
-    def _modulate(self, velocity: list[float],
-                  active: list[tuple[float, list[float], list[float], _Compiled]]
-                  ) -> list[float]:
-        n = len(velocity)
-        relative_distances = [max(item[0], 0.0) / item[3].influence for item in active]
+    def _modulate(self, velocity: list[float], active: list[_Near]) -> list[float]:
+        """``v_o + M_1 ... M_n (v - v_o)`` in the 3-D model frame (module docstring)."""
+        relative = [max(item[0], 0.0) / item[7].influence for item in active]
         weights = []
-        for i, s_i in enumerate(relative_distances):
+        for i, s_i in enumerate(relative):
             weight = 1.0
-            for j, s_j in enumerate(relative_distances):
+            for j, s_j in enumerate(relative):
                 if j != i:
                     total = s_i + s_j
-                    weight *= s_j / total if total > 0.0 else 1.0
+                    if total > 0.0:  # 0/0 on the contact set of touching obstacles: 1
+                        weight *= s_j / total
             weights.append(weight)
-        obstacle_velocity = [0.0] * n
+        ox = oy = oz = 0.0
         for weight, item in zip(weights, active, strict=True):
-            entry = item[3]
+            entry = item[7]
             if entry.moving:
-                for k, axis in enumerate(self.position_axes):
-                    obstacle_velocity[k] += weight * entry.velocity[axis]
-        u = [velocity[k] - obstacle_velocity[k] for k in range(n)]
-        for weight, s, item in zip(weights, relative_distances, active, strict=True):
-            _, normal, reference, _ = item
-            eta = weight * (1.0 - s) * (1.0 - s) if s < 1.0 else 0.0
+                ox += weight * entry.velocity[0]
+                oy += weight * entry.velocity[1]
+                oz += weight * entry.velocity[2]
+        ux, uy, uz = velocity[0] - ox, velocity[1] - oy, velocity[2] - oz
+        for weight, s, item in zip(weights, relative, active, strict=True):
+            if s >= 1.0:
+                continue
+            eta = weight * (1.0 - s) * (1.0 - s)
             if eta == 0.0:
                 continue
-            along = sum(reference[k] * normal[k] for k in range(n))
-            a = sum(u[k] * normal[k] for k in range(n)) / along if along > 1e-12 else 0.0
+            _, nx, ny, nz, rx, ry, rz, _ = item
+            along = rx * nx + ry * ny + rz * nz
             if along <= 1e-12:  # reference tangent to the surface: use the normal itself
-                a = sum(u[k] * normal[k] for k in range(n))
-                reference = normal
+                rx, ry, rz, along = nx, ny, nz, 1.0
+            a = (ux * nx + uy * ny + uz * nz) / along
             radial, tangential = (1.0 - eta) * a, 1.0 + eta
-            u = [radial * reference[k] + tangential * (u[k] - a * reference[k])
-                 for k in range(n)]
-        return [u[k] + obstacle_velocity[k] for k in range(n)]
+            ux = radial * rx + tangential * (ux - a * rx)
+            uy = radial * ry + tangential * (uy - a * ry)
+            uz = radial * rz + tangential * (uz - a * rz)
+        return [ux + ox, uy + oy, uz + oz]
 
     def _reimpose_faces(self, position: list[float], u: list[float],
-                        active: list[tuple[float, list[float], list[float], _Compiled]]
-                        ) -> list[float]:
+                        active: list[_Near]) -> list[float]:
+        """Omega's face rows on the position axes, keeping the nearest obstacle's row."""
         self._refresh_geometry()
         gamma = self.barrier_rate
-        lower = [-gamma * (position[k] - self._low[k]) for k in range(len(u))]
-        upper = [gamma * (self._high[k] - position[k]) for k in range(len(u))]
-        clipped = [min(max(u[k], lower[k]), upper[k]) for k in range(len(u))]
+        n = len(u)
+        lower = [-gamma * (position[k] - self._low[k]) for k in range(n)]
+        upper = [gamma * (self._high[k] - position[k]) for k in range(n)]
+        clipped = [min(max(u[k], lower[k]), upper[k]) for k in range(n)]
         if clipped == u:
             return u
         # The clip changed the motion: keep the nearest obstacle's normal component too.
-        d, normal, _, entry = min(active, key=lambda item: item[0])
-        obstacle_velocity = ([entry.velocity[axis] for axis in self.position_axes]
-                             if entry.moving else [0.0] * len(u))
-        relative = sum(normal[k] * (u[k] - obstacle_velocity[k]) for k in range(len(u)))
+        nearest = min(active, key=lambda item: item[0])
+        entry = nearest[7]
+        axes = self.position_axes
+        normal = [nearest[1 + axis] for axis in axes]
+        moving = [entry.velocity[axis] if entry.moving else 0.0 for axis in axes]
+        relative = sum(normal[k] * (u[k] - moving[k]) for k in range(n))
         # Row g.u <= c with g = -n: n.u >= n.v_o + min(0, n.(u - v_o)).
-        bound = -(sum(normal[k] * obstacle_velocity[k] for k in range(len(u)))
-                  + min(0.0, relative))
-        best = sum(min(-normal[k] * lower[k], -normal[k] * upper[k]) for k in range(len(u)))
+        bound = -(sum(normal[k] * moving[k] for k in range(n)) + min(0.0, relative))
+        best = sum(min(-normal[k] * lower[k], -normal[k] * upper[k]) for k in range(n))
         if best > bound:
             self.violations += 1
             return clipped
@@ -590,37 +668,37 @@ class ObstacleAvoidance:
         self._expire(now)
         position = x[:self.n_pos].tolist()
         self._refresh_geometry()
-        for d, _, _, entry in self._geometry(position, now):
+        for item in self._geometry(position, now):
+            d, entry = item[0], item[7]
             if d < 0.0:
                 return 'inside_obstacle', (
                     f'the state {position} is inside obstacle {entry.obstacle.summary()} '
                     f'({-d:.4g} inside its inflated surface)')
-        for d_goal, _, _, entry in self._geometry(self._goal, now):
-            if d_goal < 0.0:
-                d, _ = self._distance_3d(entry, self._embedded(position, entry, now),
-                                         now - entry.base_time)
+        goal_key = (self._geometry_key, self._version, now if self._any_moving else 0.0)
+        if goal_key != self._goal_key:  # x* inside an obstacle: only when either changes
+            self._goal_key = goal_key
+            self._goal_holders = [d < 0.0 for d in self._goal_distances(now)]
+        for holds, item in zip(self._goal_holders, self._geometry(position, now), strict=True):
+            if holds:
+                d, entry = item[0], item[7]
                 if d <= self.contact_distance:
                     return 'goal_blocked', (
                         f'the goal {self._goal} is inside obstacle {entry.obstacle.summary()}: '
                         f'stopped at its surface ({d:.4g} away)')
         return None
 
-    def _embedded(self, position: list[float], entry: _Compiled, now: float) -> list[float]:
-        center = list(entry.center)
-        elapsed = now - entry.base_time
-        if entry.moving and elapsed > 0.0:
-            shift = min(elapsed, EXTRAPOLATION_LIMIT)
-            center = [center[k] + entry.velocity[k] * shift for k in range(3)]
-        for k, axis in enumerate(self.position_axes):
-            center[axis] = position[k]
-        return center
+    def _goal_distances(self, now: float) -> list[float]:
+        saved = self._cache_key, self._cache
+        distances = [item[0] for item in self._geometry(self._goal, now)]
+        self._cache_key, self._cache = saved
+        return distances
 
     def needs_recompute(self) -> bool:
         """Whether the command must be computed anew although no pose came (obstacles)."""
         if self.changed:
             self.changed = False
             return True
-        return any(entry.moving for entry in self._compiled)
+        return self._any_moving
 
     def describe(self) -> str:
         """One line for the certificate statement: the obstacles and what still holds."""

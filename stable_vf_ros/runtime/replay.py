@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import pathlib
 from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import yaml
 
 from stable_vf_ros.core.model import load_model
@@ -21,6 +23,8 @@ from stable_vf_ros.core.signing import load_key
 from stable_vf_ros.recordings.reader import PoseMessages, read_pose_messages
 from stable_vf_ros.recordings.writer import McapRecorder, MessageFactory
 from stable_vf_ros.runtime.config import GeneratorConfig, GeneratorConfigError
+from stable_vf_ros.runtime.obstacles import Obstacle, ObstacleAvoidance, ObstacleError, obstacles_from_yaml
+from stable_vf_ros.runtime.state_machine import GeneratorState
 from stable_vf_ros.runtime.supervisor import Command, GeneratorLogic
 
 GENERATOR_NODE_NAME = 'stable_vf_generator'
@@ -161,8 +165,133 @@ def simulate(logic_factory: Callable[[Callable[[], float]], GeneratorLogic],
         tick_ns += period_ns
 
 
+def load_obstacles(path: str) -> list[Obstacle]:
+    """Read an obstacles YAML file (see :func:`~stable_vf_ros.runtime.obstacles.obstacles_from_yaml`).
+
+    Raises
+    ------
+    ReplayError
+        Unreadable file or a malformed obstacle (named).
+    """
+    try:
+        document = yaml.safe_load(pathlib.Path(path).read_text())
+        return obstacles_from_yaml(document, path)
+    except (OSError, yaml.YAMLError, ObstacleError) as error:
+        raise ReplayError(f'cannot read obstacles file {path!r}: {error}') from error
+
+
+@dataclass
+class ClosedLoopRun:
+    """One closed-loop rollout of the generator (see :func:`closed_loop_rollout`).
+
+    Attributes
+    ----------
+    positions : ndarray, shape (n + 1, n_pos)
+        The model's position axes at every step.
+    times : ndarray, shape (n + 1,)
+        Simulated time, s.
+    outcome : str
+        ``'reached'``, ``'timeout'`` or the stop reason (``goal_blocked``, ...).
+    violations : int
+        Steps where an assumption of the avoidance guarantee was broken (the face won).
+    avoidance : ObstacleAvoidance or None
+        The modifier used (its obstacles at the end).
+    """
+
+    positions: np.ndarray
+    times: np.ndarray
+    outcome: str
+    violations: int
+    avoidance: ObstacleAvoidance | None
+
+
+def closed_loop_rollout(model: Any, config: GeneratorConfig, start: Sequence[float], *,
+                        dt: float, duration: float,
+                        obstacles: Sequence[Obstacle] | Callable[[float], Sequence[Obstacle]]
+                        = (), update_period: float = 0.1, margin: float = 0.0,
+                        avoid: bool = True) -> ClosedLoopRun:
+    """Run the generator (:class:`GeneratorLogic`, twist output) on an ideal robot.
+
+    Each step hands the robot's pose to the logic, takes its twist and moves the robot by
+    ``dt`` times it (what runs in the node, on a simulated clock). Moving obstacles are given
+    as a function of time, sampled every ``update_period`` s like a perception node (their
+    velocity then comes from the stamps).
+
+    Parameters
+    ----------
+    model : VectorFieldModel
+        A task-space model.
+    config : GeneratorConfig
+        Generator settings (``output`` must be ``'twist'``).
+    start : sequence of float, shape (n_pos,)
+        Start in the model's position axes.
+    dt, duration : float
+        Step and longest simulated time, s.
+    obstacles : sequence of Obstacle, or callable time -> sequence of Obstacle
+        Static obstacles, or moving ones.
+    update_period : float
+        Period of the obstacle updates of moving obstacles, s.
+    margin : float
+        Global safety margin of the avoidance.
+    avoid : bool
+        False: no modifier (the learned field alone, for comparisons).
+
+    Returns
+    -------
+    ClosedLoopRun
+    """
+    if config.output != 'twist' or getattr(model, 'space', 'task') != 'task':
+        raise ReplayError('closed_loop_rollout runs task-space models with output twist')
+    now = [0.0]
+
+    def clock() -> float:
+        return now[0]
+
+    moving = callable(obstacles)
+    avoidance = None
+    if avoid:
+        avoidance = ObstacleAvoidance(model, clock=clock, margin=margin)
+        avoidance.set_obstacles(obstacles(0.0) if callable(obstacles) else obstacles, stamp=0.0)
+    logic = GeneratorLogic(model, config, clock=clock,
+                           modifiers=[avoidance] if avoidance is not None else [])
+    axes = logic.tracked.pos_idx
+    pose = np.zeros(3)
+    pose[axes] = np.asarray(start, dtype=float)
+    identity = (0.0, 0.0, 0.0, 1.0)
+    n_steps = int(np.ceil(duration / dt))
+    positions = np.empty((n_steps + 1, axes.size))
+    positions[0] = pose[axes]
+    outcome = 'timeout'
+    next_update = update_period
+    k = 0
+    for k in range(1, n_steps + 1):
+        logic.on_pose(logic.frame_id, pose, identity)
+        command = logic.tick()
+        if logic.state is GeneratorState.STOPPED:
+            outcome = logic.stop_reason.value if logic.stop_reason else 'stopped'
+            k -= 1
+            break
+        if logic.reached:
+            outcome = 'reached'
+            k -= 1
+            break
+        if command is not None:
+            pose += dt * command.linear
+        now[0] = k * dt
+        positions[k] = pose[axes]
+        if moving and avoidance is not None and now[0] + 1e-12 >= next_update:
+            assert callable(obstacles)
+            avoidance.set_obstacles(obstacles(now[0]), stamp=now[0])
+            next_update += update_period
+    return ClosedLoopRun(positions=positions[:k + 1], times=dt * np.arange(k + 1),
+                         outcome=outcome,
+                         violations=avoidance.violations if avoidance is not None else 0,
+                         avoidance=avoidance)
+
+
 def run_offline(bag: str, topic: str, model_path: str, output: str, *,
-                parameters: dict[str, Any], overwrite: bool = False) -> dict[str, int]:
+                parameters: dict[str, Any], overwrite: bool = False,
+                obstacles: Sequence[Obstacle] = ()) -> dict[str, int]:
     """Write the commands the generator logic would publish for a bag's poses to MCAP.
 
     Parameters
@@ -177,6 +306,8 @@ def run_offline(bag: str, topic: str, model_path: str, output: str, *,
         Generator parameters (see ``config/generator.yaml``).
     overwrite : bool
         Replace an existing output.
+    obstacles : sequence of Obstacle
+        Static obstacles the generator avoids (:class:`ObstacleAvoidance`).
 
     Returns
     -------
@@ -199,7 +330,16 @@ def run_offline(bag: str, topic: str, model_path: str, output: str, *,
     recorder = open_recorder(output, overwrite=overwrite)
     factory = recorder.messages
     try:
-        events = simulate(lambda clock: GeneratorLogic(model, config, clock=clock), poses,
+        def logic_factory(clock: Callable[[], float]) -> GeneratorLogic:
+            if not obstacles:
+                return GeneratorLogic(model, config, clock=clock)
+            avoidance = ObstacleAvoidance(model, clock=clock)
+            refusals = avoidance.set_obstacles(obstacles, stamp=0.0)
+            if refusals:
+                raise ReplayError('; '.join(refusals))
+            return GeneratorLogic(model, config, clock=clock, modifiers=[avoidance])
+
+        events = simulate(logic_factory, poses,
                           config.rate_hz, tail_s=config.pose_timeout + 3.0 / config.rate_hz)
         for kind, t_ns, payload in events:
             if kind == 'pose':
@@ -219,5 +359,5 @@ def run_offline(bag: str, topic: str, model_path: str, output: str, *,
     return dict(recorder.counts)
 
 
-__all__ = ['ReplayError', 'config_from_parameters', 'load_generator_parameters', 'open_recorder',
+__all__ = ['ClosedLoopRun', 'ReplayError', 'closed_loop_rollout', 'load_obstacles', 'config_from_parameters', 'load_generator_parameters', 'open_recorder',
            'run_offline', 'simulate']

@@ -1,0 +1,283 @@
+"""Tests of the obstacle avoidance (runtime/obstacles.py) and its stops, without DDS."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+from test_generator_logic import IDENTITY, FakeClock, LinearFieldModel, planar_model, spatial_model
+
+from stable_vf_ros.runtime.config import GeneratorConfig
+from stable_vf_ros.runtime.obstacles import (
+    Obstacle,
+    ObstacleAvoidance,
+    ObstacleError,
+    obstacles_from_yaml,
+)
+from stable_vf_ros.runtime.replay import closed_loop_rollout
+from stable_vf_ros.runtime.supervisor import GeneratorLogic, GeneratorState, StopReason
+
+YAW = (0.0, 0.0, math.sin(0.35), math.cos(0.35))
+TILT = tuple(np.array([0.3, -0.2, 0.5, 0.8]) / np.linalg.norm([0.3, -0.2, 0.5, 0.8]))
+
+
+def obstacle(shape: str, center=(0.0, 0.0, 0.0), size=0.2, **extra: object) -> Obstacle:
+    extents = {'sphere': (size, size, size), 'box': (size, 0.7 * size, 0.5 * size),
+               'cylinder': (size, size, 0.8 * size)}[shape]
+    values: dict[str, object] = {'name': f'{shape}_0', 'shape': shape, 'center': center,
+                                 'half_extents': extents}
+    values.update(extra)
+    return Obstacle(**values)  # type: ignore[arg-type]
+
+
+def straight_model(dims: int) -> LinearFieldModel:
+    """f(x) = -(x - x*) with x* at +0.7 on the first axis: a start at -0.7 aims at the origin."""
+    goal = np.zeros(dims)
+    goal[0] = 0.7
+    make = planar_model if dims == 2 else spatial_model
+    return make(goal=goal, gain_matrix=np.eye(dims))
+
+
+def euler(avoidance: ObstacleAvoidance, model: LinearFieldModel, start: np.ndarray,
+          dt: float = 2e-3, steps: int = 5000) -> tuple[np.ndarray, float]:
+    """Integrate the modulated field; return the end and the smallest distance on the way."""
+    x = np.array(start, dtype=float)
+    smallest = math.inf
+    for _ in range(steps):
+        x = x + dt * avoidance.modify(x, model.velocity_at(x))
+        smallest = min(smallest, min(avoidance.distances(x.tolist())))
+    return x, smallest
+
+
+@pytest.mark.parametrize('dims', [2, 3])
+@pytest.mark.parametrize('shape', ['sphere', 'box', 'cylinder'])
+def test_motion_goes_around_and_reaches_the_goal_never_entering(shape: str, dims: int) -> None:
+    model = straight_model(dims)
+    avoidance = ObstacleAvoidance(model, clock=lambda: 0.0, margin=0.02)
+    assert avoidance.set_obstacles([obstacle(shape, orientation=YAW if dims == 2 else TILT)]) \
+        == []
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        start = np.zeros(dims)
+        start[0] = -0.7
+        start[1:] = rng.normal(scale=0.02, size=dims - 1)  # near the head-on saddle
+        end, smallest = euler(avoidance, model, start)
+        assert smallest > 0.0
+        assert_allclose(end, model.goal, atol=1e-3)
+
+
+@pytest.mark.parametrize('shape', ['sphere', 'box', 'cylinder'])
+def test_velocity_is_tangent_on_the_inflated_surface(shape: str) -> None:
+    model = spatial_model()
+    avoidance = ObstacleAvoidance(model, clock=lambda: 0.0, margin=0.05)
+    avoidance.set_obstacles([obstacle(shape, center=(0.1, 0.1, 0.0), orientation=TILT)])
+    entry = avoidance._compiled[0]
+    rng = np.random.default_rng(1)
+    checked = 0
+    for direction in rng.normal(size=(60, 3)):
+        # March from the centre outward to the inflated surface (distance 0).
+        direction /= np.linalg.norm(direction)
+        low, high = 0.0, 1.0
+        for _ in range(60):
+            mid = 0.5 * (low + high)
+            point = np.array(entry.center) + mid * direction
+            low, high = (mid, high) if avoidance.distances(point.tolist())[0] < 0 else (low, mid)
+        point = np.array(entry.center) + high * direction
+        if np.any(np.abs(point) > 0.9):
+            continue  # keep clear of Omega's faces (their rows are another test)
+        normal = avoidance._geometry(point.tolist(), 0.0)[0][1:4]
+        v = rng.normal(size=3)
+        u = avoidance.modify(point, v.copy())
+        assert abs(float(np.dot(u, normal))) <= 1e-6 * np.linalg.norm(v)
+        checked += 1
+    assert checked > 40
+
+
+def test_field_is_left_alone_beyond_the_influence_distance() -> None:
+    model = spatial_model()
+    avoidance = ObstacleAvoidance(model, clock=lambda: 0.0, influence=0.5)
+    avoidance.set_obstacles([obstacle('box', orientation=TILT)])
+    rng = np.random.default_rng(2)
+    far = 0
+    for point in rng.uniform(-1.0, 1.0, size=(200, 3)):
+        v = model.velocity_at(point)
+        u = avoidance.modify(point, v.copy())
+        if avoidance.distances(point.tolist())[0] >= avoidance._compiled[0].influence:
+            assert np.array_equal(u, v)
+            far += 1
+        else:
+            assert not np.array_equal(u, v) or np.allclose(v, 0.0)
+    assert far > 50
+
+
+def test_face_rows_hold_and_keep_the_motion_out_of_the_obstacle() -> None:
+    # A box near the high x face: its modulation pushes the motion along it toward the face.
+    model = planar_model(goal=np.array([-0.5, -0.5]), gain_matrix=np.eye(2))
+    avoidance = ObstacleAvoidance(model, clock=lambda: 0.0, barrier_rate=2.0, influence=2.0)
+    avoidance.set_obstacles([Obstacle('wall', 'box', (0.75, 0.0, 0.0), (0.15, 0.4, 0.5))])
+    rng = np.random.default_rng(4)
+    low, high = model.workspace_low, model.workspace_high
+    for _ in range(400):
+        point = rng.uniform([0.55, -0.6], [1.0, 0.6])
+        d = avoidance.distances(point.tolist())[0]
+        if d <= 0.0:
+            continue
+        v = rng.normal(scale=3.0, size=2)
+        u = avoidance.modify(point, v.copy())
+        assert np.all(u >= -2.0 * (point - low) - 1e-12)
+        assert np.all(u <= 2.0 * (high - point) + 1e-12)
+    # On a sphere's surface near the face, where the clip of the x row alone would turn the
+    # tangent motion into it: the re-imposed rows keep it tangent or outward.
+    ball = ObstacleAvoidance(model, clock=lambda: 0.0, barrier_rate=2.0)
+    ball.set_obstacles([Obstacle('ball', 'sphere', (0.6, 0.0, 0.0), (0.2, 0.2, 0.2))])
+    surface = np.array([0.6 + 0.2 / math.sqrt(2.0), 0.2 / math.sqrt(2.0)])
+    normal = np.array([1.0, 1.0]) / math.sqrt(2.0)
+    u = ball.modify(surface, np.array([3.0, -3.0]))
+    assert float(np.dot(u, normal)) >= -1e-9
+    assert u[0] <= 2.0 * (high[0] - surface[0]) + 1e-12
+    assert np.linalg.norm(u) > 0.1  # not simply stopped
+
+
+def test_omega_stays_invariant_in_closed_loop_with_an_obstacle_near_a_face() -> None:
+    model = planar_model(goal=np.array([0.5, 0.0]), gain_matrix=np.eye(2))
+    config = GeneratorConfig(max_linear_speed=0.0, goal_tolerance=1e-3, pose_timeout=1.0,
+                             frame_id='world')
+    run = closed_loop_rollout(model, config, (-0.9, 0.95), dt=2e-3, duration=20.0,
+                              obstacles=[Obstacle('near_face', 'sphere', (-0.2, 0.55, 0.0),
+                                                  (0.3, 0.3, 0.3))])
+    assert run.outcome == 'reached'
+    assert np.all(run.positions >= model.workspace_low) and np.all(
+        run.positions <= model.workspace_high)
+    assert run.avoidance is not None
+    assert min(min(run.avoidance.distances(p.tolist())) for p in run.positions) > 0.0
+
+
+def test_goal_inside_an_obstacle_stops_with_goal_blocked_at_its_surface() -> None:
+    model = straight_model(2)
+    config = GeneratorConfig(max_linear_speed=0.0, goal_tolerance=1e-3, pose_timeout=1.0,
+                             frame_id='world')
+    blocker = Obstacle('blocker', 'sphere', (0.6, 0.05, 0.0), (0.2, 0.2, 0.2))
+    run = closed_loop_rollout(model, config, (-0.7, 0.1), dt=2e-3, duration=30.0,
+                              obstacles=[blocker])
+    assert run.outcome == 'goal_blocked'
+    assert run.avoidance is not None
+    distances = [run.avoidance.distances(p.tolist())[0] for p in run.positions]
+    assert min(distances) > 0.0
+    assert distances[-1] <= run.avoidance.contact_distance
+
+
+def test_state_inside_an_obstacle_stops_with_inside_obstacle_and_reset_refuses() -> None:
+    model = planar_model()
+    clock = FakeClock()
+    avoidance = ObstacleAvoidance(model, clock=clock)
+    logic = GeneratorLogic(model, GeneratorConfig(max_linear_speed=0.0, pose_timeout=1.0),
+                           clock=clock, modifiers=[avoidance])
+    logic.on_pose('world', (-0.5, 0.0, 0.0), IDENTITY)
+    assert logic.tick() is not None and logic.state is GeneratorState.RUNNING
+    avoidance.set_obstacles([Obstacle('dropped', 'box', (-0.5, 0.0, 0.0), (0.1, 0.1, 0.1))])
+    command = logic.tick()  # no new pose: the obstacle change alone recomputes
+    assert command is not None and command.is_stop
+    assert logic.stop_reason is StopReason.INSIDE_OBSTACLE
+    assert "'dropped'" in logic.stop_detail
+    accepted, reason = logic.reset()
+    assert not accepted and 'inside_obstacle' in reason
+
+
+def test_moving_obstacle_velocity_from_stamps_and_relative_tangency() -> None:
+    model = spatial_model()
+    clock = FakeClock()
+    avoidance = ObstacleAvoidance(model, clock=clock)
+    moving = obstacle('sphere', center=(0.0, 0.0, 0.0))
+    avoidance.set_obstacles([moving], stamp=10.0)
+    avoidance.set_obstacles([Obstacle(**{**moving.__dict__, 'center': (0.02, 0.0, 0.0)})],
+                            stamp=10.1)
+    assert_allclose(avoidance._compiled[0].velocity, [0.2, 0.0, 0.0], rtol=1e-9)
+    clock.advance(0.5)  # extrapolated: the centre is now at 0.12
+    point = np.array([0.12 + 0.2, 0.0, 0.0])  # on its surface, in front of it
+    assert abs(avoidance.distances(point.tolist())[0]) < 1e-12
+    u = avoidance.modify(point, np.array([-1.0, 0.3, 0.0]))
+    # Relative to the obstacle the motion is tangent: the normal speed is the obstacle's.
+    assert_allclose(u[0], 0.2, atol=1e-9)
+    assert avoidance.needs_recompute()
+
+
+def test_moving_obstacle_crossing_the_path_is_never_entered() -> None:
+    model = straight_model(2)
+    config = GeneratorConfig(max_linear_speed=0.0, goal_tolerance=1e-3, pose_timeout=1.0,
+                             frame_id='world')
+
+    def crossing(t: float) -> list[Obstacle]:
+        return [Obstacle('cart', 'box', (0.0, -0.5 + 0.08 * t, 0.0), (0.1, 0.1, 0.1))]
+
+    run = closed_loop_rollout(model, config, (-0.7, 0.0), dt=2e-3, duration=30.0,
+                              obstacles=crossing, update_period=0.05)
+    assert run.outcome == 'reached'
+    probe = ObstacleAvoidance(model, clock=lambda: 0.0)
+    for position, t in zip(run.positions, run.times, strict=True):
+        probe.set_obstacles(crossing(float(t)), stamp=float(t))
+        probe._compiled[0].moving = False  # the true position now, not an extrapolation
+        assert probe.distances(position.tolist())[0] > 0.0
+
+
+def test_refusals_name_the_obstacle_and_apply_the_others_whole() -> None:
+    model = spatial_model()
+    avoidance = ObstacleAvoidance(model, clock=lambda: 0.0)
+    good = obstacle('sphere', center=(0.5, 0.5, 0.5), name='good')
+    refusals = avoidance.set_obstacles([
+        good,
+        obstacle('box', frame_id='camera', name='elsewhere'),
+        obstacle('box', center=(math.nan, 0.0, 0.0), name='nan_center'),
+        Obstacle('flat', 'box', (0.0, 0.0, 0.0), (0.1, 0.1, 0.0)),
+        Obstacle('blob', 'torus', (0.0, 0.0, 0.0), (0.1, 0.1, 0.1)),
+    ])
+    assert len(refusals) == 4
+    for name, what in (('elsewhere', 'frame'), ('nan_center', 'not finite'),
+                       ('flat', 'degenerate'), ('blob', 'shape')):
+        assert any(f"'{name}'" in line and what in line for line in refusals), refusals
+    assert [o.name for o in avoidance.obstacles] == ['good']
+    assert 'good' in avoidance.describe() and 'elsewhere' not in avoidance.describe()
+
+
+def test_joint_space_models_are_refused() -> None:
+    model = planar_model(axes=('q0', 'q1'))
+    model.space = 'joint'  # type: ignore[attr-defined]
+    with pytest.raises(ObstacleError, match='joint-space'):
+        ObstacleAvoidance(model)
+
+
+def test_lifetime_expires_and_touching_obstacles_are_named() -> None:
+    model = spatial_model()
+    clock = FakeClock()
+    avoidance = ObstacleAvoidance(model, clock=clock)
+    avoidance.set_obstacles([obstacle('sphere', name='a', lifetime=0.5),
+                             obstacle('box', center=(0.25, 0.0, 0.0), name='b'),
+                             obstacle('sphere', center=(0.0, 0.7, 0.0), name='c')])
+    assert any("'a' and 'b' touch" in line for line in avoidance.warnings)
+    assert not any("'c'" in line for line in avoidance.warnings)
+    assert 'touching' in avoidance.describe()
+    clock.advance(0.6)
+    assert [o.name for o in avoidance.obstacles] == ['b', 'c']
+    assert any("'a' expired" in line for line in avoidance.warnings)
+
+
+def test_certificate_statement_names_the_obstacles() -> None:
+    model = planar_model()
+    avoidance = ObstacleAvoidance(model, clock=lambda: 0.0)
+    avoidance.set_obstacles([obstacle('cylinder', name='pillar')])
+    logic = GeneratorLogic(model, GeneratorConfig(), clock=lambda: 0.0, modifiers=[avoidance])
+    statement = logic.certificate_statement()
+    assert statement.startswith('certified: test double')
+    assert "'pillar' (cylinder" in statement and 'never enters an inflated obstacle' in statement
+
+
+def test_obstacles_yaml_reads_and_names_a_bad_entry() -> None:
+    good = obstacles_from_yaml({'obstacles': [
+        {'name': 'box1', 'shape': 'box', 'center': [0.1, 0.2, 0.0], 'size': [0.1, 0.1, 0.2]},
+        {'shape': 'cylinder', 'center': [0, 0, 0], 'size': [0.05, 0.3], 'margin': 0.01}]},
+        'cell.yaml')
+    assert [o.name for o in good] == ['box1', 'obstacle_1']
+    assert good[1].half_extents == (0.05, 0.05, 0.3)
+    with pytest.raises(ObstacleError, match=r'cell.yaml: obstacles\[0\]'):
+        obstacles_from_yaml({'obstacles': [{'shape': 'box', 'center': [0, 0]}]}, 'cell.yaml')
