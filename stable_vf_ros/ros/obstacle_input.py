@@ -32,7 +32,7 @@ def marker_name(marker: Any) -> str:
 
 
 def stamp_seconds(stamp: Any) -> float | None:
-    """A header stamp in seconds, None for the zero stamp (unknown)."""
+    """Return a header stamp in seconds, None for the zero stamp (unknown)."""
     seconds = float(stamp.sec) + 1e-9 * float(stamp.nanosec)
     return seconds if seconds > 0.0 else None
 
@@ -114,6 +114,9 @@ class ObstacleInput:
         message : visualization_msgs.msg.MarkerArray
         """
         warnings: list[str] = []
+        # Forget what expired first, so an expired marker does not come back with this message.
+        live = {obstacle.name for obstacle in self.avoidance.obstacles}
+        self._markers = {name: entry for name, entry in self._markers.items() if name in live}
         for marker in message.markers:
             name = marker_name(marker)
             if marker.action == Marker.DELETEALL:
@@ -138,7 +141,6 @@ class ObstacleInput:
         refusals = self.avoidance.set_obstacles([obstacle for obstacle, _ in entries],
                                                 stamps=[stamp for _, stamp in entries])
         warnings.extend(f'obstacle refused: {line}' for line in refusals)
-        # Drop what expired, so an expired marker does not come back with the next message.
         live = {obstacle.name for obstacle in self.avoidance.obstacles}
         self._markers = {name: entry for name, entry in self._markers.items() if name in live}
         warnings.extend(self.avoidance.warnings)

@@ -3,11 +3,12 @@
 Obstacles are spheres, boxes and cylinders in the model's frame (the frame of its positions;
 a goal message moves the field, not the obstacles), each inflated by a safety margin: the
 *inflated obstacle* is the set of points closer than ``margin`` to the shape (a rounded, still
-convex shape). :class:`ObstacleAvoidance` is a :class:`~stable_vf_ros.runtime.modifiers.FieldModifier`:
-it changes the executed field ``v`` (learned field, safety filter, ``speed_scale``) at the
-position part ``x`` of the state (task-space models, and the position part of pose-space
-models; joint-space models are refused) by the modulation of Khansari-Zadeh & Billard
-(Autonomous Robots 2012), in the form of Huber, Billard & Slotine (RA-L 2019) for moving ones::
+convex shape; the geometry is :mod:`stable_vf_ros.core.obstacles`). :class:`ObstacleAvoidance`
+is a :class:`~stable_vf_ros.runtime.modifiers.FieldModifier`: it changes the executed field
+``v`` (learned field, safety filter, ``speed_scale``) at the position part ``x`` of the state
+(task-space models, and the position part of pose-space models; joint-space models refused)
+by the modulation of Khansari-Zadeh & Billard (Autonomous Robots 2012), in the form of Huber,
+Billard & Slotine (RA-L 2019) for moving ones::
 
     v_out = v_o + M(x) (v - v_o),   M = M_1 ... M_n,   M_i = E_i D_i E_i^-1,
 
@@ -70,14 +71,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from stable_vf_ros.core.obstacles import (
+    SHAPES,
+    Obstacle,
+    ObstacleError,
+    obstacles_from_yaml,
+    shape_distance,
+)
 from stable_vf_ros.core.quaternion import rotate
 from stable_vf_ros.core.safety import _project
 from stable_vf_ros.runtime.tracking import AXIS_INDEX
 
 FloatArray = NDArray[np.float64]
 
-SHAPES = ('sphere', 'box', 'cylinder')
-"""The obstacle shapes (visualization_msgs SPHERE, CUBE, CYLINDER)."""
 DEFAULT_BARRIER_RATE = 1.0
 """gamma of the face rows for a model without a safety filter, x demonstrated speed / size."""
 DEFAULT_INFLUENCE = 1.0
@@ -89,102 +95,6 @@ FACE_CLEARANCE = 1.0
 the guarantee for moving obstacles (and is counted by the benchmark)."""
 EXTRAPOLATION_LIMIT = 1.0
 """Seconds a moving obstacle is extrapolated after its last update (then it stands still)."""
-SIZE_FLOOR = 1e-9
-"""Half-extents below this (model units) are degenerate."""
-
-
-class ObstacleError(ValueError):
-    """An obstacle cannot be used; the message names it and the field."""
-
-
-@dataclass(frozen=True)
-class Obstacle:
-    """One obstacle in the model's frame.
-
-    Attributes
-    ----------
-    name : str
-        Names it in warnings and the certificate statement (a marker: ``ns/id``).
-    shape : str
-        ``'sphere'``, ``'box'`` or ``'cylinder'`` (axis along the local z).
-    center : tuple of 3 float
-        Position of its centre, model units.
-    half_extents : tuple of 3 float
-        Sphere ``(r, r, r)``; box half edge lengths; cylinder ``(r, r, h / 2)``.
-    orientation : tuple of 4 float
-        Quaternion ``(x, y, z, w)`` of its local axes.
-    margin : float
-        Safety margin added all round, model units (>= 0).
-    velocity : tuple of 3 float or None
-        Its velocity, model units/s; None: from successive updates.
-    frame_id : str
-        Frame of ``center`` ('' : the model's).
-    lifetime : float
-        Seconds it lives after its update (0: until deleted).
-    """
-
-    name: str
-    shape: str
-    center: tuple[float, float, float]
-    half_extents: tuple[float, float, float]
-    orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
-    margin: float = 0.0
-    velocity: tuple[float, float, float] | None = None
-    frame_id: str = ''
-    lifetime: float = 0.0
-
-    def checked(self, frame_id: str) -> Obstacle:
-        """Return it with a normalised quaternion, or raise naming what is wrong.
-
-        Parameters
-        ----------
-        frame_id : str
-            The model's frame ('' : any).
-
-        Raises
-        ------
-        ObstacleError
-            Unknown shape, wrong frame, NaN/inf, a size <= :data:`SIZE_FLOOR`, negative margin.
-        """
-        where = f'obstacle {self.name!r}'
-        if self.shape not in SHAPES:
-            raise ObstacleError(f'{where}: shape {self.shape!r} is not one of {SHAPES}')
-        if frame_id and self.frame_id and self.frame_id != frame_id:
-            raise ObstacleError(f'{where}: frame {self.frame_id!r}, expected the model frame '
-                                f'{frame_id!r}')
-        values = {'center': self.center, 'half_extents': self.half_extents,
-                  'orientation': self.orientation, 'margin': (self.margin,),
-                  'lifetime': (self.lifetime,), 'velocity': self.velocity or (0.0, 0.0, 0.0)}
-        for name, numbers in values.items():
-            if not all(math.isfinite(float(value)) for value in numbers):
-                raise ObstacleError(f'{where}: {name} {list(numbers)} is not finite')
-        if len(self.center) != 3 or len(self.half_extents) != 3 or len(self.orientation) != 4:
-            raise ObstacleError(f'{where}: center and half_extents need 3 values, orientation 4')
-        if min(self.half_extents) <= SIZE_FLOOR:
-            raise ObstacleError(f'{where}: degenerate size {list(self.half_extents)} (every '
-                                f'half-extent must exceed {SIZE_FLOOR:g})')
-        if self.margin < 0.0 or self.lifetime < 0.0:
-            raise ObstacleError(f'{where}: margin {self.margin} and lifetime {self.lifetime} '
-                                'must be >= 0')
-        q = np.asarray(self.orientation, dtype=float)
-        length = float(np.linalg.norm(q))
-        if not length > 0.5:
-            raise ObstacleError(f'{where}: orientation {list(self.orientation)} is not a '
-                                'rotation (norm far from 1)')
-        unit = tuple(float(value) for value in q / length)
-        return replace(self, orientation=(unit[0], unit[1], unit[2], unit[3]),
-                       center=(float(self.center[0]), float(self.center[1]),
-                               float(self.center[2])))
-
-    def summary(self) -> str:
-        """``name (shape at [..], half-extents [..], margin m)`` for statements."""
-        center = ', '.join(f'{value:.4g}' for value in self.center)
-        extents = ', '.join(f'{value:.4g}' for value in self.half_extents)
-        moving = '' if not self.velocity or not any(self.velocity) else ', moving'
-        return (f'{self.name!r} ({self.shape} at [{center}], half-extents [{extents}], margin '
-                f'{self.margin:.4g}{moving})')
-
-
 _Near = tuple[float, float, float, float, float, float, float, '_Compiled']
 """d, normal (x, y, z), reference direction (x, y, z), the obstacle."""
 
@@ -205,56 +115,6 @@ class _Compiled:
     expires_at: float
     moving: bool = False
     slice_axes: list[int] = field(default_factory=list)  # model position axes (0..2)
-
-
-def shape_distance(code: int, local: Sequence[float],
-                   extents: Sequence[float]) -> tuple[float, float, float, float]:
-    """Signed distance to a shape's surface and its gradient, in the shape's local frame.
-
-    Parameters
-    ----------
-    code : int
-        Index into :data:`SHAPES`.
-    local : sequence of 3 float
-        The point in the local frame (centre at the origin).
-    extents : sequence of 3 float
-        Half-extents.
-
-    Returns
-    -------
-    (d, gx, gy, gz)
-        d < 0 inside; the gradient has unit length (outside: the direction from the nearest
-        surface point).
-    """
-    px, py, pz = local
-    if code == 0:
-        rho = math.sqrt(px * px + py * py + pz * pz)
-        if rho == 0.0:
-            return -extents[0], 1.0, 0.0, 0.0
-        return rho - extents[0], px / rho, py / rho, pz / rho
-    if code == 1:
-        qx, qy, qz = abs(px) - extents[0], abs(py) - extents[1], abs(pz) - extents[2]
-        ox, oy, oz = max(qx, 0.0), max(qy, 0.0), max(qz, 0.0)
-        outside = math.sqrt(ox * ox + oy * oy + oz * oz)
-        if outside > 0.0:
-            return (outside, math.copysign(ox, px) / outside, math.copysign(oy, py) / outside,
-                    math.copysign(oz, pz) / outside)
-        if qx >= qy and qx >= qz:
-            return qx, math.copysign(1.0, px), 0.0, 0.0
-        if qy >= qz:
-            return qy, 0.0, math.copysign(1.0, py), 0.0
-        return qz, 0.0, 0.0, math.copysign(1.0, pz)
-    rho = math.hypot(px, py)
-    ux, uy = (px / rho, py / rho) if rho > 0.0 else (1.0, 0.0)
-    qr, qz = rho - extents[0], abs(pz) - extents[2]
-    orr, oz = max(qr, 0.0), max(qz, 0.0)
-    outside = math.hypot(orr, oz)
-    if outside > 0.0:
-        radial = orr / outside
-        return outside, ux * radial, uy * radial, math.copysign(oz, pz) / outside
-    if qr >= qz:
-        return qr, ux, uy, 0.0
-    return qz, 0.0, 0.0, math.copysign(1.0, pz)
 
 
 class ObstacleAvoidance:
@@ -365,7 +225,7 @@ class ObstacleAvoidance:
         self._goal = [float(value) for value in goal[:n]]
 
     def now(self) -> float:
-        """The avoidance's clock (the generator's)."""
+        """Return the time of the avoidance's clock (the generator's), s."""
         return self._clock()
 
     # ----------------------------------------------------------------------------- obstacles
@@ -642,7 +502,8 @@ class ObstacleAvoidance:
         nearest = min(active, key=lambda item: item[0])
         entry = nearest[7]
         axes = self.position_axes
-        normal = [nearest[1 + axis] for axis in axes]
+        normal3 = (nearest[1], nearest[2], nearest[3])
+        normal = [normal3[axis] for axis in axes]
         moving = [entry.velocity[axis] if entry.moving else 0.0 for axis in axes]
         relative = sum(normal[k] * (u[k] - moving[k]) for k in range(n))
         # Row g.u <= c with g = -n: n.u >= n.v_o + min(0, n.(u - v_o)).
@@ -716,53 +577,6 @@ class ObstacleAvoidance:
                 "Omega's faces); convergence as the anchors prove it for isolated convex "
                 'obstacles not holding x*, measured otherwise; the certificate covers the '
                 'field beyond every influence distance')
-
-
-def obstacles_from_yaml(document: Any, source: str) -> list[Obstacle]:
-    """Obstacles from a YAML document: ``obstacles: [{name, shape, center, size, ...}]``.
-
-    Each entry: ``name``, ``shape`` (sphere/box/cylinder), ``center`` (3 values), ``size``
-    (sphere: ``radius``; box: 3 half-extents; cylinder: ``[radius, half_height]``),
-    optional ``orientation`` (x, y, z, w), ``margin``, ``velocity``, ``frame_id``.
-
-    Raises
-    ------
-    ObstacleError
-        Malformed entry, naming the file and the entry.
-    """
-    entries = document.get('obstacles') if isinstance(document, dict) else None
-    if not isinstance(entries, list):
-        raise ObstacleError(f'{source}: expected a top-level "obstacles:" list')
-    result = []
-    for k, entry in enumerate(entries):
-        where = f'{source}: obstacles[{k}]'
-        if not isinstance(entry, dict):
-            raise ObstacleError(f'{where} is not a mapping')
-        try:
-            shape = str(entry['shape'])
-            size = entry['size']
-            sizes = [float(size)] if not isinstance(size, list) else [float(v) for v in size]
-            if shape == 'sphere':
-                extents = (sizes[0], sizes[0], sizes[0])
-            elif shape == 'cylinder':
-                extents = (sizes[0], sizes[0], sizes[1])
-            else:
-                extents = (sizes[0], sizes[1], sizes[2])
-            center = [float(value) for value in entry['center']]
-            orientation = [float(value) for value in entry.get('orientation', [0, 0, 0, 1])]
-            velocity = entry.get('velocity')
-            obstacle = Obstacle(
-                name=str(entry.get('name', f'obstacle_{k}')), shape=shape,
-                center=(center[0], center[1], center[2]), half_extents=extents,
-                orientation=(orientation[0], orientation[1], orientation[2], orientation[3]),
-                margin=float(entry.get('margin', 0.0)),
-                velocity=None if velocity is None else (float(velocity[0]), float(velocity[1]),
-                                                        float(velocity[2])),
-                frame_id=str(entry.get('frame_id', '')))
-        except (KeyError, IndexError, TypeError, ValueError) as error:
-            raise ObstacleError(f'{where}: {type(error).__name__}: {error}') from None
-        result.append(obstacle.checked(''))
-    return result
 
 
 __all__ = ['DEFAULT_BARRIER_RATE', 'DEFAULT_INFLUENCE', 'EXTRAPOLATION_LIMIT', 'FACE_CLEARANCE',

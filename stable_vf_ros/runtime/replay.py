@@ -23,7 +23,12 @@ from stable_vf_ros.core.signing import load_key
 from stable_vf_ros.recordings.reader import PoseMessages, read_pose_messages
 from stable_vf_ros.recordings.writer import McapRecorder, MessageFactory
 from stable_vf_ros.runtime.config import GeneratorConfig, GeneratorConfigError
-from stable_vf_ros.runtime.obstacles import Obstacle, ObstacleAvoidance, ObstacleError, obstacles_from_yaml
+from stable_vf_ros.runtime.obstacles import (
+    Obstacle,
+    ObstacleAvoidance,
+    ObstacleError,
+    obstacles_from_yaml,
+)
 from stable_vf_ros.runtime.state_machine import GeneratorState
 from stable_vf_ros.runtime.supervisor import Command, GeneratorLogic
 
@@ -166,7 +171,7 @@ def simulate(logic_factory: Callable[[Callable[[], float]], GeneratorLogic],
 
 
 def load_obstacles(path: str) -> list[Obstacle]:
-    """Read an obstacles YAML file (see :func:`~stable_vf_ros.runtime.obstacles.obstacles_from_yaml`).
+    """Read an obstacles YAML file (:func:`~stable_vf_ros.core.obstacles.obstacles_from_yaml`).
 
     Raises
     ------
@@ -359,5 +364,14 @@ def run_offline(bag: str, topic: str, model_path: str, output: str, *,
     return dict(recorder.counts)
 
 
-__all__ = ['ClosedLoopRun', 'ReplayError', 'closed_loop_rollout', 'load_obstacles', 'config_from_parameters', 'load_generator_parameters', 'open_recorder',
-           'run_offline', 'simulate']
+__all__ = [
+    'ClosedLoopRun',
+    'ReplayError',
+    'closed_loop_rollout',
+    'config_from_parameters',
+    'load_generator_parameters',
+    'load_obstacles',
+    'open_recorder',
+    'run_offline',
+    'simulate',
+]

@@ -226,19 +226,19 @@ class GeneratorLogic:
                 self._recompute_checks.append(recompute)
 
     def certificate_statement(self) -> str:
-        """The model's certificate statement and what each field modifier changes of it."""
+        """Return the model's certificate statement and what each field modifier changes of it."""
         parts = [self.model.certificate_statement()]
         parts += [modifier.describe() for modifier in self.law.modifiers]
         return '; '.join(parts)
 
-    def _modifier_stop(self) -> Command | None | bool:
-        """Stop if a modifier's condition holds at the latest state; False when none does."""
+    def _modifier_stop(self) -> bool:
+        """Stop if a modifier's condition holds at the latest state; return whether it did."""
         x = self.tracked.model_state()
         for condition in self._stop_conditions:
             found = condition(x)
             if found is not None:
                 self.machine.stop(StopReason(found[0]), found[1])
-                return self._stop_command()
+                return True
         return False
 
     # ----------------------------------------------------------------------------- views
@@ -658,10 +658,8 @@ class GeneratorLogic:
         for check in self._recompute_checks:
             recompute = check() or recompute
         if self._computed_serial != serial or recompute:
-            if self._stop_conditions:
-                stopped = self._modifier_stop()
-                if stopped is not False:
-                    return stopped
+            if self._stop_conditions and self._modifier_stop():
+                return self._stop_command()
             command, values = self.law.compute()
             if not finite(values):
                 # Never publish what the field cannot vouch for: stop with the reason.

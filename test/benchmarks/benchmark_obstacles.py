@@ -47,7 +47,6 @@ if str(FOLDER.parent) not in sys.path:
     sys.path.insert(0, str(FOLDER.parent))
 
 import stable_vf_ros  # noqa: E402
-from stable_vf_ros.core import quaternion as quat  # noqa: E402
 from stable_vf_ros.recordings.example_bag import (  # noqa: E402
     ExampleSpec,
     lasa_demonstrations,
@@ -338,8 +337,11 @@ def tick_cost(case: Case, counts: Sequence[int], repeats: int) -> dict[int, floa
     d = model.goal.size
     x = np.asarray(case.paths[0][len(case.paths[0]) // 3], dtype=float)
     result = {}
+
+    def clock() -> float:
+        return 0.0
+
     for count in counts:
-        now = [0.0]
         obstacles = []
         for k in range(count):
             angle = 2 * math.pi * k / max(count, 1)
@@ -349,9 +351,9 @@ def tick_cost(case: Case, counts: Sequence[int], repeats: int) -> dict[int, floa
             center[1] += 0.08 * case.size * math.sin(angle)
             obstacles.append(Obstacle(f'o{k}', ('sphere', 'box', 'cylinder')[k % 3],
                                       tuple(center), (0.03 * case.size,) * 3))
-        avoidance = ObstacleAvoidance(model, clock=lambda: now[0], influence=3.0)
+        avoidance = ObstacleAvoidance(model, clock=clock, influence=3.0)
         avoidance.set_obstacles(obstacles)
-        logic = GeneratorLogic(model, case.config, clock=lambda: now[0],
+        logic = GeneratorLogic(model, case.config, clock=clock,
                                modifiers=[avoidance] if count else [])
         pose = np.zeros(3)
         pose[:d] = x
