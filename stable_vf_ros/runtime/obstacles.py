@@ -88,6 +88,10 @@ DEFAULT_BARRIER_RATE = 1.0
 """gamma of the face rows for a model without a safety filter, x demonstrated speed / size."""
 DEFAULT_INFLUENCE = 1.0
 """Default influence distance, x the inflated obstacle's largest half-extent."""
+STEP_FRACTION = 0.5
+"""Within one command period the motion closes at most this fraction of the distance to an
+inflated surface (the discrete-time form of "never inside": the distance to a convex set is
+convex, so ``d(x + T u) >= d(x) + T n.u >= (1 - STEP_FRACTION) d(x)``)."""
 SPEED_FRACTION = 0.25
 """Moving obstacles faster than this fraction of the speed limit break the guarantee."""
 FACE_CLEARANCE = 1.0
@@ -114,6 +118,7 @@ class _Compiled:
     base_time: float  # logic clock of the update
     expires_at: float
     moving: bool = False
+    prediction: float = 0.0  # extra distance kept from a moving obstacle (its prediction error)
     slice_axes: list[int] = field(default_factory=list)  # model position axes (0..2)
 
 
@@ -136,6 +141,9 @@ class ObstacleAvoidance:
     barrier_rate : float, optional
         gamma of the face rows (default: the model filter's, else
         :data:`DEFAULT_BARRIER_RATE` x demonstrated speed / size of Omega).
+    period : float, optional
+        The command period, s (``1 / rate_hz``): a command held for one period closes at most
+        :data:`STEP_FRACTION` of the distance to any inflated surface.
 
     Raises
     ------
@@ -146,15 +154,16 @@ class ObstacleAvoidance:
     def __init__(self, model: Any, *, clock: Callable[[], float] = time.monotonic,
                  margin: float = 0.0, influence: float = DEFAULT_INFLUENCE,
                  contact_distance: float | None = None,
-                 barrier_rate: float | None = None) -> None:
+                 barrier_rate: float | None = None, period: float = 0.01) -> None:
         space = getattr(model, 'space', 'task')
         if space == 'joint':
             raise ObstacleError('obstacles refused: the model is a joint-space model (its axes '
                                 f'{list(model.axes)} are joints, obstacles are positions)')
         if not (math.isfinite(margin) and margin >= 0.0 and math.isfinite(influence)
-                and influence > 0.0):
-            raise ObstacleError(f'obstacle margin {margin} must be >= 0 and influence '
-                                f'{influence} > 0')
+                and influence > 0.0 and math.isfinite(period) and period > 0.0):
+            raise ObstacleError(f'obstacle margin {margin} must be >= 0, influence '
+                                f'{influence} and period {period} > 0')
+        self.period = float(period)
         axes = tuple(model.axes)
         position_axes = axes[:-3] if space == 'pose' else axes
         self.frame_id = str(getattr(model, 'frame_id', '') or '')
@@ -179,7 +188,9 @@ class ObstacleAvoidance:
         self.contact_distance = float(1e-3 * size if contact_distance is None
                                       else contact_distance)
         self._compiled: list[_Compiled] = []
-        self._previous: dict[str, tuple[float, tuple[float, float, float]]] = {}
+        # name -> (stamp, centre, velocity) of its last update
+        self._previous: dict[str, tuple[float, tuple[float, float, float],
+                                        tuple[float, float, float]]] = {}
         self._next_expiry = math.inf
         self._geometry_key: tuple[int, int, int] = (0, 0, 0)
         self._low_ref: Any = None
@@ -254,7 +265,8 @@ class ObstacleAvoidance:
         items = list(obstacles)
         refusals: list[str] = []
         compiled: list[_Compiled] = []
-        seen: dict[str, tuple[float, tuple[float, float, float]]] = {}
+        seen: dict[str, tuple[float, tuple[float, float, float],
+                              tuple[float, float, float]]] = {}
         kept = {entry.obstacle.name: entry for entry in self._compiled}
         for k, obstacle in enumerate(items):
             own = stamps[k] if stamps is not None else None
@@ -271,7 +283,9 @@ class ObstacleAvoidance:
             except ObstacleError as error:
                 refusals.append(str(error))
                 continue
-            seen[entry.obstacle.name] = (when, entry.obstacle.center)
+            velocity = entry.velocity
+            seen[entry.obstacle.name] = (when, entry.obstacle.center,
+                                         (velocity[0], velocity[1], velocity[2]))
             compiled.append(entry)
         self._previous = seen
         self._compiled = compiled
@@ -289,6 +303,7 @@ class ObstacleAvoidance:
     def _compile(self, obstacle: Obstacle, now: float, when: float) -> _Compiled:
         velocity = obstacle.velocity
         previous = self._previous.get(obstacle.name)
+        prediction = 0.0
         if velocity is None:
             velocity = (0.0, 0.0, 0.0)
             if previous is not None and when > previous[0]:
@@ -297,6 +312,10 @@ class ObstacleAvoidance:
                     (obstacle.center[0] - previous[1][0]) / elapsed,
                     (obstacle.center[1] - previous[1][1]) / elapsed,
                     (obstacle.center[2] - previous[1][2]) / elapsed)
+                # The velocity is the mean over the last interval: with the acceleration seen
+                # between updates, the extrapolation errs by up to |dv| x interval.
+                change = math.dist(velocity, previous[2])
+                prediction = change * elapsed
         # Columns: the local axes in the model frame (row-major local -> model).
         rotation = rotate(np.asarray(obstacle.orientation, dtype=float), np.eye(3)).T
         extents = [float(value) for value in obstacle.half_extents]
@@ -308,7 +327,7 @@ class ObstacleAvoidance:
             rotation=[float(value) for value in rotation.ravel()], extents=extents,
             margin=margin, influence=influence, velocity=[float(value) for value in velocity],
             base_time=now, expires_at=now + obstacle.lifetime if obstacle.lifetime > 0.0
-            else math.inf, moving=any(value != 0.0 for value in velocity),
+            else math.inf, moving=any(value != 0.0 for value in velocity), prediction=prediction,
             slice_axes=self.position_axes)
 
     def _expire(self, now: float) -> None:
@@ -418,13 +437,13 @@ class ObstacleAvoidance:
                 rx, ry, rz = dx / length, dy / length, dz / length
             else:
                 rx, ry, rz = nx, ny, nz
-            result.append((d - entry.margin, nx, ny, nz, rx, ry, rz, entry))
+            result.append((d - entry.margin - entry.prediction, nx, ny, nz, rx, ry, rz, entry))
         self._cache_key, self._cache = key, result
         return result
 
     def distances(self, x: Sequence[float]) -> list[float]:
         """Distance of position x (the model's position axes) to each inflated surface, now."""
-        return [item[0] for item in self._geometry(x, self._clock())]
+        return [item[0] + item[7].prediction for item in self._geometry(x, self._clock())]
 
     def modify(self, x: FloatArray, v: FloatArray) -> FloatArray:
         """Return the modulated velocity at model state x (shape (d,)); v (shape (d,)) in place."""
@@ -485,6 +504,19 @@ class ObstacleAvoidance:
             ux = radial * rx + tangential * (ux - a * rx)
             uy = radial * ry + tangential * (uy - a * ry)
             uz = radial * rz + tangential * (uz - a * rz)
+        # Held for one period, the command closes at most STEP_FRACTION of each distance.
+        rate = STEP_FRACTION / self.period
+        for item in active:
+            d, nx, ny, nz = item[0], item[1], item[2], item[3]
+            entry = item[7]
+            relative = (ux + ox) * nx + (uy + oy) * ny + (uz + oz) * nz
+            if entry.moving:
+                vx, vy, vz = entry.velocity
+                relative -= vx * nx + vy * ny + vz * nz
+            slowest = -rate * d  # inside the prediction buffer (d < 0): move out at that rate
+            if relative < slowest:
+                push = slowest - relative
+                ux, uy, uz = ux + push * nx, uy + push * ny, uz + push * nz
         return [ux + ox, uy + oy, uz + oz]
 
     def _reimpose_faces(self, position: list[float], u: list[float],
@@ -530,7 +562,8 @@ class ObstacleAvoidance:
         position = x[:self.n_pos].tolist()
         self._refresh_geometry()
         for item in self._geometry(position, now):
-            d, entry = item[0], item[7]
+            entry = item[7]
+            d = item[0] + entry.prediction  # the inflated surface itself
             if d < 0.0:
                 return 'inside_obstacle', (
                     f'the state {position} is inside obstacle {entry.obstacle.summary()} '
@@ -541,7 +574,8 @@ class ObstacleAvoidance:
             self._goal_holders = [d < 0.0 for d in self._goal_distances(now)]
         for holds, item in zip(self._goal_holders, self._geometry(position, now), strict=True):
             if holds:
-                d, entry = item[0], item[7]
+                entry = item[7]
+                d = item[0] + entry.prediction
                 if d <= self.contact_distance:
                     return 'goal_blocked', (
                         f'the goal {self._goal} is inside obstacle {entry.obstacle.summary()}: '
@@ -550,7 +584,7 @@ class ObstacleAvoidance:
 
     def _goal_distances(self, now: float) -> list[float]:
         saved = self._cache_key, self._cache
-        distances = [item[0] for item in self._geometry(self._goal, now)]
+        distances = [item[0] + item[7].prediction for item in self._geometry(self._goal, now)]
         self._cache_key, self._cache = saved
         return distances
 

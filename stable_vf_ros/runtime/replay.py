@@ -220,7 +220,7 @@ def closed_loop_rollout(model: Any, config: GeneratorConfig, start: Sequence[flo
     Each step hands the robot's pose to the logic, takes its twist and moves the robot by
     ``dt`` times it (what runs in the node, on a simulated clock). Moving obstacles are given
     as a function of time, sampled every ``update_period`` s like a perception node (their
-    velocity then comes from the stamps).
+    velocity then comes from the stamps), from one period before the start on.
 
     Parameters
     ----------
@@ -255,8 +255,13 @@ def closed_loop_rollout(model: Any, config: GeneratorConfig, start: Sequence[flo
     moving = callable(obstacles)
     avoidance = None
     if avoid:
-        avoidance = ObstacleAvoidance(model, clock=clock, margin=margin)
-        avoidance.set_obstacles(obstacles(0.0) if callable(obstacles) else obstacles, stamp=0.0)
+        avoidance = ObstacleAvoidance(model, clock=clock, margin=margin, period=dt)
+        if callable(obstacles):
+            # The obstacle topic ran before the motion: its velocity is known from the start.
+            avoidance.set_obstacles(obstacles(-update_period), stamp=-update_period)
+            avoidance.set_obstacles(obstacles(0.0), stamp=0.0)
+        else:
+            avoidance.set_obstacles(obstacles, stamp=0.0)
     logic = GeneratorLogic(model, config, clock=clock,
                            modifiers=[avoidance] if avoidance is not None else [])
     axes = logic.tracked.pos_idx

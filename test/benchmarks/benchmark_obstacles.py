@@ -9,7 +9,7 @@ orientation; about z in 2-D), half-extents 2-5 % of Omega's size, margin 1 % of 
 random point of a random demonstration (15-85 % of its length) plus noise of 30 % of its size.
 20 % of the sets move: each obstacle oscillates along a random direction with amplitude 5-15 %
 of Omega's size and a peak speed 30-90 % of ``SPEED_FRACTION`` x the speed limit; the runs
-see it through updates every 0.1 s (velocity from the stamps). Rejection rules, in this order,
+see it through updates at 30 Hz (velocity from the stamps). Rejection rules, in this order,
 checked on 24 instants of the motion:
 
 * ``holds_goal``: x* within 10 % of an obstacle's influence distance of its inflated surface;
@@ -65,7 +65,8 @@ from stable_vf_ros.runtime.supervisor import GeneratorLogic  # noqa: E402
 SHAPES_2D = ('Sshape', 'Angle', 'GShape', 'Worm')
 MOVING_FRACTION = 0.2
 CHECK_INSTANTS = 24
-SPEED_LIMIT_FACTOR = 1.5  # the benchmark's max_linear_speed, x the demonstrated speed
+SPEED_LIMIT_FACTOR = 1.5
+UPDATE_PERIOD = 1.0 / 30.0  # s, a camera-rate perception node  # the benchmark's max_linear_speed, x the demonstrated speed
 
 
 @dataclass
@@ -296,7 +297,7 @@ def run_case(case: Case, options: argparse.Namespace, rng: np.random.Generator,
             counts['starts'] += 1
             avoided = closed_loop_rollout(model, case.config, start, dt=options.dt,
                                           duration=horizon, obstacles=obstacle_set.source(),
-                                          update_period=0.1)
+                                          update_period=UPDATE_PERIOD)
             free = closed_loop_rollout(model, case.config, start, dt=options.dt,
                                        duration=horizon, avoid=False)
             d_avoid = min_distance(model, avoided.positions, avoided.times, obstacle_set)
