@@ -85,5 +85,7 @@ stable_vf_trainer:
     report_dir: ''
     # Draw the PNG report (false saves about a second).
     plot: true
+    # Obstacles YAML (doc/obstacles.md) drawn over the streamlines of the PNG report, to check a cell layout before running. Empty: none.
+    report_obstacles: ''
     # Sign the model file with HMAC-SHA256 using this key file (at least 16 bytes); a generator with require_signature_key_file runs only models signed with it. Empty: unsigned.
     signing_key_file: ''

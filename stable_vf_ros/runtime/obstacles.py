@@ -459,21 +459,23 @@ class ObstacleAvoidance:
                   if item[0] < item[7].influence]
         if not active:
             return v
+        if self._full:
+            out = self._modulate(v[:3].tolist(), active)
+            v[:3] = self._reimpose_faces(position, out, active)
+            return v
         velocity = [0.0, 0.0, 0.0]
         for k, axis in enumerate(self.position_axes):
             velocity[axis] = float(v[k])
         out = self._modulate(velocity, active)
-        result = self._reimpose_faces(position, [out[axis] for axis in self.position_axes],
-                                      active)
-        for k in range(n):
-            v[k] = result[k]
+        v[:n] = self._reimpose_faces(position, [out[axis] for axis in self.position_axes],
+                                     active)
         return v
 
     def _modulate(self, velocity: list[float], active: list[_Near]) -> list[float]:
         """``v_o + M_1 ... M_n (v - v_o)`` in the 3-D model frame (module docstring)."""
         relative = [max(item[0], 0.0) / item[7].influence for item in active]
-        weights = []
-        for i, s_i in enumerate(relative):
+        weights = [1.0] if len(active) == 1 else []
+        for i, s_i in enumerate(relative if len(active) > 1 else ()):
             weight = 1.0
             for j, s_j in enumerate(relative):
                 if j != i:
@@ -525,11 +527,15 @@ class ObstacleAvoidance:
         self._refresh_geometry()
         gamma = self.barrier_rate
         n = len(u)
-        lower = [-gamma * (position[k] - self._low[k]) for k in range(n)]
-        upper = [gamma * (self._high[k] - position[k]) for k in range(n)]
-        clipped = [min(max(u[k], lower[k]), upper[k]) for k in range(n)]
-        if clipped == u:
+        low, high = self._low, self._high
+        for k in range(n):  # the common case: every row holds, nothing to build
+            if not -gamma * (position[k] - low[k]) <= u[k] <= gamma * (high[k] - position[k]):
+                break
+        else:
             return u
+        lower = [-gamma * (position[k] - low[k]) for k in range(n)]
+        upper = [gamma * (high[k] - position[k]) for k in range(n)]
+        clipped = [min(max(u[k], lower[k]), upper[k]) for k in range(n)]
         # The clip changed the motion: keep the nearest obstacle's normal component too.
         nearest = min(active, key=lambda item: item[0])
         entry = nearest[7]

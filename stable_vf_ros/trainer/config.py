@@ -280,6 +280,9 @@ class TrainerConfig:
         '', 'Directory for <model>_report.yaml and .png (empty: next to the model).', read_only=True
     )
     plot: bool = setting(True, 'Draw the PNG report (false saves about a second).', read_only=True)
+    report_obstacles: str = setting(
+        '', 'Obstacles YAML (doc/obstacles.md) drawn over the streamlines of the PNG report, to '
+        'check a cell layout before running. Empty: none.', read_only=True)
     signing_key_file: str = setting(
         '',
         'Sign the model file with HMAC-SHA256 using this key file (at least 16 bytes); a '

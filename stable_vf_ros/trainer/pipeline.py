@@ -25,9 +25,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import yaml
 
 from stable_vf_ros.core import signing
 from stable_vf_ros.core.files import refuse_dangling_symlink
+from stable_vf_ros.core.obstacles import Obstacle, ObstacleError, obstacles_from_yaml
 from stable_vf_ros.core.training import fit
 from stable_vf_ros.trainer import outputs
 from stable_vf_ros.trainer import report as report_module
@@ -126,6 +128,17 @@ def resolve_outputs(config: TrainerConfig, log: LogFunction | None = None) -> Ou
 
 #: A joint whose recorded positions span less than this (its units) does not move.
 JOINT_MOTION = 1e-2
+
+
+def _report_obstacles(config: TrainerConfig) -> list[Obstacle]:
+    """The obstacles to draw in the report (``report_obstacles``), read before any work."""
+    if not config.report_obstacles:
+        return []
+    path = config.report_obstacles
+    try:
+        return obstacles_from_yaml(yaml.safe_load(pathlib.Path(path).read_text()), path)
+    except (OSError, yaml.YAMLError, ObstacleError) as error:
+        raise ConfigError(f'parameter report_obstacles: cannot read {path!r}: {error}') from None
 
 
 def load_training_data(config: TrainerConfig, log: LogFunction | None = None) -> TrainingData:
@@ -342,6 +355,7 @@ def train_from_recordings(config: TrainerConfig, *,
     timings: dict[str, float] = {}
     started = time.perf_counter()
     paths = resolve_outputs(config, log)
+    obstacles = _report_obstacles(config)
     signing_key = signing.load_key(config.signing_key_file) if config.signing_key_file else None
     data = load_training_data(config, log)
     timings['read_and_preprocess_s'] = time.perf_counter() - started
@@ -366,7 +380,8 @@ def train_from_recordings(config: TrainerConfig, *,
         report['files']['model_sha256'] = hashlib.sha256(
             staged[paths.model].read_bytes()).hexdigest()
         if paths.plot is not None:
-            report_module.plot_report(staged[paths.plot], model, data, reproductions)
+            report_module.plot_report(staged[paths.plot], model, data, reproductions,
+                                      obstacles=obstacles)
         timings['report_s'] = time.perf_counter() - stage
         timings['total_s'] = time.perf_counter() - started
         report['timings'] = {key: round(value, 4) for key, value in timings.items()}

@@ -27,6 +27,7 @@ from stable_vf_ros.core import quaternion as quat
 from stable_vf_ros.core.evaluation import dtw_distance, orientation_fidelity
 from stable_vf_ros.core.files import to_plain
 from stable_vf_ros.core.integrate import rollout
+from stable_vf_ros.core.obstacles import Obstacle, outline
 from stable_vf_ros.core.tube import nearest_points
 from stable_vf_ros.trainer.config import TrainerConfig
 from stable_vf_ros.trainer.data import OutputPaths, TrainingData
@@ -39,6 +40,8 @@ MAX_ROLLOUT_STEPS = 5000
 STREAMLINE_GRID = 30
 STREAMLINE_DENSITY = 0.7
 LEVEL_SETS = 12
+POSE_AXES = ('x', 'y', 'z')
+"""Task-space axis names, in the order of the pose's position (obstacles are 3-D)."""
 STILL_FRACTION = 1e-3
 """Reproduction points within this fraction of Omega's diagonal of the final point count as
 arrived: the tail is dropped before the DTW (it would only add near-zero costs)."""
@@ -236,7 +239,8 @@ def write_report_yaml(path: str | pathlib.Path, report: dict[str, Any]) -> None:
 
 
 def plot_report(path: str | pathlib.Path, model: Any, data: TrainingData,
-                reproductions: Sequence[Reproduction]) -> None:
+                reproductions: Sequence[Reproduction],
+                obstacles: Sequence[Obstacle] = ()) -> None:
     """Draw demonstrations, field streamlines, reproductions, Omega and the goal to a PNG.
 
     Parameters
@@ -249,6 +253,9 @@ def plot_report(path: str | pathlib.Path, model: Any, data: TrainingData,
         Demonstrations (as trained on) and goal.
     reproductions : sequence of Reproduction
         One per demonstration.
+    obstacles : sequence of Obstacle
+        Drawn as the projections of the inflated obstacles onto each panel's plane (the
+        generator's avoidance keeps the motion out of them: check a cell layout before running).
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.colors import Normalize
@@ -304,6 +311,7 @@ def plot_report(path: str | pathlib.Path, model: Any, data: TrainingData,
             if constraint_points.size:
                 axes.plot(constraint_points[:, i], constraint_points[:, j], '+', color=colour,
                           markersize=7, markeredgewidth=1.5, label=label if index == 0 else None)
+        _draw_obstacles(axes, model, obstacles, (i, j), first=index == 0)
         axes.plot(goal[i], goal[j], '*', color='tab:orange', markersize=14,
                   markeredgecolor='black', label='goal x*')
         # A little room around Omega so its dashed outline stays visible.
@@ -328,6 +336,25 @@ def plot_report(path: str | pathlib.Path, model: Any, data: TrainingData,
     figure.suptitle(f'stable_vf_ros: {len(data.demonstrations)} demonstration(s) in '
                     f'{where}, {verdict}')
     figure.savefig(path, format='png')
+
+
+def _draw_obstacles(axes: Any, model: Any, obstacles: Sequence[Obstacle],
+                    plane: tuple[int, int], *, first: bool) -> None:
+    """Fill each inflated obstacle's projection onto the panel's plane (task-space axes)."""
+    from matplotlib.patches import Polygon
+
+    names = tuple(model.axes)
+    if not obstacles or not all(names[k] in POSE_AXES for k in plane):
+        return
+    pose_plane = (POSE_AXES.index(names[plane[0]]), POSE_AXES.index(names[plane[1]]))
+    for number, obstacle in enumerate(obstacles):
+        polygon = outline(obstacle, pose_plane)
+        axes.add_patch(Polygon(polygon, closed=True, facecolor='0.45', alpha=0.45,
+                               edgecolor='black', linewidth=0.8, zorder=3,
+                               label='obstacles (inflated)' if first and number == 0 else None))
+        centre = polygon.mean(axis=0)
+        axes.annotate(obstacle.name, centre, fontsize='x-small', ha='center', va='center',
+                      zorder=4)
 
 
 def _plot_rotation_rows(figure: Any, columns: int, model: Any, data: TrainingData,
