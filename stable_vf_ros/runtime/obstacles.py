@@ -511,13 +511,13 @@ class ObstacleAvoidance:
         for item in active:
             d, nx, ny, nz = item[0], item[1], item[2], item[3]
             entry = item[7]
-            relative = (ux + ox) * nx + (uy + oy) * ny + (uz + oz) * nz
+            approach = (ux + ox) * nx + (uy + oy) * ny + (uz + oz) * nz
             if entry.moving:
                 vx, vy, vz = entry.velocity
-                relative -= vx * nx + vy * ny + vz * nz
+                approach -= vx * nx + vy * ny + vz * nz
             slowest = -rate * d  # inside the prediction buffer (d < 0): move out at that rate
-            if relative < slowest:
-                push = slowest - relative
+            if approach < slowest:
+                push = slowest - approach
                 ux, uy, uz = ux + push * nx, uy + push * ny, uz + push * nz
         return [ux + ox, uy + oy, uz + oz]
 

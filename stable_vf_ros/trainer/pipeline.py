@@ -131,7 +131,7 @@ JOINT_MOTION = 1e-2
 
 
 def _report_obstacles(config: TrainerConfig) -> list[Obstacle]:
-    """The obstacles to draw in the report (``report_obstacles``), read before any work."""
+    """Return the obstacles to draw in the report (``report_obstacles``), read before any work."""
     if not config.report_obstacles:
         return []
     path = config.report_obstacles

@@ -65,8 +65,8 @@ from stable_vf_ros.runtime.supervisor import GeneratorLogic  # noqa: E402
 SHAPES_2D = ('Sshape', 'Angle', 'GShape', 'Worm')
 MOVING_FRACTION = 0.2
 CHECK_INSTANTS = 24
-SPEED_LIMIT_FACTOR = 1.5
-UPDATE_PERIOD = 1.0 / 30.0  # s, a camera-rate perception node  # the benchmark's max_linear_speed, x the demonstrated speed
+SPEED_LIMIT_FACTOR = 1.5  # the benchmark's max_linear_speed, x the demonstrated speed
+UPDATE_PERIOD = 1.0 / 30.0  # s, a camera-rate perception node
 
 
 @dataclass

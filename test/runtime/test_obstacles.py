@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -287,3 +288,40 @@ def test_obstacles_yaml_reads_and_names_a_bad_entry() -> None:
     assert good[1].half_extents == (0.05, 0.05, 0.3)
     with pytest.raises(ObstacleError, match=r'cell.yaml: obstacles\[0\]'):
         obstacles_from_yaml({'obstacles': [{'shape': 'box', 'center': [0, 0]}]}, 'cell.yaml')
+
+
+def test_pose_space_models_avoid_with_the_position_part_only() -> None:
+    model = spatial_model(goal=np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0]),
+                          gain_matrix=np.eye(6), workspace_low=-np.ones(6),
+                          workspace_high=np.ones(6), axes=('x', 'y', 'z', 'rx', 'ry', 'rz'))
+    model.space = 'pose'  # type: ignore[attr-defined]
+    avoidance = ObstacleAvoidance(model, clock=lambda: 0.0)
+    avoidance.set_obstacles([obstacle('sphere')])
+    x = np.array([-0.25, 0.0, 0.0, 0.1, 0.2, 0.3])  # 0.05 in front of the sphere
+    v = model.velocity_at(x)
+    u = avoidance.modify(x, v.copy())
+    assert np.array_equal(u[3:], v[3:])
+    assert abs(u[0]) < abs(v[0])  # the approach along x is slowed near the surface
+
+
+def test_moving_obstacles_recompute_the_command_every_tick_without_new_poses() -> None:
+    model = straight_model(2)
+    clock = FakeClock()
+    avoidance = ObstacleAvoidance(model, clock=clock, influence=3.0)
+    logic = GeneratorLogic(model, GeneratorConfig(max_linear_speed=0.0, pose_timeout=5.0),
+                           clock=clock, modifiers=[avoidance])
+    logic.on_pose('world', (-0.7, 0.0, 0.0), IDENTITY)
+    free = logic.tick()
+    assert free is not None
+    free_linear = free.linear.copy()
+    cart = Obstacle('cart', 'sphere', (-0.7, -0.6, 0.0), (0.2, 0.2, 0.2))
+    avoidance.set_obstacles([cart], stamp=0.0)
+    avoidance.set_obstacles([replace(cart, center=(-0.7, -0.5, 0.0))], stamp=1.0)  # 0.1 /s
+    commands = []
+    for _ in range(3):
+        clock.advance(0.3)  # no new pose: the obstacle comes closer
+        command = logic.tick()
+        assert command is not None and not command.is_stop
+        commands.append(command.linear.copy())
+    assert not np.allclose(commands[0], free_linear)
+    assert not np.allclose(commands[0], commands[-1])
