@@ -404,6 +404,66 @@ def table(case: Case, counts: dict[str, Any]) -> list[str]:
     ]
 
 
+def picture(path: str, case: Case) -> None:
+    """Draw a static and a moving box on the demonstrated path, with and without avoidance."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Polygon
+
+    from stable_vf_ros.core.obstacles import outline
+
+    model = case.model
+    demo = case.paths[0]
+    center = np.zeros(3)
+    center[:2] = demo[len(demo) // 2]
+    half = 0.06 * case.size
+    box = Obstacle('box', 'box', tuple(center), (half, 0.7 * half, half),
+                   orientation=(0.0, 0.0, math.sin(0.3), math.cos(0.3)), margin=0.01 * case.size)
+    tangent = demo[len(demo) // 2 + 5] - demo[len(demo) // 2 - 5]
+    across = np.array([-tangent[1], tangent[0], 0.0]) / np.linalg.norm(tangent)
+    peak = 0.8 * SPEED_FRACTION * case.config.max_linear_speed
+    amplitude = 0.2 * case.size
+    moving = ObstacleSet(0, [box], [across * amplitude], [peak / amplitude])
+    figure = Figure(figsize=(11, 5.2), dpi=100, layout='constrained')
+    FigureCanvasAgg(figure)
+    starts = [demo[0], case.paths[1][0], case.paths[2][0]]
+    horizon = 3.0 * case.duration
+    for index, (title, source) in enumerate((('static box', [box]),
+                                             ('box moving across the path', moving.at))):
+        axes = figure.add_subplot(1, 2, index + 1)
+        for p in case.paths:
+            axes.plot(p[:, 0], p[:, 1], color='0.6', linewidth=1.0)
+        for number, start in enumerate(starts):
+            free = closed_loop_rollout(model, case.config, start, dt=0.01, duration=horizon,
+                                       avoid=False)
+            run = closed_loop_rollout(model, case.config, start, dt=0.01, duration=horizon,
+                                      obstacles=source, update_period=UPDATE_PERIOD)
+            axes.plot(free.positions[:, 0], free.positions[:, 1], '--', color='tab:red',
+                      linewidth=1.0, label='learned field alone' if number == 0 else None)
+            axes.plot(run.positions[:, 0], run.positions[:, 1], color='tab:blue',
+                      linewidth=1.8, label=f'with avoidance ({run.outcome})' if number == 0
+                      else None)
+        instants = [0.0] if index == 0 else np.linspace(0.0, 0.6 * case.duration, 5)
+        runs = {} if index == 0 else {'run': closed_loop_rollout(
+            model, case.config, starts[1], dt=0.01, duration=horizon, obstacles=source,
+            update_period=UPDATE_PERIOD)}
+        for k, t in enumerate(instants):
+            if runs:  # where the robot of the second start is at these instants
+                step = min(int(round(t / 0.01)), len(runs['run'].positions) - 1)
+                axes.plot(*runs['run'].positions[step], 'o', color='tab:blue',
+                          alpha=0.25 + 0.15 * k, markersize=7,
+                          label='robot at the box instants' if k == 0 else None)
+            shown = [box] if index == 0 else moving.at(float(t))
+            axes.add_patch(Polygon(outline(shown[0], (0, 1)), closed=True, facecolor='0.3',
+                                   alpha=0.5 if index == 0 else 0.15 + 0.15 * k,
+                                   edgecolor='black', label='inflated box' if k == 0 else None))
+        axes.plot(*model.goal[:2], '*', color='tab:orange', markersize=14, markeredgecolor='k')
+        axes.set_aspect('equal', adjustable='box')
+        axes.set_title(f'{case.name}: {title}')
+        axes.legend(loc='best', fontsize='small')
+    figure.savefig(path, format='png')
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--sets', type=int, default=50, help='accepted sets per model')
@@ -414,12 +474,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--dt', type=float, default=0.01, help='simulation step, s')
     parser.add_argument('--seed', type=int, default=21)
     parser.add_argument('--tick-repeats', type=int, default=2000)
+    parser.add_argument('--picture', help='draw the static and moving box example to this PNG '
+                        'and exit')
     parser.add_argument('--quick', action='store_true',
                         help='smoke test: 2 sets x 3 starts, one shape, 3-D included')
     options = parser.parse_args(argv)
     if options.quick:
         options.sets, options.starts, options.shapes = 2, 3, ['Sshape']
         options.tick_repeats = 200
+    if options.picture:
+        picture(options.picture, make_case(options.shapes[0] if options.shapes else 'Sshape'))
+        return 0
     rng = np.random.default_rng(options.seed)
     lines: list[str] = []
 
