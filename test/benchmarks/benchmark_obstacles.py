@@ -449,7 +449,7 @@ def picture(path: str, case: Case) -> None:
             update_period=UPDATE_PERIOD)}
         for k, t in enumerate(instants):
             if runs:  # where the robot of the second start is at these instants
-                step = min(int(round(t / 0.01)), len(runs['run'].positions) - 1)
+                step = min(round(t / 0.01), len(runs['run'].positions) - 1)
                 axes.plot(*runs['run'].positions[step], 'o', color='tab:blue',
                           alpha=0.25 + 0.15 * k, markersize=7,
                           label='robot at the box instants' if k == 0 else None)
