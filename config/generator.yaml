@@ -55,5 +55,11 @@ stable_vf_generator:
     autostart: true
     # Run only models signed with this key file (the trainer's signing_key_file); '': signatures are not checked.
     require_signature_key_file: ''
+    # Static obstacles YAML (doc/obstacles.md), avoided besides those on the obstacles topic; '': none.
+    obstacles_file: ''
+    # Safety margin added to every obstacle, model units (doc/obstacles.md). Allowed: >= 0.
+    obstacle_margin: 0.0
+    # Influence distance of the avoidance, x each inflated obstacle's largest half-extent (beyond it the field is left alone). Allowed: > 0 and <= 100.
+    obstacle_influence: 1.0
     # 'executor': rclpy timer and pose callback; 'thread': own loop thread that takes the poses itself (opt-in for 1 kHz, relies on rclpy internals). Allowed: 'executor' or 'thread'.
     timer_mode: 'executor'

@@ -9,11 +9,13 @@ An obstacle is in the model's frame; its *inflated* form is every point closer t
 from __future__ import annotations
 
 import math
+import pathlib
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
+import yaml
 from numpy.typing import NDArray
 
 from stable_vf_ros.core.quaternion import rotate
@@ -227,6 +229,9 @@ def obstacles_from_yaml(document: Any, source: str) -> list[Obstacle]:
         where = f'{source}: obstacles[{k}]'
         if not isinstance(entry, dict):
             raise ObstacleError(f'{where} is not a mapping')
+        where += f" ({entry.get('name', f'obstacle_{k}')!r})"
+        if entry.get('shape') not in SHAPES:
+            raise ObstacleError(f'{where}: shape {entry.get("shape")!r} is not one of {SHAPES}')
         try:
             shape = str(entry['shape'])
             size = entry['size']
@@ -254,5 +259,21 @@ def obstacles_from_yaml(document: Any, source: str) -> list[Obstacle]:
     return result
 
 
+def read_obstacles_file(path: str) -> list[Obstacle]:
+    """Read an obstacles YAML file (:func:`obstacles_from_yaml`).
+
+    Raises
+    ------
+    ObstacleError
+        Unreadable file, bad YAML or a malformed obstacle (the file and entry named).
+    """
+    try:
+        document = yaml.safe_load(pathlib.Path(path).read_text())
+    except (OSError, yaml.YAMLError) as error:
+        raise ObstacleError(f'cannot read obstacles file {path!r}: {error}') from None
+    return obstacles_from_yaml(document, path)
+
+
 __all__ = ['SHAPES', 'SIZE_FLOOR', 'Obstacle', 'ObstacleError', 'obstacles_from_yaml', 'outline',
+           'read_obstacles_file',
            'shape_distance']

@@ -17,6 +17,7 @@ No rclpy here: the node subscribes and passes each message to :meth:`ObstacleInp
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 from visualization_msgs.msg import Marker
@@ -94,11 +95,15 @@ class ObstacleInput:
     avoidance : ObstacleAvoidance
     margin : float
         Per-marker safety margin (added to the avoidance's global margin).
+    static : sequence of Obstacle
+        Obstacles applied besides the markers (the ``obstacles_file``).
     """
 
-    def __init__(self, avoidance: ObstacleAvoidance, margin: float = 0.0) -> None:
+    def __init__(self, avoidance: ObstacleAvoidance, margin: float = 0.0,
+                 static: Sequence[Obstacle] = ()) -> None:
         self.avoidance = avoidance
         self.margin = float(margin)
+        self.static = list(static)
         self._markers: dict[str, tuple[Obstacle, float | None]] = {}
 
     @property
@@ -138,8 +143,9 @@ class ObstacleInput:
                 warnings.append(f'obstacle refused: marker {name!r}: action {marker.action} is '
                                 'not ADD, DELETE or DELETEALL')
         entries = list(self._markers.values())
-        refusals = self.avoidance.set_obstacles([obstacle for obstacle, _ in entries],
-                                                stamps=[stamp for _, stamp in entries])
+        refusals = self.avoidance.set_obstacles(
+            self.static + [obstacle for obstacle, _ in entries],
+            stamps=[None] * len(self.static) + [stamp for _, stamp in entries])
         warnings.extend(f'obstacle refused: {line}' for line in refusals)
         live = {obstacle.name for obstacle in self.avoidance.obstacles}
         self._markers = {name: entry for name, entry in self._markers.items() if name in live}

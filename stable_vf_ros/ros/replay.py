@@ -44,7 +44,6 @@ from stable_vf_ros.runtime.replay import (
     TWIST_STAMPED,
     ReplayError,
     load_generator_parameters,
-    load_obstacles,
     open_recorder,
     run_offline,
 )
@@ -214,8 +213,6 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--params-file', help='generator parameters YAML (offline)')
     parser.add_argument('-p', '--param', action='append', default=[], metavar='NAME=VALUE',
                         help='generator parameter override (offline), repeatable')
-    parser.add_argument('--obstacles', help='obstacles YAML the generator avoids (offline; '
-                        'see doc/obstacles.md)')
     return parser
 
 
@@ -230,10 +227,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             if not options.model or not options.record:
                 raise ReplayError('--offline needs --model MODEL and --record OUT.mcap')
             parameters = load_generator_parameters(options.params_file, options.param)
-            obstacles = load_obstacles(options.obstacles) if options.obstacles else []
             counts = run_offline(options.bag, options.topic, options.model, options.record,
-                                 parameters=parameters, overwrite=options.overwrite,
-                                 obstacles=obstacles)
+                                 parameters=parameters, overwrite=options.overwrite)
             print(f'wrote {options.record}: ' + ', '.join(f'{t}: {n}' for t, n in counts.items()))
             return 0
         poses = read_pose_messages(options.bag, options.topic)

@@ -145,6 +145,19 @@ class GeneratorConfig:
         "'': signatures are not checked.",
         read_only=True,
     )
+    obstacles_file: str = setting(
+        '', "Static obstacles YAML (doc/obstacles.md), avoided besides those on the obstacles "
+        "topic; '': none.", read_only=True,
+    )
+    obstacle_margin: float = setting(
+        0.0, 'Safety margin added to every obstacle, model units (doc/obstacles.md).', low=0.0,
+        read_only=True,
+    )
+    obstacle_influence: float = setting(
+        1.0, "Influence distance of the avoidance, x each inflated obstacle's largest "
+        'half-extent (beyond it the field is left alone).', low=0.0, low_inclusive=False,
+        high=100.0, read_only=True,
+    )
     timer_mode: str = setting(
         'executor',
         "'executor': rclpy timer and pose callback; 'thread': own loop thread "

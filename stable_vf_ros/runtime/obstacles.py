@@ -76,6 +76,7 @@ from stable_vf_ros.core.obstacles import (
     Obstacle,
     ObstacleError,
     obstacles_from_yaml,
+    read_obstacles_file,
     shape_distance,
 )
 from stable_vf_ros.core.quaternion import rotate
@@ -619,6 +620,56 @@ class ObstacleAvoidance:
                 'field beyond every influence distance')
 
 
-__all__ = ['DEFAULT_BARRIER_RATE', 'DEFAULT_INFLUENCE', 'EXTRAPOLATION_LIMIT', 'FACE_CLEARANCE',
-           'SHAPES', 'SPEED_FRACTION', 'Obstacle', 'ObstacleAvoidance', 'ObstacleError',
-           'obstacles_from_yaml', 'shape_distance']
+def avoidance_from_config(model: Any, config: Any, clock: Callable[[], float]
+                          ) -> tuple[ObstacleAvoidance | None, list[Obstacle], list[str]]:
+    """Build the avoidance a generator runs with; return it, its static obstacles, warnings.
+
+    Parameters
+    ----------
+    model : VectorFieldModel
+    config : GeneratorConfig
+        ``obstacles_file``, ``obstacle_margin``, ``obstacle_influence``, ``rate_hz``.
+    clock : callable returning float
+        The generator's clock.
+
+    Returns
+    -------
+    (ObstacleAvoidance or None, list of Obstacle, list of str)
+        None for a joint-space model (obstacles refused: a warning when a file was given).
+
+    Raises
+    ------
+    ObstacleError
+        The obstacles file cannot be read or holds a bad obstacle (file and entry named).
+    """
+    static = read_obstacles_file(config.obstacles_file) if config.obstacles_file else []
+    if getattr(model, 'space', 'task') == 'joint':
+        warnings = ([f'obstacles refused: the model is a joint-space model (joints '
+                     f'{list(model.axes)}); obstacles_file {config.obstacles_file!r} ignored']
+                    if static else [])
+        return None, [], warnings
+    avoidance = ObstacleAvoidance(model, clock=clock, margin=config.obstacle_margin,
+                                  influence=config.obstacle_influence,
+                                  period=1.0 / config.rate_hz)
+    refusals = avoidance.set_obstacles(static)
+    if refusals:
+        raise ObstacleError(f'obstacles_file {config.obstacles_file!r}: ' + '; '.join(refusals))
+    warnings = list(avoidance.warnings)
+    avoidance.warnings.clear()
+    return avoidance, static, warnings
+
+
+__all__ = [
+    'DEFAULT_BARRIER_RATE',
+    'DEFAULT_INFLUENCE',
+    'EXTRAPOLATION_LIMIT',
+    'FACE_CLEARANCE',
+    'SHAPES',
+    'SPEED_FRACTION',
+    'Obstacle',
+    'ObstacleAvoidance',
+    'ObstacleError',
+    'avoidance_from_config',
+    'obstacles_from_yaml',
+    'shape_distance',
+]

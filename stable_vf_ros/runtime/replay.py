@@ -27,7 +27,7 @@ from stable_vf_ros.runtime.obstacles import (
     Obstacle,
     ObstacleAvoidance,
     ObstacleError,
-    obstacles_from_yaml,
+    avoidance_from_config,
 )
 from stable_vf_ros.runtime.state_machine import GeneratorState
 from stable_vf_ros.runtime.supervisor import Command, GeneratorLogic
@@ -170,21 +170,6 @@ def simulate(logic_factory: Callable[[Callable[[], float]], GeneratorLogic],
         tick_ns += period_ns
 
 
-def load_obstacles(path: str) -> list[Obstacle]:
-    """Read an obstacles YAML file (:func:`~stable_vf_ros.core.obstacles.obstacles_from_yaml`).
-
-    Raises
-    ------
-    ReplayError
-        Unreadable file or a malformed obstacle (named).
-    """
-    try:
-        document = yaml.safe_load(pathlib.Path(path).read_text())
-        return obstacles_from_yaml(document, path)
-    except (OSError, yaml.YAMLError, ObstacleError) as error:
-        raise ReplayError(f'cannot read obstacles file {path!r}: {error}') from error
-
-
 @dataclass
 class ClosedLoopRun:
     """One closed-loop rollout of the generator (see :func:`closed_loop_rollout`).
@@ -300,8 +285,7 @@ def closed_loop_rollout(model: Any, config: GeneratorConfig, start: Sequence[flo
 
 
 def run_offline(bag: str, topic: str, model_path: str, output: str, *,
-                parameters: dict[str, Any], overwrite: bool = False,
-                obstacles: Sequence[Obstacle] = ()) -> dict[str, int]:
+                parameters: dict[str, Any], overwrite: bool = False) -> dict[str, int]:
     """Write the commands the generator logic would publish for a bag's poses to MCAP.
 
     Parameters
@@ -316,8 +300,6 @@ def run_offline(bag: str, topic: str, model_path: str, output: str, *,
         Generator parameters (see ``config/generator.yaml``).
     overwrite : bool
         Replace an existing output.
-    obstacles : sequence of Obstacle
-        Static obstacles the generator avoids (:class:`ObstacleAvoidance`).
 
     Returns
     -------
@@ -341,13 +323,13 @@ def run_offline(bag: str, topic: str, model_path: str, output: str, *,
     factory = recorder.messages
     try:
         def logic_factory(clock: Callable[[], float]) -> GeneratorLogic:
-            if not obstacles:
-                return GeneratorLogic(model, config, clock=clock)
-            avoidance = ObstacleAvoidance(model, clock=clock)
-            refusals = avoidance.set_obstacles(obstacles, stamp=0.0)
-            if refusals:
-                raise ReplayError('; '.join(refusals))
-            return GeneratorLogic(model, config, clock=clock, modifiers=[avoidance])
+            # The parameters obstacles_file, obstacle_margin, obstacle_influence, as the node.
+            try:
+                avoidance, _, _ = avoidance_from_config(model, config, clock)
+            except ObstacleError as error:
+                raise ReplayError(str(error)) from None
+            return GeneratorLogic(model, config, clock=clock,
+                                  modifiers=[avoidance] if avoidance is not None else [])
 
         events = simulate(logic_factory, poses,
                           config.rate_hz, tail_s=config.pose_timeout + 3.0 / config.rate_hz)
@@ -375,8 +357,7 @@ __all__ = [
     'closed_loop_rollout',
     'config_from_parameters',
     'load_generator_parameters',
-    'load_obstacles',
-    'open_recorder',
+        'open_recorder',
     'run_offline',
     'simulate',
 ]

@@ -25,11 +25,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import yaml
 
 from stable_vf_ros.core import signing
 from stable_vf_ros.core.files import refuse_dangling_symlink
-from stable_vf_ros.core.obstacles import Obstacle, ObstacleError, obstacles_from_yaml
+from stable_vf_ros.core.obstacles import Obstacle, ObstacleError, read_obstacles_file
 from stable_vf_ros.core.training import fit
 from stable_vf_ros.trainer import outputs
 from stable_vf_ros.trainer import report as report_module
@@ -134,11 +133,10 @@ def _report_obstacles(config: TrainerConfig) -> list[Obstacle]:
     """Return the obstacles to draw in the report (``report_obstacles``), read before any work."""
     if not config.report_obstacles:
         return []
-    path = config.report_obstacles
     try:
-        return obstacles_from_yaml(yaml.safe_load(pathlib.Path(path).read_text()), path)
-    except (OSError, yaml.YAMLError, ObstacleError) as error:
-        raise ConfigError(f'parameter report_obstacles: cannot read {path!r}: {error}') from None
+        return read_obstacles_file(config.report_obstacles)
+    except ObstacleError as error:
+        raise ConfigError(f'parameter report_obstacles: {error}') from None
 
 
 def load_training_data(config: TrainerConfig, log: LogFunction | None = None) -> TrainingData:

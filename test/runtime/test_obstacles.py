@@ -15,6 +15,7 @@ from stable_vf_ros.runtime.obstacles import (
     Obstacle,
     ObstacleAvoidance,
     ObstacleError,
+    avoidance_from_config,
     obstacles_from_yaml,
 )
 from stable_vf_ros.runtime.replay import closed_loop_rollout
@@ -325,3 +326,28 @@ def test_moving_obstacles_recompute_the_command_every_tick_without_new_poses() -
         commands.append(command.linear.copy())
     assert not np.allclose(commands[0], free_linear)
     assert not np.allclose(commands[0], commands[-1])
+
+
+def test_avoidance_from_the_generator_parameters(tmp_path) -> None:
+    cell = tmp_path / 'cell.yaml'
+    cell.write_text('obstacles:\n  - {name: post, shape: cylinder, center: [0.2, 0.1, 0.0], '
+                    'size: [0.05, 0.2]}\n')
+    config = GeneratorConfig(obstacles_file=str(cell), obstacle_margin=0.02,
+                             obstacle_influence=2.0, rate_hz=500.0)
+    avoidance, static, warnings = avoidance_from_config(planar_model(), config, lambda: 0.0)
+    assert avoidance is not None and warnings == []
+    assert [o.name for o in static] == ['post'] == [o.name for o in avoidance.obstacles]
+    entry = avoidance._compiled[0]
+    assert entry.margin == pytest.approx(0.02)
+    assert entry.influence == pytest.approx(2.0 * (0.2 + 0.02))
+    assert avoidance.period == pytest.approx(1.0 / 500.0)
+    joint = planar_model(axes=('q0', 'q1'))
+    joint.space = 'joint'  # type: ignore[attr-defined]
+    none, _, warnings = avoidance_from_config(joint, config, lambda: 0.0)
+    assert none is None and 'joint-space' in warnings[0] and 'cell.yaml' in warnings[0]
+    cell.write_text('obstacles:\n  - {name: post, shape: cone, center: [0, 0, 0], size: 1}\n')
+    with pytest.raises(ObstacleError, match=r"cell.yaml.*'post'.*cone"):
+        avoidance_from_config(planar_model(), config, lambda: 0.0)
+    with pytest.raises(ObstacleError, match='cannot read obstacles file'):
+        avoidance_from_config(planar_model(), GeneratorConfig(
+            obstacles_file=str(tmp_path / 'missing.yaml')), lambda: 0.0)
