@@ -143,3 +143,37 @@ def test_live_replay_through_the_generator_matches_offline(
                              axis=1)), twist_linear(msg)
     assert np.all(twist_linear(live_commands[-1][1]) == 0.0)  # both end with the stale stop
     assert np.all(offline_v[-1] == 0.0)
+
+
+def test_offline_replay_avoids_the_obstacles_file(trained: dict[str, Any],  # noqa: F811
+                                                  tmp_path: pathlib.Path, capsys) -> None:
+    positions = path_positions(50, (-0.3, 0.9), (0.9, -0.2))
+    bag = write_pose_bag(tmp_path / 'bag', positions, rate_hz=POSE_RATE_HZ, frame_id=FRAME)
+    # A ball over the 30th pose: the commands bend before it, and the state inside it stops.
+    center = positions[30]
+    cell = tmp_path / 'cell.yaml'
+    cell.write_text(f'obstacles:\n  - {{name: ball, shape: sphere, center: {center.tolist()}, '
+                    'size: 0.05}\n')
+    output = tmp_path / 'offline.mcap'
+    code = replay.main([str(bag), '--topic', '/pose', '--offline', '--model',
+                        str(trained['path']), '--record', str(output), '-p', 'rate_hz=100',
+                        '-p', f'obstacles_file={cell}'])
+    assert code == 0
+    messages = read_mcap(output)
+    poses, commands = messages['/current_pose'], messages['/cmd_twist']
+    pose_times = np.array([t for t, _ in poses])
+    model = trained['model']
+    bent = 0
+    for log_time, msg in commands[:-1]:
+        latest = np.searchsorted(pose_times, log_time, side='right') - 1
+        assert latest < 30  # stopped (inside_obstacle) at the pose inside the ball
+        expected = clipped(model.velocity(positions[latest, :2]))
+        bent += not np.allclose(twist_linear(msg)[:2], expected, rtol=1e-9)
+    assert bent > 0
+    assert np.all(twist_linear(commands[-1][1]) == 0.0)
+    cell.write_text('obstacles:\n  - {name: ball, shape: sphere, center: [0, 0], size: 1}\n')
+    code = replay.main([str(bag), '--topic', '/pose', '--offline', '--model',
+                        str(trained['path']), '--record', str(tmp_path / 'x.mcap'),
+                        '-p', f'obstacles_file={cell}'])
+    assert code != 0
+    assert 'cell.yaml' in capsys.readouterr().err
