@@ -48,11 +48,11 @@ give), for the exact flow of the executed field:
 * **Obstacle over x*** (x* inside an inflated obstacle): the motion goes to its surface and the
   generator stops there with ``goal_blocked`` (within :attr:`ObstacleAvoidance.contact_distance`
   of the surface). **Obstacle over the current position**: stop with ``inside_obstacle``.
-* **Touching obstacles** (inflated obstacles that overlap): accepted (refusing a real obstacle
-  would be worse) and named in :meth:`describe` with a warning: each is still kept out of,
-  except on the contact set where the weights are 0/0 (taken as 1 for each, so both normal
-  components are removed), but the union is not convex: convergence is not covered, the motion
-  may stall in the notch between them.
+* **Touching obstacles** (inflated obstacles closer than the sum of their margins: a gap the
+  motion could only crawl through): accepted (refusing a real obstacle would be worse) and
+  named in :meth:`describe` with a warning. Each is still kept out of (the step rule holds for
+  every obstacle at once, by cyclic projections and, if need be, a slower command), but the
+  union is not convex: convergence is not covered, the motion may stall in the notch.
 
 A moving obstacle's position is extrapolated from its last update with its velocity (given, or
 from the last two updates' stamps) for at most :data:`EXTRAPOLATION_LIMIT` s. Only translations
@@ -93,6 +93,11 @@ STEP_FRACTION = 0.5
 """Within one command period the motion closes at most this fraction of the distance to an
 inflated surface (the discrete-time form of "never inside": the distance to a convex set is
 convex, so ``d(x + T u) >= d(x) + T n.u >= (1 - STEP_FRACTION) d(x)``)."""
+CONTACT_ROUNDING = 1e-9
+"""``inside_obstacle`` needs the state deeper than this x the influence distance (round-off of
+a state that converged onto the surface is not a contact)."""
+STEP_PASSES = 8
+"""Cyclic projections onto the step rows before the fallback scaling."""
 SPEED_FRACTION = 0.25
 """Moving obstacles faster than this fraction of the speed limit break the guarantee."""
 FACE_CLEARANCE = 1.0
@@ -357,9 +362,11 @@ class ObstacleAvoidance:
         return lines
 
     def _overlap(self, first: _Compiled, second: _Compiled) -> bool:
-        """Whether two inflated obstacles share a point (alternating projections, 3-D).
+        """Whether two inflated obstacles touch: closer than the sum of their margins (3-D).
 
-        Projecting in turn onto two convex sets converges to a common point when there is one,
+        A gap narrower than the margins themselves is one the motion cannot use (it would
+        crawl through it), so it counts as touching. Projecting in turn onto two convex sets
+        (each inflated by its margin once more) converges to a common point when there is one,
         else to the closest pair: the gap left tells (1e-6 of the smaller influence distance).
         """
         point = list(second.center)
@@ -368,6 +375,7 @@ class ObstacleAvoidance:
             moved = 0.0
             for entry in (first, second):
                 d, normal = self._distance_3d(entry, point, 0.0)
+                d -= entry.margin
                 if d > 0.0:
                     point = [point[k] - d * normal[k] for k in range(3)]
                     moved = max(moved, d)
@@ -507,20 +515,45 @@ class ObstacleAvoidance:
             ux = radial * rx + tangential * (ux - a * rx)
             uy = radial * ry + tangential * (uy - a * ry)
             uz = radial * rz + tangential * (uz - a * rz)
-        # Held for one period, the command closes at most STEP_FRACTION of each distance.
+        return self._step_rule(ux + ox, uy + oy, uz + oz, active)
+
+    def _step_rule(self, ux: float, uy: float, uz: float, active: list[_Near]) -> list[float]:
+        """Make the command held one period close at most STEP_FRACTION of each distance.
+
+        Rows ``n_i . u >= n_i . v_i - rate d_i`` (``rate = STEP_FRACTION / period``; inside a
+        moving obstacle's prediction buffer, ``d_i < 0``, the motion leaves it at that rate).
+        Cyclic projections onto the rows (they converge where the rows meet: for static
+        obstacles ``u = 0`` meets them all), then, if a row is still broken (two obstacles
+        close together), the command is scaled down until it holds.
+        """
         rate = STEP_FRACTION / self.period
+        rows = []
         for item in active:
             d, nx, ny, nz = item[0], item[1], item[2], item[3]
             entry = item[7]
-            approach = (ux + ox) * nx + (uy + oy) * ny + (uz + oz) * nz
+            floor = -rate * d
             if entry.moving:
                 vx, vy, vz = entry.velocity
-                approach -= vx * nx + vy * ny + vz * nz
-            slowest = -rate * d  # inside the prediction buffer (d < 0): move out at that rate
-            if approach < slowest:
-                push = slowest - approach
-                ux, uy, uz = ux + push * nx, uy + push * ny, uz + push * nz
-        return [ux + ox, uy + oy, uz + oz]
+                floor += vx * nx + vy * ny + vz * nz
+            rows.append((nx, ny, nz, floor))
+        for _ in range(STEP_PASSES):
+            pushed = False
+            for nx, ny, nz, floor in rows:
+                short = floor - (ux * nx + uy * ny + uz * nz)
+                if short > 0.0:
+                    ux, uy, uz = ux + short * nx, uy + short * ny, uz + short * nz
+                    pushed = True
+            if not pushed:
+                return [ux, uy, uz]
+        scale = 1.0
+        for nx, ny, nz, floor in rows:
+            along = ux * nx + uy * ny + uz * nz
+            if along < floor - 1e-12 * (abs(floor) + 1.0):
+                if floor > 0.0:  # a moving obstacle closing faster than allowed: counted
+                    self.violations += 1
+                    continue
+                scale = min(scale, floor / along)  # along < floor <= 0
+        return [scale * ux, scale * uy, scale * uz]
 
     def _reimpose_faces(self, position: list[float], u: list[float],
                         active: list[_Near]) -> list[float]:
@@ -571,7 +604,7 @@ class ObstacleAvoidance:
         for item in self._geometry(position, now):
             entry = item[7]
             d = item[0] + entry.prediction  # the inflated surface itself
-            if d < 0.0:
+            if d < -CONTACT_ROUNDING * entry.influence:
                 return 'inside_obstacle', (
                     f'the state {position} is inside obstacle {entry.obstacle.summary()} '
                     f'({-d:.4g} inside its inflated surface)')

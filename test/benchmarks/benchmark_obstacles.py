@@ -13,7 +13,8 @@ see it through updates at 30 Hz (velocity from the stamps). Rejection rules, in 
 checked on 24 instants of the motion:
 
 * ``holds_goal``: x* within 10 % of an obstacle's influence distance of its inflated surface;
-* ``touching``: two inflated obstacles overlap;
+* ``touching``: two inflated obstacles closer than the sum of their margins (the avoidance's
+  own test, ``ObstacleAvoidance`` warns of them);
 * ``face_clearance``: an inflated obstacle reaches a face of Omega (static), or comes closer
   than ``FACE_CLEARANCE`` x its influence distance (moving: the guarantee's assumption).
 
