@@ -351,3 +351,37 @@ def test_avoidance_from_the_generator_parameters(tmp_path) -> None:
     with pytest.raises(ObstacleError, match='cannot read obstacles file'):
         avoidance_from_config(planar_model(), GeneratorConfig(
             obstacles_file=str(tmp_path / 'missing.yaml')), lambda: 0.0)
+
+
+def test_two_close_obstacles_are_both_kept_out_of_in_closed_loop() -> None:
+    # A gap of 0.06 between two inflated spheres, a fast path (0.1 per step) aimed into it.
+    model = straight_model(2)
+    model.gain_matrix = 10.0 * np.eye(2)
+    config = GeneratorConfig(max_linear_speed=0.0, goal_tolerance=1e-3, pose_timeout=1.0,
+                             frame_id='world')
+    pair = [Obstacle('upper', 'sphere', (0.0, 0.23, 0.0), (0.2, 0.2, 0.2)),
+            Obstacle('lower', 'sphere', (0.0, -0.23, 0.0), (0.2, 0.2, 0.2))]
+    for start in ((-0.7, 0.0), (-0.7, 0.01), (-0.7, 0.2)):
+        run = closed_loop_rollout(model, config, start, dt=0.01, duration=30.0,
+                                  obstacles=pair)
+        assert run.avoidance is not None and run.avoidance.warnings == []  # not touching
+        distances = np.array([run.avoidance.distances(p.tolist()) for p in run.positions])
+        assert distances.min() > 0.0
+        assert run.outcome == 'reached'
+
+
+def test_step_rule_holds_for_two_obstacles_at_once() -> None:
+    # Between two surfaces 0.01 away, a fast command that approaches both: each row
+    # n_i . u >= -rate d_i must hold at the end, not only the last one projected on.
+    avoidance = ObstacleAvoidance(spatial_model(), clock=lambda: 0.0, period=0.01)
+    avoidance.set_obstacles([obstacle('sphere', name='a'),
+                             obstacle('sphere', center=(0.0, 0.9, 0.0), name='b')])
+    first, second = avoidance._compiled
+    n2 = np.array([-0.9, 0.436, 0.0]) / np.linalg.norm([-0.9, 0.436, 0.0])
+    near = [(0.01, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, first),
+            (0.01, float(n2[0]), float(n2[1]), 0.0, float(n2[0]), float(n2[1]), 0.0, second)]
+    u = np.array(avoidance._step_rule(-10.0, -5.0, 0.0, near))  # type: ignore[arg-type]
+    rate = 0.5 / 0.01
+    assert u[0] >= -rate * 0.01 - 1e-9
+    assert float(u @ n2) >= -rate * 0.01 - 1e-9
+    assert np.linalg.norm(u) > 0.5  # moved on, not stopped
