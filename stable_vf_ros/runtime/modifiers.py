@@ -8,6 +8,17 @@ hard cap (:mod:`~stable_vf_ros.runtime.limits`), then the finite check, so whate
 does, the command stays bounded and finite or the generator stops. A modifier changes the
 field the certificate is about: the proof then holds only where it leaves the field alone,
 which is what its own guarantee statement (:meth:`FieldModifier.describe`) must say.
+
+Optional hooks the coordinator (:class:`~stable_vf_ros.runtime.supervisor.GeneratorLogic`)
+calls when a modifier has them (the obstacle avoidance,
+:class:`~stable_vf_ros.runtime.obstacles.ObstacleAvoidance`, has all three):
+
+* ``attach(tracked)`` once: the goal and Omega as goal messages move them;
+* ``stop_condition(x) -> (reason, detail) | None`` before each command is computed (and in the
+  dry tick of a reset): a :class:`~stable_vf_ros.runtime.state_machine.StopReason` value to
+  stop with (``goal_blocked``, ``inside_obstacle``);
+* ``needs_recompute() -> bool`` each tick: compute the command anew without a new pose (the
+  obstacles changed, or move).
 """
 
 from __future__ import annotations
