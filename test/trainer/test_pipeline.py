@@ -128,7 +128,7 @@ def test_a_failure_while_writing_leaves_nothing_behind(demo_bag: pathlib.Path,
                                                        monkeypatch: pytest.MonkeyPatch) -> None:
     from stable_vf_ros.trainer import report
 
-    def broken_plot(*_args: object) -> None:
+    def broken_plot(*_args: object, **_kwargs: object) -> None:
         raise RuntimeError('disk full while drawing')
 
     monkeypatch.setattr(report, 'plot_report', broken_plot)
