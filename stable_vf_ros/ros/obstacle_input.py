@@ -149,8 +149,7 @@ class ObstacleInput:
         warnings.extend(f'obstacle refused: {line}' for line in refusals)
         live = {obstacle.name for obstacle in self.avoidance.obstacles}
         self._markers = {name: entry for name, entry in self._markers.items() if name in live}
-        warnings.extend(self.avoidance.warnings)
-        self.avoidance.warnings.clear()
+        warnings.extend(self.avoidance.drain_warnings())
         return warnings
 
 

@@ -241,6 +241,11 @@ class ObstacleAvoidance:
         self._high = [float(value) for value in high[:n]]
         self._goal = [float(value) for value in goal[:n]]
 
+    def drain_warnings(self) -> list[str]:
+        """Return and forget the warnings since the last call (expiries, touching, refusals)."""
+        warnings, self.warnings = self.warnings, []
+        return warnings
+
     def now(self) -> float:
         """Return the time of the avoidance's clock (the generator's), s."""
         return self._clock()
@@ -687,9 +692,7 @@ def avoidance_from_config(model: Any, config: Any, clock: Callable[[], float]
     refusals = avoidance.set_obstacles(static)
     if refusals:
         raise ObstacleError(f'obstacles_file {config.obstacles_file!r}: ' + '; '.join(refusals))
-    warnings = list(avoidance.warnings)
-    avoidance.warnings.clear()
-    return avoidance, static, warnings
+    return avoidance, static, avoidance.drain_warnings()
 
 
 __all__ = [

@@ -267,7 +267,8 @@ def test_lifetime_expires_and_touching_obstacles_are_named() -> None:
     assert 'touching' in avoidance.describe()
     clock.advance(0.6)
     assert [o.name for o in avoidance.obstacles] == ['b', 'c']
-    assert any("'a' expired" in line for line in avoidance.warnings)
+    assert any("'a' expired" in line for line in avoidance.drain_warnings())
+    assert avoidance.warnings == []
 
 
 def test_certificate_statement_names_the_obstacles() -> None:
