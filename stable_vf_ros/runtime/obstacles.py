@@ -93,6 +93,8 @@ STEP_FRACTION = 0.5
 """Within one command period the motion closes at most this fraction of the distance to an
 inflated surface (the discrete-time form of "never inside": the distance to a convex set is
 convex, so ``d(x + T u) >= d(x) + T n.u >= (1 - STEP_FRACTION) d(x)``)."""
+PREDICTION_FACTOR = 2.0
+"""A moving obstacle is kept this many times ``|dv| x interval`` further away (module doc)."""
 CONTACT_ROUNDING = 1e-9
 """``inside_obstacle`` needs the state deeper than this x the influence distance (round-off of
 a state that converged onto the surface is not a contact)."""
@@ -324,9 +326,10 @@ class ObstacleAvoidance:
                     (obstacle.center[1] - previous[1][1]) / elapsed,
                     (obstacle.center[2] - previous[1][2]) / elapsed)
                 # The velocity is the mean over the last interval: with the acceleration seen
-                # between updates, the extrapolation errs by up to |dv| x interval.
+                # between updates, the extrapolation errs by up to |dv| x interval (twice
+                # that is kept, so that a late update is covered too).
                 change = math.dist(velocity, previous[2])
-                prediction = change * elapsed
+                prediction = PREDICTION_FACTOR * change * elapsed
         # Columns: the local axes in the model frame (row-major local -> model).
         rotation = rotate(np.asarray(obstacle.orientation, dtype=float), np.eye(3)).T
         extents = [float(value) for value in obstacle.half_extents]
@@ -374,8 +377,13 @@ class ObstacleAvoidance:
         (each inflated by its margin once more) converges to a common point when there is one,
         else to the closest pair: the gap left tells (1e-6 of the smaller influence distance).
         """
+        reach = [math.sqrt(sum(e * e for e in entry.extents)) + 2.0 * entry.margin
+                 for entry in (first, second)]
+        if math.dist(first.center, second.center) > reach[0] + reach[1]:
+            return False  # their bounding spheres are apart: the common case, cheap
         point = list(second.center)
         tolerance = 1e-6 * min(first.influence, second.influence)
+        previous = math.inf
         for _ in range(200):
             moved = 0.0
             for entry in (first, second):
@@ -386,6 +394,9 @@ class ObstacleAvoidance:
                     moved = max(moved, d)
             if moved <= tolerance:
                 return True
+            if moved > 0.999 * previous:
+                return False  # the projections settled on a gap: apart
+            previous = moved
         return False
 
     def _distance_3d(self, entry: _Compiled, point: Sequence[float],

@@ -7,7 +7,8 @@ fitted with the run-time filter proof (``proof='filter'``, certified in any dime
 Obstacle sets (seeded, ``--seed``): 1-10 obstacles, each a sphere, box or cylinder (random
 orientation; about z in 2-D), half-extents 2-5 % of Omega's size, margin 1 % of it, centred on a
 random point of a random demonstration (15-85 % of its length) plus noise of 30 % of its size.
-20 % of the sets move: each obstacle oscillates along a random direction with amplitude 5-15 %
+20 % of the accepted sets move (the kind of each generated set is drawn so that exactly 20 % of
+the accepted ones are moving): each obstacle oscillates along a random direction with amplitude 5-15 %
 of Omega's size and a peak speed 30-90 % of ``SPEED_FRACTION`` x the speed limit; the runs
 see it through updates at 30 Hz (velocity from the stamps). Rejection rules, in this order,
 checked on 24 instants of the motion:
@@ -139,11 +140,11 @@ def random_orientation(rng: np.random.Generator, planar: bool) -> tuple[float, .
     return tuple(float(value) for value in q)
 
 
-def generate_set(case: Case, index: int, rng: np.random.Generator) -> ObstacleSet:
+def generate_set(case: Case, index: int, rng: np.random.Generator,
+                 moving: bool) -> ObstacleSet:
     d = case.model.goal.size
     planar = d == 2
     count = int(rng.integers(1, 11))
-    moving = rng.random() < MOVING_FRACTION
     limit = case.config.max_linear_speed
     obstacles, amplitudes, omegas = [], [], []
     for k in range(count):
@@ -278,8 +279,14 @@ def run_case(case: Case, options: argparse.Namespace, rng: np.random.Generator,
         'avoid_entered': 0, 'avoid_left_omega': 0, 'none_hits': 0, 'none_left_omega': 0,
         'violations': 0, 'violation_runs': 0, 'overhead': [], 'min_clearance': math.inf}
     index = 0
+    moving_target = round(MOVING_FRACTION * options.sets)
     while counts['sets_accepted'] < options.sets:
-        obstacle_set = generate_set(case, index, rng)
+        # Exactly MOVING_FRACTION of the accepted sets move, in a random order.
+        need_moving = moving_target - counts['moving_sets']
+        need_static = options.sets - moving_target - (counts['sets_accepted']
+                                                       - counts['moving_sets'])
+        moving = rng.random() < need_moving / max(need_moving + need_static, 1)
+        obstacle_set = generate_set(case, index, rng, moving)
         index += 1
         counts['sets_generated'] += 1
         kinds = ('moving' if obstacle_set.moving else 'static')
@@ -391,8 +398,7 @@ def table(case: Case, counts: dict[str, Any]) -> list[str]:
         f'{avoid.get("reached", 0)} ({avoid.get("reached", 0) / starts:.2%}) | '
         f'{rest or "-"} |',
         f'  | learned field, no avoidance | {counts["none_hits"]} | {counts["none_left_omega"]} '
-        f'| {counts["none"].get("reached", 0)} (hits counted as reached when it passed through) '
-        '| - |',
+        f'| {counts["none"].get("reached", 0)} (through the obstacles it hit) | - |',
         f'  | stop at contact | 0 | {counts["none_left_omega"]} | '
         f'{counts["contact"].get("reached", 0)} '
         f'({counts["contact"].get("reached", 0) / starts:.2%}) | stopped at contact '

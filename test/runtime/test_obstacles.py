@@ -199,13 +199,13 @@ def test_moving_obstacle_velocity_from_stamps_and_relative_tangency() -> None:
     clock.advance(0.5)  # extrapolated: the centre is now at 0.12
     point = np.array([0.12 + 0.2, 0.0, 0.0])  # on its surface, in front of it
     assert abs(avoidance.distances(point.tolist())[0]) < 1e-12
-    # Seen from a standstill, the velocity change 0.2 over 0.1 s may err by 0.02 (prediction).
-    assert avoidance._compiled[0].prediction == pytest.approx(0.02)
+    # Seen from a standstill, the velocity change 0.2 over 0.1 s: a buffer of 2 x 0.02.
+    assert avoidance._compiled[0].prediction == pytest.approx(0.04)
     u = avoidance.modify(point, np.array([-1.0, 0.3, 0.0]))
     # Relative to the obstacle the motion does not approach it (it leaves the prediction
     # buffer): the normal speed is at least the obstacle's.
     assert u[0] >= 0.2 - 1e-9
-    outside = np.array([0.12 + 0.2 + 0.02, 0.0, 0.0])  # on the buffer's edge: tangent
+    outside = np.array([0.12 + 0.2 + 0.04, 0.0, 0.0])  # on the buffer's edge: tangent
     u = avoidance.modify(outside, np.array([-1.0, 0.3, 0.0]))
     assert_allclose(u[0], 0.2, atol=1e-9)
     assert avoidance.needs_recompute()
