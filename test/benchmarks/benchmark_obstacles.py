@@ -9,8 +9,9 @@ orientation; about z in 2-D), half-extents 2-5 % of Omega's size, margin 1 % of 
 random point of a random demonstration (15-85 % of its length) plus noise of 30 % of its size.
 20 % of the accepted sets move (the kind of each generated set is drawn so that exactly 20 %
 of the accepted ones are moving): each obstacle oscillates along a random direction with
-amplitude 5-15 % of Omega's size and a peak speed 30-90 % of ``SPEED_FRACTION`` x the speed limit; the runs
-see it through updates at 30 Hz (velocity from the stamps). Rejection rules, in this order,
+amplitude 5-15 % of Omega's size and a peak speed 30-90 % of ``SPEED_FRACTION`` x the speed
+limit; the runs see it through updates at 30 Hz (velocity from the stamps). Rejection rules, in
+this order,
 checked on 24 instants of the motion:
 
 * ``holds_goal``: x* within 10 % of an obstacle's influence distance of its inflated surface;
