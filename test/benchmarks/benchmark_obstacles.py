@@ -278,7 +278,8 @@ def run_case(case: Case, options: argparse.Namespace, rng: np.random.Generator,
         'sets_generated': 0, 'sets_rejected': {}, 'sets_accepted': 0, 'moving_sets': 0,
         'starts': 0, 'resampled_starts': 0, 'avoid': {}, 'none': {}, 'contact': {},
         'avoid_entered': 0, 'avoid_left_omega': 0, 'none_hits': 0, 'none_left_omega': 0,
-        'violations': 0, 'violation_runs': 0, 'overhead': [], 'min_clearance': math.inf}
+        'violations': 0, 'violation_runs': 0, 'overhead': [], 'overhead_hit': [],
+        'min_clearance': math.inf}
     index = 0
     moving_target = round(MOVING_FRACTION * options.sets)
     while counts['sets_accepted'] < options.sets:
@@ -331,8 +332,11 @@ def run_case(case: Case, options: argparse.Namespace, rng: np.random.Generator,
             contact = 'stopped_at_contact' if hit else free_outcome
             counts['contact'][contact] = counts['contact'].get(contact, 0) + 1
             if outcome == 'reached' and free.outcome == 'reached':
-                counts['overhead'].append(path_length(avoided.positions)
-                                          / max(path_length(free.positions), 1e-12) - 1.0)
+                overhead = (path_length(avoided.positions)
+                            / max(path_length(free.positions), 1e-12) - 1.0)
+                counts['overhead'].append(overhead)
+                if hit:
+                    counts['overhead_hit'].append(overhead)
         report(f'  {case.name} set {obstacle_set.index}: {len(obstacle_set.obstacles)} {kinds} '
                f'obstacles: accepted; {dict(sorted(set_outcomes.items()))}')
     return counts
@@ -386,6 +390,9 @@ def table(case: Case, counts: dict[str, Any]) -> list[str]:
     overhead = np.asarray(counts['overhead'])
     median = float(np.median(overhead)) if overhead.size else math.nan
     p95 = float(np.quantile(overhead, 0.95)) if overhead.size else math.nan
+    hit = np.asarray(counts['overhead_hit'])
+    hit_median = float(np.median(hit)) if hit.size else math.nan
+    hit_p95 = float(np.quantile(hit, 0.95)) if hit.size else math.nan
     avoid = counts['avoid']
     rest = {key: value for key, value in avoid.items() if key != 'reached'}
     rejected = ', '.join(f'{k} {v}' for k, v in sorted(counts['sets_rejected'].items())) or 'none'
@@ -405,7 +412,8 @@ def table(case: Case, counts: dict[str, Any]) -> list[str]:
         f'({counts["contact"].get("reached", 0) / starts:.2%}) | stopped at contact '
         f'{counts["contact"].get("stopped_at_contact", 0)} |',
         f'  path-length overhead vs the same start without obstacles: median {median:.2%}, '
-        f'p95 {p95:.2%} ({overhead.size} starts reaching in both)',
+        f'p95 {p95:.2%} ({overhead.size} starts reaching in both); of the starts the learned '
+        f'field alone would have hit: median {hit_median:.2%}, p95 {hit_p95:.2%} ({hit.size})',
         f'  assumption violations (face row infeasible with a moving obstacle): '
         f'{counts["violations"]} ticks in {counts["violation_runs"]} runs; smallest clearance '
         f'{counts["min_clearance"]:.3g} x size of Omega',
