@@ -27,18 +27,24 @@ one more, ``n . (u - v_o) >= min(0, n . (v_out - v_o))`` of the nearest obstacle
 cannot turn the motion into it.
 
 What still holds (the statement :meth:`ObstacleAvoidance.describe` and ``doc/obstacles.md``
-give), for the exact flow of the executed field:
+give), for the commands the generator sends (each held for one command period ``T``):
 
 * **Omega stays positively invariant** and the speed limits and hard cap still hold (the face
   rows are re-imposed last in the modifier; the limits scale the result by a positive factor).
 * **Never inside an inflated obstacle**, for a start outside every inflated obstacle: at obstacle
   i's surface ``w_i = 1`` and ``1 - eta_i = 0``, so the velocity relative to the obstacle has no
-  component along ``n_i``, and the re-imposed rows keep it so. For a static obstacle this holds
-  whatever the faces (``u = 0`` meets all rows). For a moving one it holds while the
-  projection is feasible: the obstacle moves slower than :data:`SPEED_FRACTION` of the speed
-  limit and its inflated surface stays at least :data:`FACE_CLEARANCE` x its influence distance
-  from every face of Omega (an obstacle pushing the robot into a face cannot be avoided; the
-  face wins and the case is counted, :attr:`ObstacleAvoidance.violations`).
+  component along ``n_i``, and the re-imposed rows keep it so; and a command held for ``T``
+  closes at most :data:`STEP_FRACTION` of the distance to each inflated surface (the step
+  rule: the distance to a convex set is convex, so ``d(x + T u) >= d(x) + T n.u``), so this
+  holds for the sampled commands, not only for the continuous flow. For a static obstacle it
+  holds whatever the faces (``u = 0`` meets all rows). For a moving one it holds while the
+  rows are feasible: the obstacle moves slower than :data:`SPEED_FRACTION` of the speed limit,
+  its inflated surface stays at least :data:`FACE_CLEARANCE` x its influence distance from
+  every face of Omega (an obstacle pushing the robot into a face cannot be avoided; the face
+  wins and the case is counted, :attr:`ObstacleAvoidance.violations`), and its motion between
+  updates is predicted by its velocity within the buffer kept from it
+  (:data:`PREDICTION_FACTOR` x the velocity change seen between its last two updates x their
+  interval).
 * **Convergence** to x*: as the anchors prove it (isolated, convex or star-shaped obstacles,
   not containing x*, not touching each other; every start except a set of measure zero, the
   saddle trajectories that meet the obstacle head-on), for our cut-off weighting ``eta`` (which
