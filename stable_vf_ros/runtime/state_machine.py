@@ -38,6 +38,8 @@ class StopReason(StrEnum):
     CANCELED = 'canceled'
     SKILL_SWITCH = 'skill_switch'
     GOAL_LOST = 'goal_lost'
+    GOAL_BLOCKED = 'goal_blocked'
+    INSIDE_OBSTACLE = 'inside_obstacle'
 
 
 #: Stops somebody asked for (logged as warnings, not errors).
