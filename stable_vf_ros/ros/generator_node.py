@@ -67,6 +67,7 @@ from stable_vf_ros.core.settings import SettingError, from_values
 from stable_vf_ros.core.signing import SigningKeyError, load_key
 from stable_vf_ros.core.tf_tree import TfChainError
 from stable_vf_ros.ros import pose_intake
+from stable_vf_ros.ros.obstacle_input import ObstacleInput
 from stable_vf_ros.ros.parameters import ParameterError, declare_settings, live_update_callback
 from stable_vf_ros.ros.process import spin_until_interrupted
 from stable_vf_ros.ros.tf_input import TfListener
@@ -76,6 +77,7 @@ from stable_vf_ros.runtime.execution import Outcome, outcome, preempted
 from stable_vf_ros.runtime.limits import finite
 from stable_vf_ros.runtime.markers import scene
 from stable_vf_ros.runtime.moving_goal import MovingGoal
+from stable_vf_ros.runtime.obstacles import ObstacleError, avoidance_from_config
 from stable_vf_ros.runtime.skills import (
     SkillLibrary,
     SkillLibraryError,
@@ -299,8 +301,8 @@ class GeneratorNode(LifecycleNode):
         self._skill = first
         self._model_path = str(self._library.files[first])
         try:
-            self._logic = GeneratorLogic(model, config, clock=time.monotonic)
-        except GeneratorConfigError as error:
+            self._logic = self._make_logic(model)
+        except (GeneratorConfigError, ObstacleError) as error:
             raise GeneratorStartupError(f'{error} (model {self._model_path})') from error
         for name in self._library.names:  # every skill must be one the generator may run
             try:
@@ -315,7 +317,7 @@ class GeneratorNode(LifecycleNode):
                 f'empty: commands need a frame, set frame_id:=<frame>')
         self.get_logger().info(
             f'model {self._model_path}: axes {tuple(model.axes)}, goal {self.logic.goal.tolist()}'
-            f', frame {self.logic.frame_id!r}, {model.certificate_statement()}')
+            f', frame {self.logic.frame_id!r}, {self.logic.certificate_statement()}')
         if not model.certified:
             self.get_logger().warning('running an UNCERTIFIED model (allow_uncertified is true)')
 
@@ -350,6 +352,8 @@ class GeneratorNode(LifecycleNode):
         else:
             self._track(self.create_subscription(
                 PoseStamped, 'goal', self._guarded('goal', self._on_goal), 10))
+        self._track(self.create_subscription(
+            MarkerArray, 'obstacles', self._guarded('obstacles', self._on_obstacles), 10))
         self._omega_pub = self._track(self.create_publisher(Bool, 'omega_exit', OMEGA_EXIT_QOS))
         self._own_true_windows: list[tuple[int, int]] = []
         # Transient local hears latched values; volatile also hears default-QoS publishers.
@@ -509,7 +513,7 @@ class GeneratorNode(LifecycleNode):
             return False, str(error)
         old = self.logic
         plan = switch_plan(old)
-        new = GeneratorLogic(model, self.config, clock=time.monotonic)
+        new = self._make_logic(model)
         if plan == 'stop':
             command = old.stop(StopReason.SKILL_SWITCH, f'switching to skill {name!r}')
             if command is not None:
@@ -525,6 +529,33 @@ class GeneratorNode(LifecycleNode):
         self.get_logger().info(message)
         self._flush_events()
         return True, message
+
+    def _make_logic(self, model: Any) -> GeneratorLogic:
+        """Return the logic of one model, with the obstacle avoidance as its modifier.
+
+        A skill switch makes a new avoidance: the static obstacles stay, markers come back with
+        the next ``obstacles`` message.
+        """
+        avoidance, static, warnings = avoidance_from_config(model, self.config, time.monotonic)
+        for line in warnings:
+            self.get_logger().warning(line)
+        self._avoidance = avoidance
+        self._obstacle_input = (None if avoidance is None
+                                else ObstacleInput(avoidance, static=static))
+        return GeneratorLogic(model, self.config, clock=time.monotonic,
+                              modifiers=[] if avoidance is None else [avoidance])
+
+    def _on_obstacles(self, message: Any) -> None:
+        """Take the obstacles of a MarkerArray (refused, with a warning, in joint space)."""
+        with self._lock:
+            if self._obstacle_input is None:
+                self.get_logger().warning(
+                    'obstacles refused: the model is a joint-space model',
+                    throttle_duration_sec=10.0)
+                return
+            lines = self._obstacle_input.take(message)
+        for line in lines:
+            self.get_logger().warning(line)
 
     def _on_select_skill(self, request: Any, response: Any) -> Any:
         with self._lock:
@@ -889,6 +920,10 @@ class GeneratorNode(LifecycleNode):
         with self._lock:
             values = self.logic.diagnostics()
             status_text = self.logic.status()
+            obstacle_lines = [] if self._avoidance is None else self._avoidance.drain_warnings()
+        for line in obstacle_lines:
+            self.get_logger().warning(line)
+        with self._lock:
             if self.config.goal_frame:
                 values['goal_frame'] = self.config.goal_frame
                 values['goal_rejected'] = self._moving_goal.rejected

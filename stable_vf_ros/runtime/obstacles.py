@@ -53,7 +53,8 @@ give), for the commands the generator sends (each held for one command period ``
   holds only where the field is left alone: beyond every influence distance.
 * **Obstacle over x*** (x* inside an inflated obstacle): the motion goes to its surface and the
   generator stops there with ``goal_blocked`` (within :attr:`ObstacleAvoidance.contact_distance`
-  of the surface). **Obstacle over the current position**: stop with ``inside_obstacle``.
+  of the surface, or 5 % of the obstacle's influence distance, whichever is larger).
+  **Obstacle over the current position**: stop with ``inside_obstacle``.
 * **Touching obstacles** (inflated obstacles closer than the sum of their margins: a gap the
   motion could only crawl through): accepted (refusing a real obstacle would be worse) and
   named in :meth:`describe` with a warning. Each is still kept out of (the step rule holds for
@@ -104,6 +105,8 @@ PREDICTION_FACTOR = 2.0
 CONTACT_ROUNDING = 1e-9
 """``inside_obstacle`` needs the state deeper than this x the influence distance (round-off of
 a state that converged onto the surface is not a contact)."""
+BLOCKED_FRACTION = 0.05
+"""``goal_blocked`` stops within this fraction of the blocking obstacle's influence distance."""
 STEP_PASSES = 8
 """Cyclic projections onto the step rows before the fallback scaling."""
 SPEED_FRACTION = 0.25
@@ -151,7 +154,10 @@ class ObstacleAvoidance:
         Influence distance, x the inflated obstacle's largest half-extent.
     contact_distance : float, optional
         ``goal_blocked`` stops within this distance of the surface of an inflated obstacle
-        holding x* (default 1e-3 x the size of Omega).
+        holding x* (default 1e-3 x the size of Omega), or within :data:`BLOCKED_FRACTION` of
+        that obstacle's influence distance, whichever is larger: the modulated field slows
+        the normal approach to zero at the surface, so a fixed small distance may take
+        arbitrarily long to reach.
     barrier_rate : float, optional
         gamma of the face rows (default: the model filter's, else
         :data:`DEFAULT_BARRIER_RATE` x demonstrated speed / size of Omega).
@@ -638,7 +644,7 @@ class ObstacleAvoidance:
             if holds:
                 entry = item[7]
                 d = item[0] + entry.prediction
-                if d <= self.contact_distance:
+                if d <= max(self.contact_distance, BLOCKED_FRACTION * entry.influence):
                     return 'goal_blocked', (
                         f'the goal {self._goal} is inside obstacle {entry.obstacle.summary()}: '
                         f'stopped at its surface ({d:.4g} away)')

@@ -12,6 +12,8 @@ from test_generator_logic import IDENTITY, FakeClock, LinearFieldModel, planar_m
 
 from stable_vf_ros.runtime.config import GeneratorConfig
 from stable_vf_ros.runtime.obstacles import (
+    BLOCKED_FRACTION,
+    DEFAULT_INFLUENCE,
     Obstacle,
     ObstacleAvoidance,
     ObstacleError,
@@ -167,7 +169,11 @@ def test_goal_inside_an_obstacle_stops_with_goal_blocked_at_its_surface() -> Non
     assert run.avoidance is not None
     distances = [run.avoidance.distances(p.tolist())[0] for p in run.positions]
     assert min(distances) > 0.0
-    assert distances[-1] <= run.avoidance.contact_distance
+    # Stopped at the surface: within the larger of the contact distance and 5 % of the
+    # blocker's influence distance (DEFAULT_INFLUENCE x its half-extent 0.2; the modulated
+    # approach slows to zero at the surface).
+    assert distances[-1] <= max(run.avoidance.contact_distance,
+                                BLOCKED_FRACTION * DEFAULT_INFLUENCE * 0.2)
 
 
 def test_state_inside_an_obstacle_stops_with_inside_obstacle_and_reset_refuses() -> None:
