@@ -395,12 +395,14 @@ GENERATOR_REMAPS = (
     Remap('cmd_pose', 'cmd_pose_topic'),
     Remap('joint_states', 'joint_states_topic'),
     Remap('joint_goal', 'joint_goal_topic'),
+    Remap('obstacles', 'obstacles_topic'),
     Remap(JOINT_VELOCITY_TOPIC, 'joint_velocity_topic'),
     Remap(JOINT_TRAJECTORY_TOPIC, 'joint_trajectory_topic'),
 )
 _REMAP_USE = {
     'current_pose': 'input: end-effector pose (geometry_msgs/PoseStamped)',
     'goal': 'input: new goal pose',
+    'obstacles': 'input: obstacles as visualization_msgs/MarkerArray',
     'omega_exit': 'input and output: the latched Omega-exit flag',
     'cmd_twist': 'output twist: TwistStamped commands',
     'cmd_pose': 'output pose: PoseStamped commands',
