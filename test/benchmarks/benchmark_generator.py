@@ -166,8 +166,22 @@ def run_flood(rate_hz: float, run_s: float) -> dict[str, Any]:
     return {'flood_sent': sent, 'flood_hz': sent / elapsed}
 
 
-def run_generator(model_path: str, rate_hz: float, timer_mode: str, run_s: float
-                  ) -> dict[str, Any]:
+def obstacles_file(path: pathlib.Path, count: int) -> pathlib.Path:
+    """``count`` spheres (radius 0.02) in a column at x = 1.15, inside Omega ([-0.5, 1.2]^2),
+    clear of its faces, apart from each other, and out of reach of the observer's poses
+    (x <= 1.1): their cost is the per-tick distance check; the modulation near an obstacle is
+    measured by benchmark_obstacles.py."""
+    import yaml
+
+    spheres = [{'name': f'sphere{k}', 'shape': 'sphere', 'size': 0.02,
+                'center': [1.15, float(y), 0.0]}
+               for k, y in enumerate(np.linspace(-0.35, 1.05, count))]
+    path.write_text(yaml.safe_dump({'obstacles': spheres}))
+    return path
+
+
+def run_generator(model_path: str, rate_hz: float, timer_mode: str, run_s: float,
+                  obstacles: str = '') -> dict[str, Any]:
     """The generator node, with its in-tick timing switched on."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -180,7 +194,7 @@ def run_generator(model_path: str, rate_hz: float, timer_mode: str, run_s: float
         Parameter('model_path', value=model_path), Parameter('rate_hz', value=rate_hz),
         Parameter('timer_mode', value=timer_mode), Parameter('allow_uncertified', value=True),
         Parameter('max_linear_speed', value=0.0), Parameter('pose_timeout', value=0.5),
-        Parameter('path_rate_hz', value=0.0)])
+        Parameter('path_rate_hz', value=0.0), Parameter('obstacles_file', value=obstacles)])
     node.tick_log = []
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -400,6 +414,11 @@ def observe(options: argparse.Namespace) -> int:
                                     '100', '--timer-mode', 'executor', '--run-s', run_s)),
                   ('flood', 100.0, ('generator', '--model', str(model_path), '--rate-hz',
                                     '100', '--timer-mode', 'executor', '--run-s', run_s))]
+        for count in options.obstacles:
+            cell = obstacles_file(pathlib.Path(directory) / f'obstacles{count}.yaml', count)
+            phases.append((f'executor+{count}obs', 1000.0, (
+                'generator', '--model', str(model_path), '--rate-hz', '1000', '--timer-mode',
+                'executor', '--run-s', run_s, '--obstacles-file', str(cell))))
         results: dict[str, dict[str, Any]] = {}
         for name, rate_hz, role in phases:
             pose_rate = options.pose_rate or rate_hz / 2.0
@@ -448,7 +467,7 @@ def print_results(results: dict[str, dict[str, Any]], duration: float) -> None:
     print('rate/jitter: publisher side (its own tick times); delivered: received by the '
           "observer; lat: pose published -> matching command in the observer's callback; dds: "
           f'the same to the middleware receive stamp of that command; poses at {pose_rates}')
-    header = (f'{"phase":<10}{"rate Hz":>9}{"ratio":>7}{"deliv Hz":>9}{"jit p50 ms":>11}'
+    header = (f'{"phase":<15}{"rate Hz":>9}{"ratio":>7}{"deliv Hz":>9}{"jit p50 ms":>11}'
               f'{"jit p99 ms":>11}{"tick p50 us":>12}{"tick p99 us":>12}{"lat p50 ms":>11}'
               f'{"lat p99 ms":>11}{"dds p50":>8}{"dds p99":>8}{"CPU %":>7}')
     print(header)
@@ -460,7 +479,7 @@ def print_results(results: dict[str, dict[str, Any]], duration: float) -> None:
         ratio = (figures.get('pub_rate_hz', 0.0) / bare['pub_rate_hz']
                  if name not in ('100hz', 'flood') and bare.get('pub_rate_hz') else None)
         ratio_text = f'{ratio:>7.3f}' if ratio is not None else f'{"-":>7}'
-        print(f'{name:<10}{cell("pub_rate_hz", 9, ".1f")}{ratio_text}{cell("rate_hz", 9, ".1f")}'
+        print(f'{name:<15}{cell("pub_rate_hz", 9, ".1f")}{ratio_text}{cell("rate_hz", 9, ".1f")}'
               f'{cell("pub_jitter_ms_p50", 11, ".3f")}{cell("pub_jitter_ms_p99", 11, ".3f")}'
               f'{cell("tick_us_p50", 12, ".1f")}{cell("tick_us_p99", 12, ".1f")}'
               f'{cell("latency_ms_p50", 11, ".3f")}{cell("latency_ms_p99", 11, ".3f")}'
@@ -475,6 +494,13 @@ def print_results(results: dict[str, dict[str, Any]], duration: float) -> None:
               f"the observer's {flood.get('poses_sent_hz', 0.0):.0f}/s); command rate "
               f'{flood_rate:.1f} Hz against {steady_rate:.1f} Hz without the flood (ratio '
               f"{ratio:.3f}); target rate >= 0.99 x steady: {'met' if ratio >= 0.99 else 'MISSED'}")
+    obstacle_phases = [name for name in results if name.startswith('executor+')]
+    for name in obstacle_phases:
+        ratio = results[name].get('pub_rate_hz', 0.0) / bare.get('pub_rate_hz', 1e9)
+        print(f'{name}: 1 kHz executor with obstacles, rate {ratio:.3f} x bare, tick p99 '
+              f"{results[name].get('tick_us_p99', 0.0):.1f} us (executor without: "
+              f"{results['executor'].get('tick_us_p99', 0.0):.1f} us); target rate >= 0.99 x "
+              f"bare: {'met' if ratio >= 0.99 else 'MISSED'}")
     for mode in ('thread', 'executor'):
         figures = results[mode]
         checks = {
@@ -505,6 +531,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--rate-hz', type=float, default=1000.0)
     parser.add_argument('--timer-mode', default='thread')
     parser.add_argument('--run-s', type=float, default=10.0)
+    parser.add_argument('--obstacles', type=int, nargs='*', default=[],
+                        help='extra 1 kHz executor phases with this many obstacles (e.g. 1 10)')
+    parser.add_argument('--obstacles-file', default='')
     options = parser.parse_args(argv)
     if options.smoke:
         options.duration = min(options.duration, 0.5)
@@ -516,7 +545,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if options.role == 'generator':
         print(json.dumps(run_generator(options.model, options.rate_hz, options.timer_mode,
-                                       options.run_s)), flush=True)
+                                       options.run_s, options.obstacles_file)), flush=True)
         return 0
     return observe(options)
 
