@@ -23,6 +23,7 @@ from sim_processes import ArmWatcher, installed_process, stamp_seconds
 
 import stable_vf_ros
 from stable_vf_ros.ros.topics import JOINT_VELOCITY_TOPIC
+from stable_vf_ros.sim import SimulatedArm
 from stable_vf_ros.sim.arm import READY
 
 #: New starts (not the demonstrations'), as offsets from READY; their ee lies inside Omega.
@@ -138,3 +139,82 @@ def inside_omega(positions: np.ndarray, model: Any) -> np.ndarray:
 def omega_diagonal(model: Any) -> float:
     _, low, high = position_part(model)
     return float(np.linalg.norm(high - low))
+
+
+@dataclass
+class BoxRun:
+    """What :func:`run_around_a_box` saw: the ee positions and the box at each step."""
+
+    start: np.ndarray
+    goal: np.ndarray
+    half: np.ndarray
+    positions: np.ndarray
+    boxes: np.ndarray  # box centre at each step, shape (steps, 3)
+    gaps: np.ndarray  # the ee's distance outside the box (max-norm) at each step
+    reached: bool
+    log: str
+
+
+def run_around_a_box(ros: Any, model_path: pathlib.Path, model: Any, log_dir: pathlib.Path, *,
+                     moving: bool, timeout: float = 60.0, tolerance: float = 0.01) -> BoxRun:
+    """The arm from NEW_STARTS[0] to the goal with a box on the straight line between them.
+
+    Static: the box comes from an obstacles file. Moving: a CUBE marker on ``obstacles`` slides
+    across the path at 0.02 m/s (20 % of ``max_linear_speed`` 0.1), crossing it after 1 s.
+    """
+    import yaml
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    start, _ = SimulatedArm(NEW_STARTS[0]).ee_pose()
+    goal = model.goal[:3]
+    centre = (start + goal) / 2
+    half = np.full(3, 0.15 * np.linalg.norm(goal - start))
+    parameters = {'model_path': model_path, **GENERATOR_PARAMETERS, 'goal_tolerance': 0.005,
+                  'max_linear_speed': 0.1}
+    watcher = ArmWatcher(ros, name=f'box_watcher_{time.monotonic_ns()}')
+    publisher = watcher.node.create_publisher(MarkerArray, 'obstacles', 10)
+    velocity = np.zeros(3)
+    box = centre.copy()
+    if moving:
+        direction = np.cross(goal - start, [0.0, 0.0, 1.0])
+        velocity = 0.02 * direction / np.linalg.norm(direction)
+        box = centre - 1.0 * velocity
+    else:
+        cell = log_dir / 'cell.yaml'
+        cell.write_text(yaml.safe_dump({'obstacles': [
+            {'name': 'box', 'shape': 'box', 'center': centre.tolist(), 'size': half.tolist()}]}))
+        parameters['obstacles_file'] = str(cell)
+    boxes: list[np.ndarray] = []
+    gaps: list[float] = []
+
+    def step() -> None:
+        nonlocal box
+        if moving:
+            box = box + velocity * 0.02
+            marker = Marker()
+            marker.header.frame_id = 'base'
+            marker.header.stamp = watcher.node.get_clock().now().to_msg()
+            marker.ns, marker.id, marker.type, marker.action = 'cell', 0, Marker.CUBE, Marker.ADD
+            marker.pose.position.x, marker.pose.position.y, marker.pose.position.z = (
+                float(v) for v in box)
+            marker.pose.orientation.w = 1.0
+            marker.scale.x, marker.scale.y, marker.scale.z = (float(2 * h) for h in half)
+            publisher.publish(MarkerArray(markers=[marker]))
+        ros.spin_for(0.02)
+        if watcher.poses:
+            boxes.append(box.copy())
+            gaps.append(float(np.max(np.abs(watcher.latest_position() - box) - half)))
+
+    with installed_process('sim_arm', log_dir / 'sim_arm.log',
+                           {'initial_positions': NEW_STARTS[0]}) as arm:
+        watcher.wait_ready(arm)
+        with installed_process('generator', log_dir / 'generator.log', parameters,
+                               remaps=['current_pose:=ee_pose', '__node:=box_generator']):
+            deadline = time.monotonic() + timeout
+            reached = False
+            while time.monotonic() < deadline and not reached:
+                step()
+                reached = bool(np.linalg.norm(watcher.latest_position() - goal) < tolerance)
+    return BoxRun(start, goal, half, np.array([p for _, p, _ in watcher.poses]),
+                  np.array(boxes), np.array(gaps), reached,
+                  (log_dir / 'generator.log').read_text())
