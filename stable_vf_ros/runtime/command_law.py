@@ -102,6 +102,8 @@ class CommandLaw:
         self.modifiers = list(modifiers)
         #: Whether the latest computed state was within ``goal_tolerance`` of the goal.
         self.reached = False
+        #: Distance of that state to the goal (what ``reached`` was judged on).
+        self.distance = math.inf
         n_dims = tracked.model_idx.size
         self.command = Command(kind=config.output)
         if tracked.joint_space:
@@ -171,7 +173,9 @@ class CommandLaw:
         p = self.tracked.position
         x = p[self.tracked.model_idx]
         distance = x - self.tracked.goal
-        self.reached = float(distance @ distance) <= self._goal_tolerance_sq
+        distance_sq = float(distance @ distance)
+        self.reached = distance_sq <= self._goal_tolerance_sq
+        self.distance = math.sqrt(distance_sq)
         return command, p, x
 
     def _twist_command(self) -> Command:
@@ -192,6 +196,7 @@ class CommandLaw:
             distance_sq += (value - goal) * (value - goal)
             x_field[k] = value
         self.reached = distance_sq <= self._goal_tolerance_sq
+        self.distance = math.sqrt(distance_sq)
         linear = [0.0, 0.0, 0.0]
         if not self.reached:
             velocity = self._unlimited_field(x_field).tolist()

@@ -51,8 +51,9 @@ def outcome(logic: GeneratorLogic, since: int) -> Outcome | None:
         reason = logic.stop_reason.value if logic.stop_reason else 'stopped'
         return Outcome(False, reason, f'stopped ({reason}): {logic.stop_detail}', distance)
     if logic.commanded_serial >= since and logic.status() == 'reached':
+        # The distance "reached" was judged on: the state of the latest command.
         return Outcome(True, '', f'reached the goal within goal_tolerance '
-                                 f'{logic.config.goal_tolerance:g}', distance)
+                                 f'{logic.config.goal_tolerance:g}', logic.law.distance)
     return None
 
 
