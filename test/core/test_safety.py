@@ -102,9 +102,11 @@ def test_the_filtered_field_meets_every_condition_of_the_proof(n_dims: int) -> N
     assert np.all(np.linalg.norm(safe, axis=1) > 0)
 
 
-@pytest.mark.parametrize('n_dims', [2, 7])
-def test_the_fused_one_point_path_is_the_same_function(n_dims: int) -> None:
-    rng = np.random.default_rng([RNG_SEED, 10 + n_dims])
+@pytest.mark.parametrize(('candidate', 'n_dims', 'seed'), [
+    ('quadratic', 2, 12), ('quadratic', 7, 17), ('wsaqf', 3, 33), ('wsaqf', 7, 37)])
+def test_the_fused_one_point_path_is_the_same_function(candidate: str, n_dims: int,
+                                                       seed: int) -> None:
+    rng = np.random.default_rng([RNG_SEED, seed])
     n_hidden = 30
     c_matrix = rng.normal(size=(n_dims, n_hidden))
     c_offset = rng.normal(size=n_dims)
@@ -113,8 +115,10 @@ def test_the_fused_one_point_path_is_the_same_function(n_dims: int) -> None:
         return hidden @ c_matrix.T + c_offset
 
     # The goal velocity must be the read-out at x*: take hidden(x*) = 0.
-    safety = random_filter(rng, n_dims, lambda goal: readout(np.zeros((1, n_hidden))))
-    fused = FusedFilter(safety, c_matrix, c_offset)
+    make_filter, fused_type = ((random_filter, FusedFilter) if candidate == 'quadratic'
+                               else (wsaqf_filter, WsaqfFusedFilter))
+    safety = make_filter(rng, n_dims, lambda goal: readout(np.zeros((1, n_hidden))))
+    fused = fused_type(safety, c_matrix, c_offset)
     hidden = rng.uniform(-0.3, 0.3, (2000, n_hidden))
     points = rng.uniform(safety.low, safety.high, (2000, n_dims))
     expected = safety.apply(points, readout(hidden))
@@ -371,30 +375,6 @@ def test_the_filter_proves_the_wsaqf_candidate_in_every_condition(n_dims: int) -
     npt.assert_allclose(safety.apply(safety.goal[None], field(safety.goal[None]))[0], 0.0,
                         atol=1e-12)
     assert np.all(np.linalg.norm(safe, axis=1) > 0)
-
-
-@pytest.mark.parametrize('n_dims', [3, 7])
-def test_the_wsaqf_one_point_path_is_the_same_function(n_dims: int) -> None:
-    rng = np.random.default_rng([RNG_SEED, 30 + n_dims])
-    n_hidden = 30
-    c_matrix = rng.normal(size=(n_dims, n_hidden))
-    c_offset = rng.normal(size=n_dims)
-
-    def readout(hidden: np.ndarray) -> np.ndarray:
-        return hidden @ c_matrix.T + c_offset
-
-    safety = wsaqf_filter(rng, n_dims, lambda goal: readout(np.zeros((1, n_hidden))))
-    fused = WsaqfFusedFilter(safety, c_matrix, c_offset)
-    hidden = rng.uniform(-0.3, 0.3, (2000, n_hidden))
-    points = rng.uniform(safety.low, safety.high, (2000, n_dims))
-    expected = safety.apply(points, readout(hidden))
-    active = 0
-    for k in range(len(points)):
-        fused.hidden[:] = hidden[k]
-        npt.assert_allclose(fused(points[k]), expected[k], atol=1e-12)
-        active += not np.allclose(expected[k], readout(hidden[k:k + 1])[0]
-                                  - safety.goal_velocity)
-    assert 0 < active < len(points)  # both branches ran
 
 
 def test_the_filter_refuses_a_candidate_that_need_not_rise_along_rays() -> None:
