@@ -177,3 +177,30 @@ def cell(models: dict[str, pathlib.Path], output: str, timer_mode: str, *, runni
         yield harness
     finally:
         harness.close()
+
+
+class KinematicRobot:
+    """A robot that follows the twists a :class:`Cell` receives, a fixed step per pose.
+
+    Each :meth:`step` integrates the latest received twist over ``step_s`` of motion (while the
+    generator runs), publishes the new pose and spins: the path does not depend on the
+    machine's speed.
+    """
+
+    def __init__(self, harness: Cell, step_s: float = 0.01) -> None:
+        self.harness = harness
+        self.step_s = step_s
+        self.position = np.array(START, dtype=float)
+        self.path = [self.position.copy()]
+
+    def step(self) -> None:
+        received = self.harness.received[0]
+        if received and self.harness.node.logic.state is GeneratorState.RUNNING:
+            twist = received[-1].twist
+            self.position = self.position + self.step_s * np.array(
+                [twist.linear.x, twist.linear.y])
+            self.path.append(self.position.copy())
+        self.harness.state_pub.publish(self.harness.state_message(tuple(self.position)))
+        for _ in range(3):
+            self.harness.spin()
+

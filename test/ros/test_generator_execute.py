@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 from conftest import wait_for
-from generator_cell import FRAME, START, Cell, cell, train_models
+from generator_cell import FRAME, Cell, KinematicRobot, cell, train_models
 
 pytestmark = pytest.mark.ros
 
@@ -27,30 +27,19 @@ def models(tmp_path_factory: pytest.TempPathFactory) -> dict[str, pathlib.Path]:
     return train_models(tmp_path_factory.mktemp('execute_models'))
 
 
-class Task:
-    """The action client and a robot that follows the commands it receives."""
+class Task(KinematicRobot):
+    """The action client, on a robot that follows the commands it receives."""
 
     def __init__(self, harness: Cell) -> None:
         from rclpy.action import ActionClient
 
         from stable_vf_ros_interfaces.action import Execute
 
-        self.harness = harness
+        super().__init__(harness, STEP_S)
         self.execute = Execute
         self.client = ActionClient(harness.controllers[1], Execute, f'/{harness.name}/execute')
         assert wait_for(self.client.server_is_ready, 20.0, spin=harness.spin)
-        self.position = np.array(START, dtype=float)
         self.feedback: list[Any] = []
-
-    def step(self) -> None:
-        """One pose of the robot: integrate the latest command, publish, spin."""
-        received = self.harness.received[0]
-        if received:
-            twist = received[-1].twist
-            self.position += STEP_S * np.array([twist.linear.x, twist.linear.y])
-        self.harness.state_pub.publish(self.harness.state_message(tuple(self.position)))
-        for _ in range(3):
-            self.harness.spin()
 
     def send(self, goal_position: tuple[float, float] | None = None) -> Any:
         goal = self.execute.Goal()

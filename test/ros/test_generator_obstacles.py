@@ -15,7 +15,7 @@ import pathlib
 import numpy as np
 import pytest
 from conftest import wait_for
-from generator_cell import FRAME, START, Cell, cell, train_models
+from generator_cell import FRAME, START, Cell, KinematicRobot, cell, train_models
 from spiral_demos import SPIRAL_GOAL
 
 pytestmark = pytest.mark.ros
@@ -29,27 +29,15 @@ def models(tmp_path_factory: pytest.TempPathFactory) -> dict[str, pathlib.Path]:
     return train_models(tmp_path_factory.mktemp('obstacle_models'))
 
 
-class Robot:
-    """Integrates the received twists; publishes its pose and the obstacle markers."""
+class Robot(KinematicRobot):
+    """A robot that follows the received twists and publishes the obstacle markers."""
 
     def __init__(self, harness: Cell) -> None:
         from visualization_msgs.msg import MarkerArray
 
-        self.harness = harness
-        self.position = np.array(START, dtype=float)
-        self.path = [self.position.copy()]
+        super().__init__(harness, STEP_S)
         self.markers = harness.controllers[0].create_publisher(MarkerArray, 'obstacles', 10)
         self.marker_array = MarkerArray
-
-    def step(self) -> None:
-        received = self.harness.received[0]
-        if received and self.harness.node.logic.state.value == 'running':
-            twist = received[-1].twist
-            self.position = self.position + STEP_S * np.array([twist.linear.x, twist.linear.y])
-            self.path.append(self.position.copy())
-        self.harness.state_pub.publish(self.harness.state_message(tuple(self.position)))
-        for _ in range(3):
-            self.harness.spin()
 
     def sphere(self, centre: np.ndarray, *, frame: str = FRAME, action: int | None = None
                ) -> None:
