@@ -53,7 +53,7 @@ give), for the commands the generator sends (each held for one command period ``
   holds only where the field is left alone: beyond every influence distance.
 * **Obstacle over x*** (x* inside an inflated obstacle): the motion goes to its surface and the
   generator stops there with ``goal_blocked`` (within :attr:`ObstacleAvoidance.contact_distance`
-  of the surface, or 5 % of the obstacle's influence distance, whichever is larger).
+  of the surface, or 10 % of the obstacle's influence distance, whichever is larger).
   **Obstacle over the current position**: stop with ``inside_obstacle``.
 * **Touching obstacles** (inflated obstacles closer than the sum of their margins: a gap the
   motion could only crawl through): accepted (refusing a real obstacle would be worse) and
@@ -105,7 +105,7 @@ PREDICTION_FACTOR = 2.0
 CONTACT_ROUNDING = 1e-9
 """``inside_obstacle`` needs the state deeper than this x the influence distance (round-off of
 a state that converged onto the surface is not a contact)."""
-BLOCKED_FRACTION = 0.05
+BLOCKED_FRACTION = 0.1
 """``goal_blocked`` stops within this fraction of the blocking obstacle's influence distance."""
 STEP_PASSES = 8
 """Cyclic projections onto the step rows before the fallback scaling."""

@@ -169,7 +169,7 @@ def test_goal_inside_an_obstacle_stops_with_goal_blocked_at_its_surface() -> Non
     assert run.avoidance is not None
     distances = [run.avoidance.distances(p.tolist())[0] for p in run.positions]
     assert min(distances) > 0.0
-    # Stopped at the surface: within the larger of the contact distance and 5 % of the
+    # Stopped at the surface: within the larger of the contact distance and 10 % of the
     # blocker's influence distance (DEFAULT_INFLUENCE x its half-extent 0.2; the modulated
     # approach slows to zero at the surface).
     assert distances[-1] <= max(run.avoidance.contact_distance,
