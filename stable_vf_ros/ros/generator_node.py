@@ -164,6 +164,7 @@ class GeneratorNode(LifecycleNode):
         self._tick_timer: Any = None
         self._entities: list[Any] = []  # made by configure, destroyed by cleanup
         self._active = False
+        self._goal: RunningGoal | None = None  # the execute goal in progress
         self._logic: GeneratorLogic | None = None
         self.fault = ''  # set when even the stop command failed: main() then exits non-zero
         #: Why the last configure failed ('' when it did not).
@@ -252,7 +253,7 @@ class GeneratorNode(LifecycleNode):
         """Destroy what configure made (timers, services, publishers, subscriptions)."""
         self._stop_ticking()
         self._active = False
-        goal = getattr(self, '_goal', None)
+        goal = self._goal
         if goal is not None and self._logic is not None:
             self._finish(goal, outcome(self._logic, goal.since) or Outcome(
                 False, StopReason.INACTIVE.value, 'the generator was released', math.nan))
@@ -400,7 +401,7 @@ class GeneratorNode(LifecycleNode):
                 MarkerArray, '~/markers', 1, event_callbacks=DISPLAY_EVENTS))
             self._track(self.create_timer(1.0 / config.markers_rate_hz,
                                           self._guarded('markers', self._publish_markers)))
-        self._goal: RunningGoal | None = None
+        self._goal = None
         self._track(self.create_service(
             SelectSkill, '~/select_skill', self._guarded('select skill', self._on_select_skill,
                                                        service=True)))
