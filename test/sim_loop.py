@@ -143,14 +143,14 @@ def omega_diagonal(model: Any) -> float:
 
 @dataclass
 class BoxRun:
-    """What :func:`run_around_a_box` saw: the ee positions and the box at each step."""
+    """What :func:`run_around_a_box` saw: each ee pose and where the box was at its stamp."""
 
     start: np.ndarray
     goal: np.ndarray
     half: np.ndarray
-    positions: np.ndarray
-    boxes: np.ndarray  # box centre at each step, shape (steps, 3)
-    gaps: np.ndarray  # the ee's distance outside the box (max-norm) at each step
+    positions: np.ndarray  # every ee position received while the generator ran, shape (n, 3)
+    boxes: np.ndarray  # the box centre at each of those poses' stamps, shape (n, 3)
+    gaps: np.ndarray  # the ee's distance outside the box (max-norm) at each pose, shape (n,)
     reached: bool
     log: str
 
@@ -160,9 +160,17 @@ def run_around_a_box(ros: Any, model_path: pathlib.Path, model: Any, log_dir: pa
     """The arm from NEW_STARTS[0] to the goal with a box on the straight line between them.
 
     Static: the box comes from an obstacles file. Moving: a CUBE marker on ``obstacles`` slides
-    across the path at 0.02 m/s (20 % of ``max_linear_speed`` 0.1), crossing it after 1 s.
+    across the path at 0.02 m/s (20 % of ``max_linear_speed`` 0.1), crossing it 1 s after the
+    generator is enabled. The generator starts disabled and is enabled once its diagnostics
+    name the box (an obstacle it has not heard of does not exist for it, and discovery of the
+    obstacles topic may come after the pose's on a loaded machine). The box's place is a
+    function of time, published every step with its stamp, and every ee pose is judged against
+    the box at the pose's own stamp: a slow test loop or a late pose makes neither the box jump
+    nor the judgement wrong.
     """
     import yaml
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_srvs.srv import SetBool
     from visualization_msgs.msg import Marker, MarkerArray
 
     start, _ = SimulatedArm(NEW_STARTS[0]).ee_pose()
@@ -170,40 +178,49 @@ def run_around_a_box(ros: Any, model_path: pathlib.Path, model: Any, log_dir: pa
     centre = (start + goal) / 2
     half = np.full(3, 0.15 * np.linalg.norm(goal - start))
     parameters = {'model_path': model_path, **GENERATOR_PARAMETERS, 'goal_tolerance': 0.005,
-                  'max_linear_speed': 0.1}
+                  'max_linear_speed': 0.1, 'start_enabled': False}
     watcher = ArmWatcher(ros, name=f'box_watcher_{time.monotonic_ns()}')
     publisher = watcher.node.create_publisher(MarkerArray, 'obstacles', 10)
+    enable = watcher.node.create_client(SetBool, '/box_generator/enable')
+    known: list[str] = []  # the generator's 'obstacles' diagnostics value, newest last
+
+    def on_diagnostics(message: Any) -> None:
+        for status in message.status:
+            if status.name.startswith('box_generator:'):
+                known.extend(item.value for item in status.values if item.key == 'obstacles')
+
+    watcher.node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
     velocity = np.zeros(3)
-    box = centre.copy()
+    first = centre
     if moving:
         direction = np.cross(goal - start, [0.0, 0.0, 1.0])
         velocity = 0.02 * direction / np.linalg.norm(direction)
-        box = centre - 1.0 * velocity
+        first = centre - 1.0 * velocity
     else:
         cell = log_dir / 'cell.yaml'
         cell.write_text(yaml.safe_dump({'obstacles': [
             {'name': 'box', 'shape': 'box', 'center': centre.tolist(), 'size': half.tolist()}]}))
         parameters['obstacles_file'] = str(cell)
-    boxes: list[np.ndarray] = []
-    gaps: list[float] = []
+    name = 'cell/0' if moving else 'box'
+    began: float | None = None  # when the generator was enabled (the box stands before)
+
+    def box_at(stamp: float) -> np.ndarray:
+        return first + velocity * max(0.0, stamp - (began if began is not None else stamp))
 
     def step() -> None:
-        nonlocal box
         if moving:
-            box = box + velocity * 0.02
+            now = watcher.node.get_clock().now()
+            stamp = now.nanoseconds * 1e-9
             marker = Marker()
             marker.header.frame_id = 'base'
-            marker.header.stamp = watcher.node.get_clock().now().to_msg()
+            marker.header.stamp = now.to_msg()
             marker.ns, marker.id, marker.type, marker.action = 'cell', 0, Marker.CUBE, Marker.ADD
             marker.pose.position.x, marker.pose.position.y, marker.pose.position.z = (
-                float(v) for v in box)
+                float(v) for v in box_at(stamp))
             marker.pose.orientation.w = 1.0
             marker.scale.x, marker.scale.y, marker.scale.z = (float(2 * h) for h in half)
             publisher.publish(MarkerArray(markers=[marker]))
         ros.spin_for(0.02)
-        if watcher.poses:
-            boxes.append(box.copy())
-            gaps.append(float(np.max(np.abs(watcher.latest_position() - box) - half)))
 
     with installed_process('sim_arm', log_dir / 'sim_arm.log',
                            {'initial_positions': NEW_STARTS[0]}) as arm:
@@ -211,10 +228,21 @@ def run_around_a_box(ros: Any, model_path: pathlib.Path, model: Any, log_dir: pa
         with installed_process('generator', log_dir / 'generator.log', parameters,
                                remaps=['current_pose:=ee_pose', '__node:=box_generator']):
             deadline = time.monotonic() + timeout
+            while not (known and name in known[-1].split(', ')):
+                assert time.monotonic() < deadline, f'the generator never named {name!r}: {known}'
+                step()
+            assert enable.wait_for_service(timeout_sec=10.0)
+            began = watcher.node.get_clock().now().nanoseconds * 1e-9
+            first_pose = len(watcher.poses)
+            answer = enable.call_async(SetBool.Request(data=True))
+            assert ros.spin_until(answer.done, 10.0) and answer.result().success, answer.result()
             reached = False
             while time.monotonic() < deadline and not reached:
                 step()
                 reached = bool(np.linalg.norm(watcher.latest_position() - goal) < tolerance)
-    return BoxRun(start, goal, half, np.array([p for _, p, _ in watcher.poses]),
-                  np.array(boxes), np.array(gaps), reached,
+    seen = watcher.poses[first_pose:]
+    positions = np.array([p for _, p, _ in seen]).reshape(-1, 3)
+    boxes = np.array([box_at(stamp) for stamp, _, _ in seen]).reshape(-1, 3)
+    gaps = np.max(np.abs(positions - boxes) - half, axis=1)
+    return BoxRun(start, goal, half, positions, boxes, gaps, reached,
                   (log_dir / 'generator.log').read_text())

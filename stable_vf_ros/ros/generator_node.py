@@ -922,6 +922,9 @@ class GeneratorNode(LifecycleNode):
             values = self.logic.diagnostics()
             status_text = self.logic.status()
             obstacle_lines = [] if self._avoidance is None else self._avoidance.drain_warnings()
+            if self._avoidance is not None:  # what the motion goes around now, by name
+                values['obstacles'] = ', '.join(
+                    obstacle.name for obstacle in self._avoidance.obstacles) or 'none'
         for line in obstacle_lines:
             self.get_logger().warning(line)
         with self._lock:

@@ -100,6 +100,10 @@ class CommandLaw:
         self.tracked = tracked
         self.demonstrated_speed = demonstrated_speed
         self.modifiers = list(modifiers)
+        # Optional hook: what the limits' common factor broke, re-imposed within a budget.
+        self._after_limits: list[Callable[[FloatArray, FloatArray, float], FloatArray]] = [
+            modifier.after_limits for modifier in self.modifiers
+            if hasattr(modifier, 'after_limits')]
         #: Whether the latest computed state was within ``goal_tolerance`` of the goal.
         self.reached = False
         #: Distance of that state to the goal (what ``reached`` was judged on).
@@ -164,6 +168,8 @@ class CommandLaw:
         """Return the executed field at model-axis state x (moved frame), modified, limited."""
         v = self._unlimited_field(x)
         v *= limit_factor(norm(v), self.limits.linear)  # always: a nan factor reaches the check
+        for hook in self._after_limits:
+            v = hook(x, v, self.limits.linear)
         return v
 
     def _model_state(self) -> tuple[Command, FloatArray, FloatArray]:
@@ -209,6 +215,8 @@ class CommandLaw:
         ratio = limit_factor(math.hypot(vx, vy, vz), self.limits.linear)
         out = command.linear
         out[0], out[1], out[2] = vx * ratio, vy * ratio, vz * ratio
+        if self._after_limits and not self.reached:
+            self._after_limits_of_twist(x_field, out)
         angular = command.angular
         if cfg.orientation_gain > 0.0:
             q = tracked.orientation
@@ -222,6 +230,17 @@ class CommandLaw:
         else:
             angular.fill(0.0)
         return command
+
+    def _after_limits_of_twist(self, x: FloatArray, linear: FloatArray) -> None:
+        """Run the after-limits hooks on the model axes of a task-space twist (linear in place)."""
+        model_axes = self.tracked.model_axes
+        v = np.array([linear[index] for index, _, _ in model_axes])
+        off = sum(float(linear[index]) ** 2 for index, _ in self.tracked.off_axes)
+        budget = math.sqrt(max(self.limits.linear ** 2 - off, 0.0))
+        for hook in self._after_limits:
+            v = hook(x, v, budget)
+        for k, (index, _, _) in enumerate(model_axes):
+            linear[index] = v[k]
 
     def _unlimited_field(self, x: FloatArray) -> FloatArray:
         """``speed_scale * f(x - offset)``, modified (the twist law limits the whole vector)."""
@@ -289,6 +308,12 @@ class CommandLaw:
                      limit_factor(norm(v), limits.hard))
         v *= factor
         angular_velocity *= factor
+        if self._after_limits:
+            rotation = norm(v[n_pos:])
+            budget = min(limits.user_linear,
+                         math.sqrt(max(limits.hard * limits.hard - rotation * rotation, 0.0)))
+            for hook in self._after_limits:
+                v = hook(x, v, budget)
         return v, angular_velocity
 
     def _pose_space_command(self) -> Command:

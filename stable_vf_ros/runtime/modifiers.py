@@ -19,6 +19,12 @@ calls when a modifier has them (the obstacle avoidance,
   stop with (``goal_blocked``, ``inside_obstacle``);
 * ``needs_recompute() -> bool`` each tick: compute the command anew without a new pose (the
   obstacles changed, or move).
+
+And one the command law calls, :meth:`CommandLaw.field` and the twist laws, after the limits:
+
+* ``after_limits(x, v, budget) -> v``: the limits scale the whole command by one factor, which
+  may break what a modifier needs the motion to do (keep ahead of a moving obstacle); the hook
+  re-imposes it with the position part within ``budget`` (the linear speed the limits allow).
 """
 
 from __future__ import annotations

@@ -44,7 +44,12 @@ give), for the commands the generator sends (each held for one command period ``
   wins and the case is counted, :attr:`ObstacleAvoidance.violations`), and its motion between
   updates is predicted by its velocity within the buffer kept from it
   (:data:`PREDICTION_FACTOR` x the velocity change seen between its last two updates x their
-  interval).
+  interval) and its delays by :data:`LATENCY_HORIZON` x its speed (the pose's age, the update's
+  transport, the command's execution: a pose that is up to that much late is still outside).
+  The speed limits scale the whole command (in pose space the angular limit can bind too),
+  which would leave the motion slower along a moving obstacle's normal than the obstacle: its
+  rows are re-imposed after the limits (:meth:`ObstacleAvoidance.after_limits`), the rest of
+  the motion shortened to stay within the linear limit.
 * **Convergence** to x*: as the anchors prove it (isolated, convex or star-shaped obstacles,
   not containing x*, not touching each other; every start except a set of measure zero, the
   saddle trajectories that meet the obstacle head-on), for our cut-off weighting ``eta`` (which
@@ -116,6 +121,12 @@ FACE_CLEARANCE = 1.0
 the guarantee for moving obstacles (and is counted by the benchmark)."""
 EXTRAPOLATION_LIMIT = 1.0
 """Seconds a moving obstacle is extrapolated after its last update (then it stands still)."""
+LATENCY_HORIZON = 0.1
+"""Seconds of delay between the world and the generator's view of it that a moving obstacle's
+buffer covers: the pose is judged when it arrives (it was measured earlier), the obstacle is
+placed at its message's position on arrival, and the command acts after the tick. Without this
+``|v_o| x horizon`` buffer a robot pushed along by a moving obstacle rides its surface, and any
+such delay puts the pose a hair inside it."""
 _Near = tuple[float, float, float, float, float, float, float, '_Compiled']
 """d, normal (x, y, z), reference direction (x, y, z), the obstacle."""
 
@@ -342,6 +353,7 @@ class ObstacleAvoidance:
                 # that is kept, so that a late update is covered too).
                 change = math.dist(velocity, previous[2])
                 prediction = PREDICTION_FACTOR * change * elapsed
+        prediction += LATENCY_HORIZON * math.hypot(*velocity)
         # Columns: the local axes in the model frame (row-major local -> model).
         rotation = rotate(np.asarray(obstacle.orientation, dtype=float), np.eye(3)).T
         extents = [float(value) for value in obstacle.half_extents]
@@ -507,6 +519,49 @@ class ObstacleAvoidance:
         v[:n] = self._reimpose_faces(position, [out[axis] for axis in self.position_axes],
                                      active)
         return v
+
+    def after_limits(self, x: FloatArray, v: FloatArray, budget: float) -> FloatArray:
+        """Re-impose moving obstacles' rows on the limited velocity v (shape (d,)), in place.
+
+        The limits scale the whole command by one factor (in pose space the angular limit can
+        bind): that keeps every static row (their floors are <= 0) but can leave the motion
+        slower along a moving obstacle's normal than the obstacle, so it would be overrun.
+        The rows are projected again and the position part is kept within ``budget`` (the
+        linear speed the limits allow it) by shortening what the rows do not need.
+        """
+        if not self._any_moving:
+            return v
+        n = self.n_pos
+        position = x[:n].tolist()
+        active = [item for item in self._geometry(position, self._clock())
+                  if item[0] < item[7].influence]
+        if not any(item[7].moving for item in active):
+            return v
+        velocity = [0.0, 0.0, 0.0]
+        for k, axis in enumerate(self.position_axes):
+            velocity[axis] = float(v[k])
+        out = self._within(self._step_rule(velocity[0], velocity[1], velocity[2], active),
+                           budget, active)
+        v[:n] = self._reimpose_faces(position, [out[axis] for axis in self.position_axes],
+                                     active)
+        return v
+
+    def _within(self, u: list[float], budget: float, active: list[_Near]) -> list[float]:
+        """Shorten u (3-D) to ``budget``, keeping the normal speed the nearest moving row needs."""
+        speed = math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+        if not speed > budget:
+            return u
+        nearest = min((item for item in active if item[7].moving), key=lambda item: item[0])
+        nx, ny, nz = nearest[1], nearest[2], nearest[3]
+        along = u[0] * nx + u[1] * ny + u[2] * nz
+        kept = min(along, budget)
+        if along > budget:  # the obstacle is faster than the budget: an assumption broken
+            self.violations += 1
+        tx, ty, tz = u[0] - along * nx, u[1] - along * ny, u[2] - along * nz
+        tangential = math.sqrt(tx * tx + ty * ty + tz * tz)
+        room = math.sqrt(max(budget * budget - kept * kept, 0.0))
+        shrink = room / tangential if tangential > room else 1.0
+        return [kept * nx + shrink * tx, kept * ny + shrink * ty, kept * nz + shrink * tz]
 
     def _modulate(self, velocity: list[float], active: list[_Near]) -> list[float]:
         """``v_o + M_1 ... M_n (v - v_o)`` in the 3-D model frame (module docstring)."""
@@ -723,6 +778,7 @@ __all__ = [
     'DEFAULT_INFLUENCE',
     'EXTRAPOLATION_LIMIT',
     'FACE_CLEARANCE',
+    'LATENCY_HORIZON',
     'SHAPES',
     'SPEED_FRACTION',
     'Obstacle',

@@ -14,6 +14,7 @@ from stable_vf_ros.runtime.config import GeneratorConfig
 from stable_vf_ros.runtime.obstacles import (
     BLOCKED_FRACTION,
     DEFAULT_INFLUENCE,
+    LATENCY_HORIZON,
     Obstacle,
     ObstacleAvoidance,
     ObstacleError,
@@ -205,13 +206,15 @@ def test_moving_obstacle_velocity_from_stamps_and_relative_tangency() -> None:
     clock.advance(0.5)  # extrapolated: the centre is now at 0.12
     point = np.array([0.12 + 0.2, 0.0, 0.0])  # on its surface, in front of it
     assert abs(avoidance.distances(point.tolist())[0]) < 1e-12
-    # Seen from a standstill, the velocity change 0.2 over 0.1 s: a buffer of 2 x 0.02.
-    assert avoidance._compiled[0].prediction == pytest.approx(0.04)
+    # Seen from a standstill, the velocity change 0.2 over 0.1 s: a buffer of 2 x 0.02, plus
+    # the latency buffer of 0.1 s at 0.2 m/s.
+    assert avoidance._compiled[0].prediction == pytest.approx(0.04 + LATENCY_HORIZON * 0.2)
     u = avoidance.modify(point, np.array([-1.0, 0.3, 0.0]))
     # Relative to the obstacle the motion does not approach it (it leaves the prediction
     # buffer): the normal speed is at least the obstacle's.
     assert u[0] >= 0.2 - 1e-9
-    outside = np.array([0.12 + 0.2 + 0.04, 0.0, 0.0])  # on the buffer's edge: tangent
+    buffer = avoidance._compiled[0].prediction
+    outside = np.array([0.12 + 0.2 + buffer, 0.0, 0.0])  # on the buffer's edge: tangent
     u = avoidance.modify(outside, np.array([-1.0, 0.3, 0.0]))
     assert_allclose(u[0], 0.2, atol=1e-9)
     assert avoidance.needs_recompute()
@@ -233,6 +236,33 @@ def test_moving_obstacle_crossing_the_path_is_never_entered() -> None:
         probe.set_obstacles(crossing(float(t)), stamp=float(t))
         probe._compiled[0].moving = False  # the true position now, not an extrapolation
         assert probe.distances(position.tolist())[0] > 0.0
+
+
+@pytest.mark.parametrize('start_y', [-0.3, -0.2])
+def test_a_moving_obstacle_is_not_entered_when_the_speed_limit_binds(start_y: float) -> None:
+    # The box crosses the path at 0.06 m/s (20 % of the limit) and catches the motion from the
+    # side. The field (gain 10) is far above the 0.3 m/s limit and, at the box's surface,
+    # mostly tangential: the limit's common factor alone leaves the motion slower along the
+    # box's normal than the box (without the re-imposed rows these runs end inside it).
+    model = planar_model(goal=np.array([0.7, 0.0]), gain_matrix=10.0 * np.eye(2))
+    config = GeneratorConfig(max_linear_speed=0.3, goal_tolerance=1e-3, pose_timeout=1.0,
+                             frame_id='world')
+
+    def crossing(t: float) -> list[Obstacle]:
+        return [Obstacle('cart', 'box', (-0.1, start_y + 0.06 * min(t, 8.0), 0.0),
+                         (0.2, 0.2, 0.1))]
+
+    run = closed_loop_rollout(model, config, (-0.7, 0.0), dt=2e-3, duration=30.0,
+                              obstacles=crossing, update_period=0.05)
+    assert run.outcome == 'reached'
+    probe = ObstacleAvoidance(model, clock=lambda: 0.0)
+    gaps = []
+    for position, t in zip(run.positions, run.times, strict=True):
+        probe.set_obstacles(crossing(float(t)), stamp=float(t))
+        probe._compiled[0].moving = False  # the true position now, not an extrapolation
+        gaps.append(probe.distances(position.tolist())[0])
+    # Outside the latency buffer too (LATENCY_HORIZON x 0.06 m/s), up to 1 % of it.
+    assert min(gaps) > 0.99 * LATENCY_HORIZON * 0.06, min(gaps)
 
 
 def test_refusals_name_the_obstacle_and_apply_the_others_whole() -> None:
