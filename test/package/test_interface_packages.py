@@ -96,16 +96,17 @@ def test_installed_python_type_has_the_source_fields(package: str, interface: st
         f'the installed {package}/{interface} is stale against {source.name}: rerun .ci/bootstrap')
 
 
-def test_the_readme_table_of_execute_is_the_action_file() -> None:
-    readme = (REPO_ROOT / 'README.md').read_text()
-    rows = re.findall(r'^\| (goal|result|feedback) \| `(\w+)` \| `([^`]+)` \|', readme,
+def test_the_docs_table_of_execute_is_the_action_file() -> None:
+    runtime = (REPO_ROOT / 'doc' / 'runtime.md').read_text()
+    rows = re.findall(r'^\| (goal|result|feedback) \| `(\w+)` \| `([^`]+)` \|', runtime,
                       flags=re.MULTILINE)
     declared = [(part_name, name, field_type)
                 for part_name, part in zip(('goal', 'result', 'feedback'),
                                            _declared_fields(INTERFACES[0][2].read_text()),
                                            strict=True)
                 for name, field_type in part.items()]
-    assert rows == declared, 'README table of stable_vf_ros_interfaces/action/Execute is stale'
+    assert rows == declared, (
+        'doc/runtime.md table of stable_vf_ros_interfaces/action/Execute is stale')
 
 
 def test_interface_manifests_are_rosidl_interface_packages() -> None:

@@ -10,7 +10,7 @@ import xml.etree.ElementTree as ET
 
 from conftest import REPO_ROOT
 
-# top-level import -> rosdep key (None: no rosdep key, installed with pip, README says how)
+# top-level import -> rosdep key (None: no rosdep key, installed with pip, doc/install.md says how)
 ROSDEP_KEY_OF_IMPORT = {
     'rclpy': 'rclpy',
     'rcl_interfaces': 'rcl_interfaces',
@@ -121,13 +121,13 @@ def test_every_import_is_pinned_for_a_fresh_machine() -> None:
             assert wheel in pins, f'{wheel} is imported but not pinned'
 
 
-def test_pip_only_dependencies_are_explained_in_the_readme() -> None:
-    readme = (REPO_ROOT / 'README.md').read_text()
+def test_pip_only_dependencies_are_explained_in_the_install_page() -> None:
+    install = (REPO_ROOT / 'doc' / 'install.md').read_text()
     for name in _third_party_imports():
         if ROSDEP_KEY_OF_IMPORT[name] is None:
             distribution = DISTRIBUTION_OF_IMPORT.get(name, name)
-            assert distribution in readme, (
-                f'README does not tell ROS users to install {distribution}')
+            assert distribution in install, (
+                f'doc/install.md does not tell ROS users to install {distribution}')
 
 
 def test_console_scripts_point_at_main_functions() -> None:

@@ -97,10 +97,10 @@ def test_a_table_names_real_executables_nodes_parameters_and_files(name: str) ->
 
 
 def test_every_topic_of_the_generator_can_be_remapped() -> None:
-    """Every topic of the generator's interface table in the README has a remap argument
+    """Every topic of the generator's interface table in doc/runtime.md has a remap argument
     (its private names, the services and the ROS-wide /diagnostics and /tf excepted)."""
-    readme = (REPO_ROOT / 'README.md').read_text()
-    table = readme.split('#### Topics and services', 1)[1].split('\n#', 1)[0]
+    runtime = (REPO_ROOT / 'doc' / 'runtime.md').read_text()
+    table = runtime.split('## Topics, services and actions', 1)[1].split('\n#', 1)[0]
     rows = re.findall(r'^\| `([^`]+)` \| [^|]+ \| ([^|]+) \|', table, flags=re.MULTILINE)
     topics = {name for name, direction in rows
               if direction.strip() in ('in', 'out', 'in + out') and not name.startswith('~/')
@@ -112,14 +112,15 @@ def test_every_topic_of_the_generator_can_be_remapped() -> None:
 
 
 @pytest.mark.parametrize('name', sorted(TABLES))
-def test_every_argument_is_in_the_readme_with_its_default(name: str) -> None:
-    readme = (REPO_ROOT / 'README.md').read_text()
-    section = readme.split(f'#### `{name}`', 1)
-    assert len(section) == 2, f'README has no section #### `{name}`'
+def test_every_argument_is_in_the_docs_with_its_default(name: str) -> None:
+    runtime = (REPO_ROOT / 'doc' / 'runtime.md').read_text()
+    section = runtime.split(f'### `{name}`', 1)
+    assert len(section) == 2, f'doc/runtime.md has no section ### `{name}`'
     rows = dict(re.findall(r'^\| `(\w+)` \| ([^|]*) \|', section[1].split('\n#', 1)[0],
                            flags=re.MULTILINE))
     for argument in TABLES[name].arguments:
-        assert argument.name in rows, f'{name}: argument {argument.name} missing from the README'
+        assert argument.name in rows, (
+            f'{name}: argument {argument.name} missing from doc/runtime.md')
         if isinstance(argument.default, PackageFile):
             expected = f'`{argument.default.path}`'
         elif argument.default is None:
