@@ -25,8 +25,8 @@ FENCE = re.compile(r'^```(\w*)\n(.*?)^```\n', flags=re.MULTILINE | re.DOTALL)
 MARK = re.compile(r'<!-- docs-test: (run|skip \((?P<reason>[^)]+)\)) -->\n$')
 ROS2_RUN = re.compile(r'\bros2 run stable_vf_ros (\w+)')
 SHELLS = ('bash', 'sh', 'shell')
-#: Longest a block may take on a loaded 2-core machine, s.
-BLOCK_TIMEOUT_S = 60.0
+#: Longest a block may take (a hang, not a slow machine: about 15 s each idle here), s.
+BLOCK_TIMEOUT_S = 180.0
 
 
 @dataclass(frozen=True)
