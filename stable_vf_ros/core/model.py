@@ -256,7 +256,7 @@ class StableVectorField:
         return self._certified
 
     def certificate_statement(self) -> str:
-        """One line on the stability guarantee, for logs and reports."""
+        """One line on the stability guarantee, in full: for reports and diagnostics."""
         certificate = self._certificate
         if certificate is None:
             return 'NOT certified: no certificate (certify is false)'
@@ -264,6 +264,16 @@ class StableVectorField:
             return ('NOT certified: the certificate is about another field (the model was '
                     'changed after it was proven)')
         return certificate.statement
+
+    def certificate_brief(self) -> str:
+        """One short line on the stability guarantee, for logs (in full: certificate_statement)."""
+        certificate = self._certificate
+        if certificate is None:
+            return 'none (certify is false)'
+        if certificate.certified and not self._certified:
+            return 'NOT valid (proven for another field: the model was changed after it)'
+        # A pose-space ball mixes metres and radians.
+        return certificate.brief(self.units if self.space != 'pose' else f'{self.units}, rad')
 
     def field_digest(self) -> str:
         """Return the sha256 of everything that defines the field, P, x* and Omega."""

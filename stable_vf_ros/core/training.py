@@ -1078,19 +1078,20 @@ def _fit(x: ArrayLike, v: ArrayLike, goal: ArrayLike, *, workspace: Workspace | 
                                       **model_metadata)
         certificate = _certify(candidate, lyapunov, settings)
         timings['certificate'] += time.perf_counter() - tick
-        if progress is not None:
-            progress(f'certificate (round {certificate_round}): {certificate.statement}')
+        # A proven round is said once, by the caller's one certificate line.
+        if progress is not None and not certificate.certified:
+            progress(f'grid proof, round {certificate_round}: {certificate.brief(units)}')
         if certificate.certified or certificate_round == settings.certificate_rounds:
             break
         if certificate.cell_budget_exhausted:
             # The grid cannot close within the budget: counterexamples will not change that.
             if progress is not None:
-                progress('certificate: cell budget exhausted, no further rounds')
+                progress('grid proof: cell budget exhausted, no further rounds')
             break
         if not _add_counterexamples(state, builder, certificate):
             break
         if progress is not None:
-            progress(f'certificate round {certificate_round + 1}: its counterexamples become '
+            progress(f'grid proof, round {certificate_round + 1}: its counterexamples become '
                      'constraints, Alg. 1 resumes')
     sampling['certificate_rounds'] = certificate_round if run_grid else 0
     timings['constrained'] = time.perf_counter() - tick_constrained - timings['certificate']

@@ -318,7 +318,8 @@ class GeneratorNode(LifecycleNode):
                 f'empty: commands need a frame, set frame_id:=<frame>')
         self.get_logger().info(
             f'model {self._model_path}: axes {tuple(model.axes)}, goal {self.logic.goal.tolist()}'
-            f', frame {self.logic.frame_id!r}, {self.logic.certificate_statement()}')
+            f', frame {self.logic.frame_id!r}')
+        self.get_logger().info(f'certificate: {self.logic.certificate_brief()}')
         if not model.certified:
             self.get_logger().warning('running an UNCERTIFIED model (allow_uncertified is true)')
 

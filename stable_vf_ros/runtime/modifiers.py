@@ -45,5 +45,9 @@ class FieldModifier(Protocol):
         """One line for the certificate statement of the running generator."""
         ...
 
+    def brief(self) -> str:
+        """Return a few words naming the modifier, for the start-up log."""
+        ...
+
 
 __all__ = ['FieldModifier']

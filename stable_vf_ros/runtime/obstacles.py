@@ -663,6 +663,10 @@ class ObstacleAvoidance:
             return True
         return self._any_moving
 
+    def brief(self) -> str:
+        """Return a few words for the start-up log (obstacles come and go: not counted)."""
+        return 'obstacle avoidance'
+
     def describe(self) -> str:
         """One line for the certificate statement: the obstacles and what still holds."""
         obstacles = self.obstacles

@@ -104,6 +104,10 @@ class VectorFieldModel(Protocol):
         """Return one line on the stability guarantee."""
         ...
 
+    def certificate_brief(self) -> str:
+        """Return the guarantee in a few words (for the start-up log)."""
+        ...
+
     def velocity_at(self, point: FloatArray) -> FloatArray:
         """Return the field at one point, shape (n_dims,) -> (n_dims,)."""
         ...
@@ -232,6 +236,13 @@ class GeneratorLogic:
         parts = [self.model.certificate_statement()]
         parts += [modifier.describe() for modifier in self.law.modifiers]
         return '; '.join(parts)
+
+    def certificate_brief(self) -> str:
+        """Return the guarantee in a few words and which field modifiers change it."""
+        modifiers = [modifier.brief() for modifier in self.law.modifiers]
+        return self.model.certificate_brief() + (
+            f'; modified by {", ".join(modifiers)} (full statement in diagnostics)'
+            if modifiers else '')
 
     def _modifier_stop(self) -> bool:
         """Stop if a modifier's condition holds at the latest state; return whether it did."""
@@ -789,7 +800,7 @@ class GeneratorLogic:
         Returns
         -------
         dict of str to str
-            State, stop reason, goal, workspace and pose age.
+            State, stop reason, goal, workspace, pose age and the full certificate statement.
         """
         machine, tracked = self.machine, self.tracked
         age = self._clock() - tracked.pose_time
@@ -806,6 +817,7 @@ class GeneratorLogic:
             'pose_age_s': f'{age:.3f}' if math.isfinite(age) else 'never',
             'rejected_wrong_frame': str(self._wrong_frame_count),
             'certified': str(self.certified).lower(),
+            'certificate': self.certificate_statement(),
         }
 
 

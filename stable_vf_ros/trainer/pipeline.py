@@ -342,7 +342,9 @@ def fit_model(config: TrainerConfig, data: TrainingData, log: LogFunction | None
     log(f'learned in {report.get("timings", {}).get("total", float("nan")):.2f} s: '
         f'{report.get("iterations")} iteration(s), #U1 = {report.get("n_U1")}, '
         f'#U2 = {report.get("n_U2")}, E_tr = {report.get("E_tr", float("nan")):.3g}, '
-        f'S/N_s = {report.get("S_over_Ns")}; {model.certificate_statement()}')
+        f'S/N_s = {report.get("S_over_Ns")}')
+    # The one certificate line; the full statement goes to the report.
+    log(f'certificate: {model.certificate_brief()}')
     return model
 
 
@@ -406,7 +408,7 @@ def train_from_recordings(config: TrainerConfig, *,
         report_module.write_report_yaml(staged[paths.report], report)
     log(f'wrote {paths.model} and {paths.report}'
         + (f' and {paths.plot}' if paths.plot else '')
-        + f' in {timings["total_s"]:.2f} s ({model.certificate_statement()})')
+        + f' in {timings["total_s"]:.2f} s')
     return TrainingOutcome(model=model, paths=paths, data=data, report=report, timings=timings)
 
 

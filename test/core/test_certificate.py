@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 import pytest
+from certificates import make_certificate
 from numpy.testing import assert_array_less
 from scipy.special import expit
 
@@ -206,6 +207,35 @@ def test_stable_tanh_field_is_certified_and_statement_is_json_ready():
     payload = certificate.to_dict()
     assert json.loads(json.dumps(payload, allow_nan=False)) == payload
     assert set(payload['faces']) == {'x0_low', 'x0_high', 'x1_low', 'x1_high'}
+
+
+def test_the_brief_line_carries_the_proof_the_radius_and_the_time():
+    """The log line: short, and its figures are the certificate's own."""
+    net = tanh_field(GOAL_2D, gain=8.0, directions=[[1, 0], [0, 1], [0.6, 0.8]])
+    certificate = certify_field(*net, np.eye(2), GOAL_2D, LOW_2D, HIGH_2D)
+    assert certificate.certified, certificate.statement
+    brief = certificate.brief('m')
+    match = re.fullmatch(r'proven \(interval grid, quadratic L, ball radius ([0-9.e+-]+) mm, '
+                         r'([0-9.]+) s\)', brief)
+    assert match, brief
+    assert float(match[1]) == pytest.approx(1e3 * certificate.ball_radius, rel=5e-3)
+    assert float(match[2]) == pytest.approx(certificate.time_s, abs=0.005)
+    assert len(brief) <= 100 < len(certificate.statement)
+    assert f'ball radius {certificate.ball_radius:.3g} rad,' in certificate.brief('rad')
+
+
+def test_the_brief_line_of_a_failed_or_filter_proof_says_why_in_a_few_words():
+    failed = make_certificate(certified=False, statement='not certified: long reasons',
+                              cells_failed=3, border_cells_failed=2, cells_unresolved=4,
+                              border_cells_unresolved=1, cell_budget_exhausted=True,
+                              time_s=0.844, lyapunov='neural')
+    assert failed.brief() == ('NOT proven (interval grid, neural L: 3 interior cells fail, 2 '
+                              'face cells fail, 5 cells unchecked, cell budget ran out; 0.84 s)')
+    # A failure the counts do not show (the ball, the dense check) points to the statement.
+    assert make_certificate(certified=False, statement='not certified: ball').brief() == (
+        'NOT proven (interval grid, quadratic L: the report has the reason; 0.01 s)')
+    assert make_certificate(proof='filter', lyapunov='wsaqf').brief() == (
+        'proven (run-time safety filter, wsaqf L)')
 
 
 def test_elm_with_100_neurons_is_certified():

@@ -49,6 +49,18 @@ def test_an_edited_field_loses_its_certificate(tmp_path: pathlib.Path, edit: obj
     assert not load_model(path).certified
 
 
+def test_the_brief_certificate_line_follows_the_model(tmp_path: pathlib.Path) -> None:
+    model = make_model()
+    assert model.certificate_brief() == ('proven (interval grid, quadratic L, ball radius 1 mm, '
+                                         '0.01 s)')
+    path = model.save(tmp_path / 'model.json')
+    rewrite(path, lambda document: document['content']['lyapunov']['P'][0].__setitem__(0, 0.5),
+            fix_checksum=True)
+    assert load_model(path).certificate_brief().startswith('NOT valid (proven for another field')
+    model.certificate = None
+    assert model.certificate_brief() == 'none (certify is false)'
+
+
 def test_round_trip_is_bit_exact(tmp_path: pathlib.Path) -> None:
     model = make_model()
     path = model.save(tmp_path / 'model.json')

@@ -305,6 +305,14 @@ def test_commands_follow_the_field_with_stamps_frame_and_rate(
         diagnostics = robot.latest_diagnostics(lambda d: d['state'] == 'running',
                                                keep_pose=(0.0, 0.0))
         assert diagnostics['certified'] == 'true'
+        # The full statement is in the diagnostics, the start-up log has one short line.
+        assert diagnostics['certificate'].startswith(model.certificate_statement())
+        assert 'obstacle avoidance' in diagnostics['certificate']
+        lines = [line for line in (tmp_path / 'gen.log').read_text().splitlines()
+                 if 'certificate' in line]
+        assert len(lines) == 1 and len(lines[0]) <= 200, lines
+        assert lines[0].endswith(f': certificate: {model.certificate_brief()}; modified by '
+                                 'obstacle avoidance (full statement in diagnostics)')
         # ~/planned_path: a rollout of the field from the current pose, in the model frame.
         from nav_msgs.msg import Path
 

@@ -160,6 +160,14 @@ def test_installed_trainer_with_ros_args_writes_a_certified_model(tmp_path: path
     assert report['certificate']['certified'] is True
     assert report['certificate']['statement'].startswith('certified')
     assert (tmp_path / 'model_report.png').stat().st_size > 10_000
+    # The certificate: one short log line, the full statement only in the report.
+    lines = [line for line in log.splitlines() if ': certificate: ' in line]
+    assert len(lines) == 1 and len(lines[0]) <= 160, lines
+    assert lines[0].endswith(f': certificate: {model.certificate_brief()}')
+    assert model.certificate_brief().startswith('proven (')
+    assert report['certificate']['statement'] == model.certificate_statement()
+    assert model.certificate_statement() not in log
+    assert model.certificate_statement()[:60] not in log  # nor a shortened copy
 
 
 def test_installed_trainer_with_params_files_writes_a_3d_model(tmp_path: pathlib.Path) -> None:

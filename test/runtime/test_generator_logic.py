@@ -41,6 +41,9 @@ class LinearFieldModel:
     def certificate_statement(self) -> str:
         return 'certified: test double' if self.certified else 'NOT certified: test double'
 
+    def certificate_brief(self) -> str:
+        return 'proven (test double)' if self.certified else 'NOT proven (test double)'
+
     def velocity_at(self, point: np.ndarray) -> np.ndarray:
         return -self.gain_matrix @ (np.asarray(point, dtype=float) - self.goal)
 
@@ -533,6 +536,14 @@ def test_diagnostics_and_certificate_text() -> None:
     logic.on_omega_exit(True)
     values = logic.diagnostics()
     assert values['state'] == 'stopped' and values['stop_reason'] == 'watchdog'
+    # The full statement is in the diagnostics; the start-up log has the brief one.
+    assert values['certificate'] == 'certified: test double'
+    assert logic.certificate_brief() == 'proven (test double)'
+    modified = GeneratorLogic(planar_model(), GeneratorConfig(), clock=FakeClock(),
+                              modifiers=[RecordingModifier((0.0, 0.0))])
+    assert modified.diagnostics()['certificate'] == 'certified: test double; test modifier'
+    assert modified.certificate_brief() == ('proven (test double); modified by the test '
+                                            'modifier (full statement in diagnostics)')
 
 
 # ------------------------------------------------------------------------------ quaternions
@@ -695,6 +706,9 @@ class RecordingModifier:
 
     def describe(self) -> str:
         return 'test modifier'
+
+    def brief(self) -> str:
+        return 'the test modifier'
 
 
 @pytest.mark.parametrize('output', ['twist', 'pose'])

@@ -285,6 +285,8 @@ def test_certificate_statement_names_the_obstacles() -> None:
     statement = logic.certificate_statement()
     assert statement.startswith('certified: test double')
     assert "'pillar' (cylinder" in statement and 'never enters an inflated obstacle' in statement
+    assert logic.certificate_brief() == ('proven (test double); modified by obstacle avoidance '
+                                         '(full statement in diagnostics)')
 
 
 def test_obstacles_yaml_reads_and_names_a_bad_entry() -> None:

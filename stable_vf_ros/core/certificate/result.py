@@ -136,6 +136,40 @@ class Certificate:
         """Return a copy with another verdict (e.g. refused after a failed dense check)."""
         return dataclasses.replace(self, certified=bool(certified), statement=str(statement))
 
+    def brief(self, units: str = 'm') -> str:
+        """Return one short line for logs: the verdict, the proof and its key figures.
+
+        The full claim stays in :attr:`statement` (the training report, diagnostics).
+
+        Parameters
+        ----------
+        units : str
+            Units of the positions the ball radius is in (``m`` is shown in mm).
+
+        Returns
+        -------
+        str
+            E.g. ``proven (interval grid, neural L, ball radius 26.5 mm, 0.04 s)``.
+        """
+        if self.proof == 'filter':
+            return f'proven (run-time safety filter, {self.lyapunov} L)' if self.certified \
+                else f'NOT proven (run-time safety filter, {self.lyapunov} L)'
+        if self.certified:
+            radius = (f'{1e3 * self.ball_radius:.3g} mm' if units == 'm'
+                      else f'{self.ball_radius:.3g} {units}')
+            return (f'proven (interval grid, {self.lyapunov} L, ball radius {radius}, '
+                    f'{self.time_s:.2f} s)')
+        unchecked = self.cells_unresolved + self.border_cells_unresolved
+        reasons = [text for count, text in (
+            (self.cells_failed, f'{self.cells_failed} interior cells fail'),
+            (self.border_cells_failed, f'{self.border_cells_failed} face cells fail'),
+            (unchecked, f'{unchecked} cells unchecked'),
+            (self.cell_budget_exhausted, 'cell budget ran out'),
+            (self.timed_out, 'time budget ran out')) if count]
+        # Other failures (the ball around x*, the dense check) are spelt out in the statement.
+        why = ', '.join(reasons) or 'the report has the reason'
+        return f'NOT proven (interval grid, {self.lyapunov} L: {why}; {self.time_s:.2f} s)'
+
     def summary(self) -> dict[str, Any]:
         """Return the figures a training report shows (plain types)."""
         keys = ('certified', 'statement', 'proof', 'lyapunov', 'ball_radius', 'equilibrium_radius',
