@@ -2,8 +2,10 @@
 
 Every parameter gets its default, description, allowed range and read-only flag from the
 dataclass field; values are checked by the same rules as YAML and Python callers
-(:func:`~stable_vf_ros.core.settings.coerce`). Dynamic typing is on so that ``-p rate_hz:=1000``
-(an integer) sets a float parameter; anything else of the wrong type is refused with a reason.
+(:func:`~stable_vf_ros.core.settings.coerce`). Dynamic typing is on for scalars so that
+``-p rate_hz:=1000`` (an integer) sets a float parameter; anything else of the wrong type is
+refused with a reason. List settings are typed arrays (``STRING_ARRAY`` / ``DOUBLE_ARRAY``,
+static typing), an empty one too: ``ros2 param get`` and ``describe`` show their type.
 """
 
 from __future__ import annotations
@@ -24,10 +26,17 @@ from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from stable_vf_ros.core.settings import SettingError, SettingSpec, replaced, specs
+from stable_vf_ros.core.settings import SettingError, SettingSpec, coerce, replaced, specs
 
 ConfigT = TypeVar('ConfigT')
 _INT_MAX = 2**63 - 1
+#: The ROS array type of a list setting, by item type.
+ARRAY_TYPES = {str: Parameter.Type.STRING_ARRAY, float: Parameter.Type.DOUBLE_ARRAY}
+
+
+def array_type(spec: SettingSpec) -> Parameter.Type | None:
+    """Return the ROS array type of a list setting (None for a scalar one)."""
+    return ARRAY_TYPES[spec.item] if spec.kind is tuple and spec.item is not None else None
 
 
 class ParameterError(ValueError):
@@ -37,9 +46,12 @@ class ParameterError(ValueError):
 def descriptor(spec: SettingSpec) -> ParameterDescriptor:
     """Return the ROS descriptor of one setting (description, range, read-only)."""
     allowed = spec.range_text()
+    array = array_type(spec)
     result = ParameterDescriptor(description=spec.description, read_only=spec.read_only,
-                                 dynamic_typing=True,
+                                 dynamic_typing=array is None,
                                  additional_constraints=f'allowed: {allowed}' if allowed else '')
+    if array is not None:
+        result.type = array.value
     if spec.kind is float and (spec.low is not None or spec.high is not None):
         result.floating_point_range = [FloatingPointRange(
             from_value=float(spec.low if spec.low is not None else -sys.float_info.max),
@@ -59,18 +71,42 @@ def declare_settings(node: Node, config_type: type) -> dict[str, Any]:
     ------
     ParameterError
         A value that rclpy refuses (e.g. out of the declared range), naming the parameter.
+    SettingError
+        A list parameter given something that is not a list of its item type.
     """
     values: dict[str, Any] = {}
     for spec in specs(config_type):
         try:
             if node.has_parameter(spec.name):  # auto-declared from an override
                 values[spec.name] = node.get_parameter(spec.name).value
-                continue
-            values[spec.name] = node.declare_parameter(
-                spec.name, spec.plain_default, descriptor(spec)).value
+            elif (array := array_type(spec)) is not None:
+                values[spec.name] = _declare_array(node, spec, array)
+            else:
+                values[spec.name] = node.declare_parameter(
+                    spec.name, spec.plain_default, descriptor(spec)).value
         except ParameterException as error:
             raise ParameterError(f'parameter {spec.name}: {error}') from None
     return values
+
+
+def _declare_array(node: Node, spec: SettingSpec, array: Parameter.Type) -> list[Any]:
+    """Declare a list setting as a typed array, also when empty; return its value.
+
+    rclpy types a declared value by its items, so ``[]`` would become a BYTE_ARRAY, and a
+    params file's ``joints: []`` arrives as NOT_SET (no items to type it by). So the override
+    is taken here (an empty one as ``[]``; integers for a float list, as ``-p x:=[0, 1]``
+    gives them), checked by the setting's rules and declared with its type through the call
+    ``declare_parameters`` makes itself (rclpy has no public way to give the type).
+    """
+    override = node._parameter_overrides.get(spec.name)
+    if override is None:
+        given = spec.plain_default
+    else:
+        given = [] if override.type_ is Parameter.Type.NOT_SET else override.value
+    value = list(coerce(spec, given))
+    node._declare_parameter_common(
+        [Parameter(spec.name, array, value)], {spec.name: descriptor(spec)})
+    return value
 
 
 def live_update_callback(get_config: Callable[[], ConfigT], apply: Callable[[ConfigT], None]
@@ -174,5 +210,5 @@ def _flat_parameters(section: dict[str, Any], prefix: str = '') -> dict[str, Any
     return values
 
 
-__all__ = ['ParameterError', 'command_line_parameters', 'declare_settings', 'descriptor',
-           'live_update_callback']
+__all__ = ['ARRAY_TYPES', 'ParameterError', 'array_type', 'command_line_parameters',
+           'declare_settings', 'descriptor', 'live_update_callback']
