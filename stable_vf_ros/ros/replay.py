@@ -32,7 +32,6 @@ from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.utilities import remove_ros_args
 
 from stable_vf_ros.recordings.reader import PoseMessages, read_pose_messages
 from stable_vf_ros.recordings.samples import RecordingError
@@ -189,7 +188,8 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog='examples:\n'
                '  replay demo_bag --topic /pose --record out.mcap\n'
-               '  replay demo_bag --topic /pose --offline --model model.json --record off.mcap')
+               '  replay demo_bag --topic /pose --offline --model model.json --record off.mcap'
+               ' -p rate_hz:=200')
     parser.add_argument('bag', help='rosbag2 directory, .mcap, .db3 or ROS 1 .bag file')
     parser.add_argument('--topic', required=True, help='pose topic in the bag')
     parser.add_argument('--publish-topic', default='current_pose',
@@ -211,22 +211,51 @@ def build_parser() -> argparse.ArgumentParser:
                         help='run the generator logic on the poses without DDS')
     parser.add_argument('--model', help='model file (offline)')
     parser.add_argument('--params-file', help='generator parameters YAML (offline)')
-    parser.add_argument('-p', '--param', action='append', default=[], metavar='NAME=VALUE',
-                        help='generator parameter override (offline), repeatable')
+    parser.add_argument('-p', '--param', action='append', default=[], metavar='NAME:=VALUE',
+                        help='generator parameter override (offline), repeatable, as ros2 run '
+                             'takes it: -p rate_hz:=200 (the old NAME=VALUE is deprecated)')
     return parser
+
+
+def split_ros_args(arguments: Sequence[str]) -> tuple[list[str], list[str]]:
+    """Split a command line into replay's own arguments and its ``--ros-args ... [--]`` ones.
+
+    Not rclpy's ``remove_ros_args``: rcl also takes a ``NAME:=VALUE`` outside ``--ros-args``
+    as a (legacy) remapping, and would swallow the offline ``-p NAME:=VALUE`` overrides.
+
+    Returns
+    -------
+    (list of str, list of str)
+        The arguments for argparse (program name first) and those for rclpy (each section
+        with its ``--ros-args``).
+    """
+    own: list[str] = []
+    ros: list[str] = []
+    inside = False
+    for item in arguments:
+        if item == '--ros-args':
+            inside = True
+            ros.append(item)
+        elif inside and item == '--':
+            inside = False
+        else:
+            (ros if inside else own).append(item)
+    return own, ros
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``replay``; return the exit code (0 success, 1 error, 2 usage)."""
-    arguments = list(sys.argv if argv is None else ['replay', *argv])
-    options = build_parser().parse_args(remove_ros_args(arguments)[1:])
+    own, ros_args = split_ros_args(sys.argv if argv is None else ['replay', *argv])
+    options = build_parser().parse_args(own[1:])
     try:
         if not math.isfinite(options.rate) or options.rate <= 0.0:
             raise ReplayError(f'--rate must be > 0, got {options.rate}')
         if options.offline:
             if not options.model or not options.record:
                 raise ReplayError('--offline needs --model MODEL and --record OUT.mcap')
-            parameters = load_generator_parameters(options.params_file, options.param)
+            parameters = load_generator_parameters(
+                options.params_file, options.param,
+                warn=lambda line: print(f'replay: warning: {line}', file=sys.stderr))
             counts = run_offline(options.bag, options.topic, options.model, options.record,
                                  parameters=parameters, overwrite=options.overwrite)
             print(f'wrote {options.record}: ' + ', '.join(f'{t}: {n}' for t, n in counts.items()))
@@ -237,7 +266,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             keep_stamps=options.keep_stamps, record=options.record,
             record_topics=options.record_topics, overwrite=options.overwrite,
             wait_for_subscriber=options.wait_for_subscriber, linger=options.linger,
-            ros_args=arguments)
+            ros_args=[own[0], *ros_args])
         print(f'published {published} poses from {options.bag} {options.topic}')
         return 0
     except (ReplayError, RecordingError) as error:

@@ -10,6 +10,7 @@ the parameters and the recorder.
 from __future__ import annotations
 
 import pathlib
+import re
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -18,7 +19,7 @@ import numpy as np
 import yaml
 
 from stable_vf_ros.core.model import load_model
-from stable_vf_ros.core.settings import SettingError, from_values
+from stable_vf_ros.core.settings import SettingError, from_values, specs
 from stable_vf_ros.core.signing import load_key
 from stable_vf_ros.recordings.reader import PoseMessages, read_pose_messages
 from stable_vf_ros.recordings.writer import McapRecorder, MessageFactory
@@ -38,6 +39,10 @@ TWIST_STAMPED = 'geometry_msgs/msg/TwistStamped'
 BOOL = 'std_msgs/msg/Bool'
 
 
+#: What a generator parameter name looks like (a malformed override is named, not guessed at).
+_PARAMETER_NAME = re.compile(r'[A-Za-z_][A-Za-z0-9_]*')
+
+
 class ReplayError(RuntimeError):
     """The replay cannot run; the message names the bag, topic, field or file."""
 
@@ -52,21 +57,31 @@ def open_recorder(path: str, *, overwrite: bool) -> McapRecorder:
         raise ReplayError(f'output directory of {path!r} does not exist') from None
 
 
-def load_generator_parameters(params_file: str | None,
-                              overrides: Sequence[str]) -> dict[str, Any]:
-    """Read generator parameters from a ROS params file and ``name=value`` overrides.
+def load_generator_parameters(params_file: str | None, overrides: Sequence[str], *,
+                              warn: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Read generator parameters from a ROS params file and ``NAME:=VALUE`` overrides.
 
     Parameters
     ----------
     params_file : str or None
         YAML with ``stable_vf_generator: ros__parameters:`` (like ``config/generator.yaml``).
     overrides : sequence of str
-        ``name=value`` pairs, values parsed as YAML (``rate_hz=200``, ``output=pose``).
+        ``NAME:=VALUE`` pairs as ``ros2 run ... -p`` takes them, values parsed as YAML
+        (``rate_hz:=200``, ``output:=pose``). The old ``NAME=VALUE`` still works, with a
+        deprecation message passed to ``warn``.
+    warn : callable, optional
+        Receives one line per deprecated override.
 
     Returns
     -------
     dict
         Parameter values by name (only those given).
+
+    Raises
+    ------
+    ReplayError
+        An unreadable params file, a malformed override (naming it) or one naming a parameter
+        the generator does not have.
     """
     values: dict[str, Any] = {}
     if params_file:
@@ -83,12 +98,31 @@ def load_generator_parameters(params_file: str | None,
             raise ReplayError(f'params file {params_file!r} has no '
                               f'{GENERATOR_NODE_NAME}: ros__parameters: section')
         values.update(section)
+    known = [spec.name for spec in specs(GeneratorConfig)]
     for item in overrides:
-        name, separator, text = item.partition('=')
-        if not separator or not name:
-            raise ReplayError(f'parameter override {item!r} is not name=value')
-        values[name] = yaml.safe_load(text)
+        name, text, deprecated = _split_override(item)
+        if name not in known:
+            raise ReplayError(f'-p {item}: the generator has no parameter {name!r}; it takes '
+                              f'{", ".join(known)}')
+        if deprecated and warn is not None:
+            warn(f'-p {item} is deprecated: write -p {name}:={text} (NAME:=VALUE, as every '
+                 'ROS tool takes it)')
+        try:
+            values[name] = yaml.safe_load(text) if text else ''
+        except yaml.YAMLError as error:
+            raise ReplayError(f'-p {item}: the value {text!r} is not YAML: {error}') from None
     return values
+
+
+def _split_override(item: str) -> tuple[str, str, bool]:
+    """Split ``NAME:=VALUE`` (or the deprecated ``NAME=VALUE``); return name, text, deprecated."""
+    name, separator, text = item.partition(':=')
+    deprecated = not separator
+    if deprecated:
+        name, separator, text = item.partition('=')
+    if not separator or not _PARAMETER_NAME.fullmatch(name):
+        raise ReplayError(f'-p {item!r}: expected NAME:=VALUE, e.g. -p rate_hz:=200')
+    return name, text, deprecated
 
 
 def config_from_parameters(values: dict[str, Any]) -> GeneratorConfig:

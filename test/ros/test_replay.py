@@ -53,7 +53,7 @@ def test_offline_mode_writes_the_commands_of_the_logic(trained: dict[str, Any], 
     bag = write_pose_bag(tmp_path / 'bag', positions, rate_hz=POSE_RATE_HZ, frame_id=FRAME)
     output = tmp_path / 'offline.mcap'
     code = replay.main([str(bag), '--topic', '/pose', '--offline', '--model',
-                        str(trained['path']), '--record', str(output), '-p', 'rate_hz=100'])
+                        str(trained['path']), '--record', str(output), '-p', 'rate_hz:=100'])
     assert code == 0
     messages = read_mcap(output)
     poses, commands = messages['/current_pose'], messages['/cmd_twist']
@@ -80,7 +80,7 @@ def test_offline_omega_exit_and_pose_mode(trained: dict[str, Any],  # noqa: F811
                          frame_id=FRAME, storage='mcap')
     output = tmp_path / 'offline.mcap'
     assert replay.main([str(bag), '--topic', '/pose', '--offline', '--model',
-                        str(trained['path']), '--record', str(output), '-p', 'output=pose']) == 0
+                        str(trained['path']), '--record', str(output), '-p', 'output:=pose']) == 0
     messages = read_mcap(output)
     assert [msg.data for _, msg in messages['/omega_exit']] == [True]
     exit_time = messages['/omega_exit'][0][0]
@@ -105,7 +105,7 @@ def test_replay_errors_are_clear_and_leave_no_file(trained: dict[str, Any],  # n
     assert replay.main([str(bag), '--topic', '/pose', '--offline', '--model',
                         str(tmp_path / 'no_model.json'), '--record', str(output)]) == 1
     assert 'no_model.json' in capsys.readouterr().err
-    assert replay.main([str(bag), '--topic', '/pose', *offline, '-p', 'rate_hz=-1']) == 1
+    assert replay.main([str(bag), '--topic', '/pose', *offline, '-p', 'rate_hz:=-1']) == 1
     assert 'rate_hz' in capsys.readouterr().err
     output.write_bytes(b'keep me')
     assert replay.main([str(bag), '--topic', '/pose', *offline]) == 1
@@ -113,6 +113,50 @@ def test_replay_errors_are_clear_and_leave_no_file(trained: dict[str, Any],  # n
     assert output.read_bytes() == b'keep me'
     assert replay.main([str(bag), '--topic', '/pose', *offline, '--overwrite']) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ['bag', 'out.mcap']
+
+
+def test_overrides_take_name_colon_equals_and_the_old_form_still_works_with_a_warning(
+        trained: dict[str, Any], tmp_path: pathlib.Path,  # noqa: F811
+        capsys: pytest.CaptureFixture[str]) -> None:
+    bag = write_pose_bag(tmp_path / 'bag', path_positions(20, (0.0, 0.0), (0.3, 0.3)),
+                         rate_hz=POSE_RATE_HZ, frame_id=FRAME)
+    for number, (item, warned) in enumerate((('output:=pose', False), ('output=pose', True))):
+        output = tmp_path / f'offline_{number}.mcap'
+        assert replay.main([str(bag), '--topic', '/pose', '--offline', '--model',
+                            str(trained['path']), '--record', str(output), '-p', item]) == 0
+        assert '/cmd_pose' in read_mcap(output)  # the override took effect
+        assert '/cmd_twist' not in read_mcap(output)
+        error = capsys.readouterr().err
+        assert ('replay: warning: -p output=pose is deprecated: write -p output:=pose'
+                in error) is warned, error
+
+
+def test_only_the_ros_args_sections_go_to_rclpy() -> None:
+    """A NAME:=VALUE outside --ros-args is replay's (rcl would take it as a remapping)."""
+    assert replay.split_ros_args([
+        'replay', 'bag', '-p', 'rate_hz:=1', '--ros-args', '-r', 'current_pose:=/pose', '--',
+        '--rate', '2', '--ros-args', '--log-level', 'debug']) == (
+        ['replay', 'bag', '-p', 'rate_hz:=1', '--rate', '2'],
+        ['--ros-args', '-r', 'current_pose:=/pose', '--ros-args', '--log-level', 'debug'])
+
+
+@pytest.mark.parametrize(('item', 'words'), [
+    ('rate_hz', "-p 'rate_hz': expected NAME:=VALUE"),
+    (':=100', "-p ':=100': expected NAME:=VALUE"),
+    ('rate hz:=100', "-p 'rate hz:=100': expected NAME:=VALUE"),
+    ('rate_hx:=100', "the generator has no parameter 'rate_hx'; it takes model_path,"),
+    ('joints:=[a, b', "-p joints:=[a, b: the value '[a, b' is not YAML"),
+    ('rate_hz:=fast', 'parameter rate_hz: expected a number'),
+])
+def test_a_malformed_override_is_named_and_exits_non_zero(
+        trained: dict[str, Any], tmp_path: pathlib.Path,  # noqa: F811
+        capsys: pytest.CaptureFixture[str], item: str, words: str) -> None:
+    bag = write_pose_bag(tmp_path / 'bag', path_positions(5, (0.0, 0.0), (0.1, 0.1)))
+    output = tmp_path / 'out.mcap'
+    assert replay.main([str(bag), '--topic', '/pose', '--offline', '--model',
+                        str(trained['path']), '--record', str(output), '-p', item]) == 1
+    assert words in capsys.readouterr().err
+    assert not output.exists()
 
 
 @pytest.mark.ros
@@ -132,7 +176,7 @@ def test_live_replay_through_the_generator_matches_offline(
     offline = tmp_path / 'offline.mcap'
     assert replay.main([str(bag), '--topic', '/pose', '--offline', '--model',
                         str(trained['path']), '--record', str(offline),
-                        '-p', 'pose_timeout=1.0']) == 0
+                        '-p', 'pose_timeout:=1.0']) == 0
     live_commands = read_mcap(live)['/cmd_twist']
     offline_v = np.array([twist_linear(m) for _, m in read_mcap(offline)['/cmd_twist']])
     assert len(live_commands) >= 10
@@ -156,8 +200,8 @@ def test_offline_replay_avoids_the_obstacles_file(trained: dict[str, Any],  # no
                     'size: 0.05}\n')
     output = tmp_path / 'offline.mcap'
     code = replay.main([str(bag), '--topic', '/pose', '--offline', '--model',
-                        str(trained['path']), '--record', str(output), '-p', 'rate_hz=100',
-                        '-p', f'obstacles_file={cell}'])
+                        str(trained['path']), '--record', str(output), '-p', 'rate_hz:=100',
+                        '-p', f'obstacles_file:={cell}'])
     assert code == 0
     messages = read_mcap(output)
     poses, commands = messages['/current_pose'], messages['/cmd_twist']
@@ -174,6 +218,6 @@ def test_offline_replay_avoids_the_obstacles_file(trained: dict[str, Any],  # no
     cell.write_text('obstacles:\n  - {name: ball, shape: sphere, center: [0, 0], size: 1}\n')
     code = replay.main([str(bag), '--topic', '/pose', '--offline', '--model',
                         str(trained['path']), '--record', str(tmp_path / 'x.mcap'),
-                        '-p', f'obstacles_file={cell}'])
+                        '-p', f'obstacles_file:={cell}'])
     assert code != 0
     assert 'cell.yaml' in capsys.readouterr().err
