@@ -251,12 +251,20 @@ def write_report_yaml(path: str | pathlib.Path, report: dict[str, Any]) -> None:
 def plot_report(path: str | pathlib.Path, model: Any, data: TrainingData,
                 reproductions: Sequence[Reproduction],
                 obstacles: Sequence[Obstacle] = ()) -> None:
-    """Draw demonstrations, field streamlines, reproductions, Omega and the goal to a PNG.
+    """Write :func:`report_figure` to a PNG (cropped to what is drawn, the legend included)."""
+    report_figure(model, data, reproductions, obstacles).savefig(path, format='png',
+                                                                 bbox_inches='tight')
+
+
+def report_figure(model: Any, data: TrainingData, reproductions: Sequence[Reproduction],
+                  obstacles: Sequence[Obstacle] = ()) -> Any:
+    """Draw demonstrations, field streamlines, reproductions, Omega and the goal.
+
+    One legend for every panel, below them: inside a panel it would cover data (the start
+    of a demonstration).
 
     Parameters
     ----------
-    path : str or pathlib.Path
-        PNG file to write.
     model : StableVectorField
         The learned field.
     data : TrainingData
@@ -266,6 +274,11 @@ def plot_report(path: str | pathlib.Path, model: Any, data: TrainingData,
     obstacles : sequence of Obstacle
         Drawn as the projections of the inflated obstacles onto each panel's plane (the
         generator's avoidance keeps the motion out of them: check a cell layout before running).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        With an Agg canvas.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.colors import Normalize
@@ -337,15 +350,19 @@ def plot_report(path: str | pathlib.Path, model: Any, data: TrainingData,
                            f'{model.axes[held]} = {goal[held]:.3g} {model.units})')
         elif n_dims > 3:
             axes.set_title(f'{model.axes[i]} / {model.axes[j]} (others at the goal)')
-        if index == 0:
-            axes.legend(loc='best', fontsize='small')
     if rows == 2:
         _plot_rotation_rows(figure, len(planes), model, data, reproductions)
     verdict = 'certified' if model.certified else 'NOT certified'
     where = 'joint space' if data.space == 'joint' else (model.frame_id or '?')
     figure.suptitle(f'stable_vf_ros: {len(data.demonstrations)} demonstration(s) in '
                     f'{where}, {verdict}')
-    figure.savefig(path, format='png')
+    entries: dict[str, Any] = {}  # label -> handle, the first panel's of each label
+    for panel in figure.axes:
+        for handle, label in zip(*panel.get_legend_handles_labels(), strict=True):
+            entries.setdefault(label, handle)
+    figure.legend(list(entries.values()), list(entries), loc='outside lower center',
+                  ncols=min(len(entries), 4), fontsize='small')
+    return figure
 
 
 def _draw_obstacles(axes: Any, model: Any, obstacles: Sequence[Obstacle],
@@ -387,5 +404,3 @@ def _plot_rotation_rows(figure: Any, columns: int, model: Any, data: TrainingDat
         axes.set_xlabel('time [s]')
         axes.set_ylabel(f'{model.axes[axis]} [deg]')
         axes.set_title(f'{model.axes[axis]}: rotation vector relative to the goal orientation')
-        if component == 0:
-            axes.legend(loc='best', fontsize='small')
