@@ -11,8 +11,8 @@ stable_vf_trainer:
     tf_parent: ''
     # TF child frame (the end effector) when reading /tf.
     tf_child: ''
-    # What the model learns: 'task' (positions of a pose topic or TF chain, metres) or 'joint' (positions of a sensor_msgs/JointState topic, the joints' units, normally rad; topic empty: the only JointState topic). In joint space the speed and distance parameters are in those units. Allowed: 'task' or 'joint'.
-    space: 'task'
+    # What the model learns: 'task' (positions of a pose topic or TF chain, metres), 'joint' (positions of a sensor_msgs/JointState topic, the joints' units, normally rad; topic empty: the only JointState topic) or 'auto' (joint when the recordings have joint states and no pose topic, else task; topic or tf_parent decide when set; the trainer logs which). In joint space the speed and distance parameters are in the joints' units. Allowed: 'auto' or 'task' or 'joint'.
+    space: 'auto'
     # Task space: 'learned' (one coupled field of the position and the rotation vector r = log(q_goal^-1 q): the model space is 'pose' and the generator commands the learned angular velocity), 'goal_law' (position only; the generator turns to the goal orientation by its fixed law) or 'auto' (learned when the demonstrations turn by more than 5 deg from the goal orientation; the trainer logs which and why). Allowed: 'auto' or 'learned' or 'goal_law'.
     orientation: 'auto'
     # Learned orientation: largest allowed angle (deg) of a demonstration end orientation from the mean goal orientation (align_goals measures each demonstration from its own end orientation instead). Allowed: >= 0.
@@ -35,7 +35,7 @@ stable_vf_trainer:
     sample_rate: 0.0
     # A time gap between poses longer than this (s) separates demonstrations. Allowed: > 0.
     split_gap: 0.5
-    # Speed (m/s) below which the end effector is at rest. Allowed: >= 0.
+    # Speed below which the end effector is at rest, m/s (joint space: rad/s). Allowed: >= 0.
     pause_speed: 0.01
     # Angular speed (rad/s) below which the end effector is at rest as well (recordings with orientations; a turn in place is motion). 0: only the speed counts. Allowed: >= 0.
     pause_angular_speed: 0.05
@@ -51,7 +51,7 @@ stable_vf_trainer:
     savgol_window: 0.1
     # Savitzky-Golay polynomial order. Allowed: 1 to 10.
     savgol_order: 2
-    # Largest allowed distance (m) of a demonstration end point from the goal. A run between rests that ends further away (a move back to a start in a teaching session) is not a demonstration: it is dropped and listed in the report. Allowed: >= 0.
+    # Largest allowed distance (m; joint space: rad) of a demonstration end point from the goal. A run between rests that ends further away (a move back to a start in a teaching session) is not a demonstration: it is dropped and listed in the report. Allowed: >= 0.
     goal_tolerance: 0.01
     # The goal position, one value per entry of axes (joint space: per model joint), in the recordings' frame (empty: the mean end point of the demonstrations, or when the runs end at different places the end point most runs share within goal_tolerance, ties to the later run).
     goal: []

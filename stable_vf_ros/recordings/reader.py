@@ -51,8 +51,9 @@ from stable_vf_ros.recordings.samples import (
     concatenate,
 )
 
-__all__ = ['JOINT_STATE', 'POSE_TYPES', 'TF_MESSAGE', 'PoseTrack', 'RecordingError',
-           'list_pose_topics', 'read_joint_track', 'read_pose_track']
+__all__ = ['JOINT_STATE', 'JOINT_UNITS', 'POSE_TYPES', 'TF_MESSAGE', 'PoseTrack', 'RecordingError',
+           'TopicKinds', 'list_pose_topics', 'read_joint_track', 'read_pose_track',
+           'topic_kinds']
 
 POSE_STAMPED = 'geometry_msgs/msg/PoseStamped'
 POSE_WITH_COVARIANCE_STAMPED = 'geometry_msgs/msg/PoseWithCovarianceStamped'
@@ -70,6 +71,8 @@ FIELDS = {
     TRANSFORM_STAMPED: FieldNames('transform.translation', 'transform.rotation'),
 }
 JOINT_STATE = 'sensor_msgs/msg/JointState'
+#: The unit of joint positions in messages (a JointState does not say which are prismatic).
+JOINT_UNITS = 'rad'
 TF_FIELDS = FieldNames('transforms[].transform.translation', 'transforms[].transform.rotation')
 DEFAULT_TF_TOPIC = '/tf'
 #: One message: topic, message type, receive time (ns), serialised payload.
@@ -123,6 +126,11 @@ class PoseTrack:
     child_frame_id: str = ''
     names: tuple[str, ...] = ()
     jumps: tuple[PositionJump, ...] = ()
+
+    @property
+    def units(self) -> str:
+        """Return the unit of the positions: ``rad`` for joint states, else ``m``."""
+        return JOINT_UNITS if self.msgtype == JOINT_STATE else 'm'
 
     @property
     def duration(self) -> float:
@@ -193,9 +201,60 @@ def list_pose_topics(path: str | Path) -> list[tuple[str, str]]:
     RecordingError
         Missing, unreadable or corrupt recording.
     """
-    path = Path(path)
+    return _pose_like(_recorded_types(Path(path)))
+
+
+def _recorded_types(path: Path, wanted: tuple[str, ...] = ()) -> dict[str, set[str]]:
+    """Return ``{topic: message types}``; the MCAP data is walked if none of ``wanted`` shows.
+
+    (rosbags may be blind to channels defined only in the data section.)
+    """
     with _open(path) as reader:
-        return _pose_like(_discover_types(path, reader, _mcap_storage(path)))
+        storage = _mcap_storage(path)
+        types = _discover_types(path, reader, storage)
+        if wanted and not any(kinds.intersection(wanted) for kinds in types.values()):
+            _add_scanned_types(storage, types)
+    return types
+
+
+@dataclass(frozen=True)
+class TopicKinds:
+    """The topics of a recording by what the trainer reads of them, each sorted by topic.
+
+    Attributes
+    ----------
+    poses : tuple of (str, str)
+        Topics of the :data:`POSE_TYPES` with their type.
+    joint_states : tuple of str
+        sensor_msgs/msg/JointState topics.
+    tf : tuple of str
+        tf2_msgs/msg/TFMessage topics (poses through ``tf_parent`` / ``tf_child``).
+    others : tuple of (str, str)
+        Every other topic with its type.
+    """
+
+    poses: tuple[tuple[str, str], ...]
+    joint_states: tuple[str, ...]
+    tf: tuple[str, ...]
+    others: tuple[tuple[str, str], ...]
+
+    def describe(self) -> str:
+        """Return every topic with its type, as error messages list them."""
+        pairs = sorted([*self.poses, *((topic, JOINT_STATE) for topic in self.joint_states),
+                        *((topic, TF_MESSAGE) for topic in self.tf), *self.others])
+        return ', '.join(f'{topic} [{msgtype}]' for topic, msgtype in pairs) or 'no topics'
+
+
+def topic_kinds(path: str | Path) -> TopicKinds:
+    """Return the topics of a recording by kind (raises RecordingError as list_pose_topics)."""
+    types = _recorded_types(Path(path), (*POSE_TYPES, JOINT_STATE))
+    pairs = sorted((topic, msgtype) for topic, kinds in types.items() for msgtype in kinds)
+    return TopicKinds(
+        poses=tuple(pair for pair in pairs if pair[1] in POSE_TYPES),
+        joint_states=tuple(topic for topic, msgtype in pairs if msgtype == JOINT_STATE),
+        tf=tuple(topic for topic, msgtype in pairs if msgtype in TF_TYPES),
+        others=tuple(pair for pair in pairs
+                     if pair[1] not in (*POSE_TYPES, JOINT_STATE, *TF_TYPES)))
 
 
 def _describe(pose_like: list[tuple[str, str]]) -> str:
@@ -930,7 +989,8 @@ def read_joint_track(path: str | Path, *, topic: str | None = None,
         raise RecordingError(f'{where}: the messages name no joints (field name is empty)')
     time_source, time_notes = choose_time_source([raw], where, sample_rate=sample_rate)
     labels = tuple(f'[{name!r}]' for name in names)
-    cleaned = clean(raw, time_source, where, FieldNames('position', 'orientation', labels),
+    cleaned = clean(raw, time_source, where,
+                    FieldNames('position', 'orientation', labels, JOINT_UNITS),
                     sample_rate=sample_rate, keep_jumps=keep_jumps)
     return PoseTrack(str(path), topic, raw.frame_id, cleaned.stamps, cleaned.positions,
                      np.zeros((len(cleaned.stamps), 0)), time_source,

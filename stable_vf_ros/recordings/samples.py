@@ -139,12 +139,14 @@ class FieldNames:
     """Message field paths used in error messages, e.g. ``pose.position`` / ``pose.orientation``.
 
     ``position_labels`` name the position columns after the field (``.x``; for JointState
-    ``[2] (joint_3)``).
+    ``[2] (joint_3)``); ``unit`` is the positions' unit (``rad`` for joints: a JointState does
+    not say which are prismatic).
     """
 
     position: str
     orientation: str
     position_labels: tuple[str, ...] = ('.x', '.y', '.z')
+    unit: str = 'm'
 
 
 def concatenate(parts: list[RawPoses], frame_id: str, child_frame_id: str = '') -> RawPoses:
@@ -245,7 +247,8 @@ def _check_degenerate(times_s: np.ndarray, time_source: str, where: str) -> None
 
 
 def _drop_glitches(times_s: np.ndarray, times_ns: np.ndarray, positions: np.ndarray,
-                   orientations: np.ndarray, where: str, keep_jumps: bool = False) -> tuple[
+                   orientations: np.ndarray, where: str, unit: str,
+                   keep_jumps: bool = False) -> tuple[
                        np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str],
                        tuple[PositionJump, ...]]:
     """Rule 7: drop single-pose glitches, refuse (or, ``keep_jumps``, return) other jumps."""
@@ -276,8 +279,8 @@ def _drop_glitches(times_s: np.ndarray, times_ns: np.ndarray, positions: np.ndar
         step = int(np.flatnonzero(jumps)[0])
         duration = times_s[step + 1] - times_s[step]
         raise RecordingError(
-            f'{where}: the position jumps {lengths[step]:.4g} m in {duration:.4g} s at pose '
-            f'#{step + 1} (t = {times_s[step + 1]:.6f} s; {speeds[step]:.4g} m/s, over '
+            f'{where}: the position jumps {lengths[step]:.4g} {unit} in {duration:.4g} s at '
+            f'pose #{step + 1} (t = {times_s[step + 1]:.6f} s; {speeds[step]:.4g} {unit}/s, over '
             f"{JUMP_FACTOR:g} times the recording's fast steps); {int(jumps.sum())} such "
             'jump(s): a tracking glitch or a clock jump? Leave it out with time_windows or '
             'repair the recording')
@@ -357,7 +360,7 @@ def clean(raw: RawPoses, time_source: str, where: str, fields: FieldNames,
         times_s, positions, orientations = times_s[keep], positions[keep], orientations[keep]
         times_ns = times_ns[keep]
     times_s, times_ns, positions, orientations, jump_notes, jumps = _drop_glitches(
-        times_s, times_ns, positions, orientations, where, keep_jumps)
+        times_s, times_ns, positions, orientations, where, fields.unit, keep_jumps)
     notes.extend(jump_notes)
     if len(times_s) < min_poses:
         raise RecordingError(

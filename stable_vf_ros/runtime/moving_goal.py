@@ -56,8 +56,9 @@ class MovingGoal:
             speed = math.hypot(*(position - self.last_position)) / elapsed
             bound = self.speed_fraction * logic.law.limits.linear
             if speed > bound * (1.0 + 1e-9):  # at the bound itself: round-off of the stamps
-                self.rejected = (f'goal_rejected: the goal frame moves at {speed:.4g} units/s, '
-                                 f'above goal_speed_fraction x the speed limit = {bound:.4g}')
+                self.rejected = (f'goal_rejected: the goal frame moves at {speed:.4g} m/s, '
+                                 f'above goal_speed_fraction x the speed limit = {bound:.4g} '
+                                 'm/s')
                 return False
         accepted, message = logic.on_goal(frame_id, position, orientation, margin=self.margin)
         if not accepted:

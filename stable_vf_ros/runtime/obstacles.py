@@ -187,6 +187,7 @@ class ObstacleAvoidance:
         axes = tuple(model.axes)
         position_axes = axes[:-3] if space == 'pose' else axes
         self.frame_id = str(getattr(model, 'frame_id', '') or '')
+        self.units = str(getattr(model, 'units', 'm'))  # of the positions, for messages
         #: Pose index (0..2) of each position dimension of the model state.
         self.position_axes = [AXIS_INDEX[name] for name in position_axes]
         self.n_pos = len(self.position_axes)
@@ -635,7 +636,7 @@ class ObstacleAvoidance:
             if d < -CONTACT_ROUNDING * entry.influence:
                 return 'inside_obstacle', (
                     f'the state {position} is inside obstacle {entry.obstacle.summary()} '
-                    f'({-d:.4g} inside its inflated surface)')
+                    f'({-d:.4g} {self.units} inside its inflated surface)')
         goal_key = (self._geometry_key, self._version, now if self._any_moving else 0.0)
         if goal_key != self._goal_key:  # x* inside an obstacle: only when either changes
             self._goal_key = goal_key
@@ -647,7 +648,7 @@ class ObstacleAvoidance:
                 if d <= max(self.contact_distance, BLOCKED_FRACTION * entry.influence):
                     return 'goal_blocked', (
                         f'the goal {self._goal} is inside obstacle {entry.obstacle.summary()}: '
-                        f'stopped at its surface ({d:.4g} away)')
+                        f'stopped at its surface ({d:.4g} {self.units} away)')
         return None
 
     def _goal_distances(self, now: float) -> list[float]:

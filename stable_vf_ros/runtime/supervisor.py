@@ -177,6 +177,10 @@ class GeneratorLogic:
         self.model = model
         self.config = config
         self._clock = clock
+        space = getattr(model, 'space', 'task')
+        #: The unit of distances in the model state, for messages (a pose state mixes two).
+        self.units = (f'{getattr(model, "units", "m")} and rad' if space == 'pose'
+                      else getattr(model, 'units', 'rad' if space == 'joint' else 'm'))
         # Checked once: verifying a certificate hashes the field, no work for the 1 Hz path.
         self.certified = bool(model.certified)
         if not self.certified and not config.allow_uncertified:
@@ -459,8 +463,8 @@ class GeneratorLogic:
         if not jump <= bound:
             self._resume_blocked = True
             machine.emit('error', (
-                f'stale_pose stop latched: the state jumped {jump:.6g} between two poses '
-                f'(resume_jump bound {bound:.6g}): call ~/reset'))
+                f'stale_pose stop latched: the state jumped {jump:.6g} {self.units} between '
+                f'two poses (resume_jump bound {bound:.6g} {self.units}): call ~/reset'))
             return
         self._fresh_poses += 1
         if self._fresh_poses < self.config.resume_ticks:

@@ -23,6 +23,8 @@ from stable_vf_ros.core.training import (
 )
 
 _LEARNER = FitOptions()
+#: What the ``space`` parameter takes.
+SPACES = ('auto', 'task', 'joint')
 
 
 class ConfigError(SettingError):
@@ -58,12 +60,14 @@ class TrainerConfig:
         '', 'TF child frame (the end effector) when reading /tf.', read_only=True
     )
     space: str = setting(
-        'task',
-        "What the model learns: 'task' (positions of a pose topic or TF chain, metres) or "
+        'auto',
+        "What the model learns: 'task' (positions of a pose topic or TF chain, metres), "
         "'joint' (positions of a sensor_msgs/JointState topic, the joints' units, normally "
-        'rad; topic empty: the only JointState topic). In joint space the speed and distance '
-        'parameters are in those units.',
-        choices=('task', 'joint'),
+        "rad; topic empty: the only JointState topic) or 'auto' (joint when the recordings "
+        'have joint states and no pose topic, else task; topic or tf_parent decide when set; '
+        'the trainer logs which). In joint space the speed and distance parameters are in '
+        'the joints\' units.',
+        choices=SPACES,
         read_only=True,
     )
     orientation: str = setting(
@@ -137,7 +141,8 @@ class TrainerConfig:
         read_only=True,
     )
     pause_speed: float = setting(
-        0.01, 'Speed (m/s) below which the end effector is at rest.', low=0.0, read_only=True
+        0.01, 'Speed below which the end effector is at rest, m/s (joint space: rad/s).',
+        low=0.0, read_only=True
     )
     pause_angular_speed: float = setting(
         0.05,
@@ -181,9 +186,9 @@ class TrainerConfig:
     )
     goal_tolerance: float = setting(
         0.01,
-        'Largest allowed distance (m) of a demonstration end point from the goal. A run '
-        'between rests that ends further away (a move back to a start in a teaching session) '
-        'is not a demonstration: it is dropped and listed in the report.',
+        'Largest allowed distance (m; joint space: rad) of a demonstration end point from the '
+        'goal. A run between rests that ends further away (a move back to a start in a '
+        'teaching session) is not a demonstration: it is dropped and listed in the report.',
         low=0.0,
         read_only=True,
     )
@@ -342,4 +347,4 @@ def parameter_descriptions() -> dict[str, str]:
     return descriptions(TrainerConfig)
 
 
-__all__ = ['ConfigError', 'TrainerConfig', 'parameter_defaults', 'parameter_descriptions']
+__all__ = ['SPACES', 'ConfigError', 'TrainerConfig', 'parameter_defaults', 'parameter_descriptions']

@@ -73,7 +73,7 @@ class SegmentationOptions:
     split_gap : float
         A time gap between consecutive poses larger than this (s) starts a new piece.
     pause_speed : float
-        Speed (m/s) below which a sample counts as at rest.
+        Speed (m/s; joint space: rad/s) below which a sample counts as at rest.
     pause_duration : float
         A rest at least this long (s) separates two demonstrations.
     time_windows : tuple of (float, float)
@@ -99,7 +99,7 @@ class SegmentationOptions:
             if not getattr(self, name) > 0.0:
                 raise DemonstrationError(f'{name} must be > 0 s, got {getattr(self, name)}')
         if not self.pause_speed >= 0.0:
-            raise DemonstrationError(f'pause_speed must be >= 0 m/s, got {self.pause_speed}')
+            raise DemonstrationError(f'pause_speed must be >= 0, got {self.pause_speed}')
         if not self.pause_angular_speed >= 0.0:
             raise DemonstrationError(
                 f'pause_angular_speed must be >= 0 rad/s, got {self.pause_angular_speed}')
@@ -473,6 +473,7 @@ def segment_track(track: PoseTrack, axes: Sequence[int], segmentation: Segmentat
         paused recording (while moving, or without a gap in the stamps).
     """
     source = f'{track.source} ({track.topic})'
+    unit = track.units
     stamps = np.asarray(track.stamps, dtype=np.float64)
     positions = np.asarray(track.positions, dtype=np.float64)
     if stamps.shape[0] < 2:
@@ -502,7 +503,7 @@ def segment_track(track: PoseTrack, axes: Sequence[int], segmentation: Segmentat
         if times.shape[0] < 3 and (jump_before or jump_after):
             jump = jump_before or jump_after
             assert jump is not None
-            raise _jump_error(source, jump, stamps[0], f'only {piece_stop - piece_start} '
+            raise _jump_error(source, jump, stamps[0], unit, f'only {piece_stop - piece_start} '
                               'pose(s) lie between it and the next jump, no rest')
         if times.shape[0] < 3:
             result.notes.append(
@@ -531,16 +532,17 @@ def segment_track(track: PoseTrack, axes: Sequence[int], segmentation: Segmentat
             if jump is None:
                 continue
             if not float(speeds.max()) < segmentation.pause_speed:
-                raise _jump_error(source, jump, stamps[0], (
-                    f'the end effector moves {side} it ({float(speeds.max()):.3g} m/s >= '
-                    f'pause_speed {segmentation.pause_speed:g} m/s): a jump inside a motion'))
+                raise _jump_error(source, jump, stamps[0], unit, (
+                    f'the end effector moves {side} it ({float(speeds.max()):.3g} {unit}/s >= '
+                    f'pause_speed {segmentation.pause_speed:g} {unit}/s): a jump inside a '
+                    'motion'))
             if side == 'after':
                 if not jump.duration > PAUSE_MIN_PERIODS * period:
-                    raise _jump_error(source, jump, stamps[0], (
+                    raise _jump_error(source, jump, stamps[0], unit, (
                         f'between two rests but without a gap in the stamps ({jump.duration:.4g}'
                         f' s, median period {period:.4g} s): not a paused recording'))
                 result.notes.append(
-                    f'{source}: the position jumps {jump.length:.4g} m across a '
+                    f'{source}: the position jumps {jump.length:.4g} {unit} across a '
                     f'{jump.duration:.4g} s gap in the stamps at t = '
                     f'{jump.stamp - stamps[0]:.3f} s (stamp {jump.stamp:.6f} s), between two '
                     'rests: a paused recording, split there')
@@ -566,7 +568,7 @@ def segment_track(track: PoseTrack, axes: Sequence[int], segmentation: Segmentat
     if not result.demonstrations:
         raise DemonstrationError(
             f'{source}: no motion found: the speed never stays above pause_speed '
-            f'{segmentation.pause_speed} m/s for min_duration {segmentation.min_duration} s')
+            f'{segmentation.pause_speed} {unit}/s for min_duration {segmentation.min_duration} s')
     return result
 
 
@@ -587,10 +589,11 @@ def _cut_at_jumps(pieces: list[tuple[int, int]], jumps: dict[int, PositionJump],
     return cut
 
 
-def _jump_error(source: str, jump: PositionJump, origin: float, why: str) -> DemonstrationError:
-    """Return the error for a position jump that is not a paused recording."""
+def _jump_error(source: str, jump: PositionJump, origin: float, unit: str,
+                why: str) -> DemonstrationError:
+    """Return the error for a position jump (``unit``: the positions') that is not a pause."""
     return DemonstrationError(
-        f'{source}: the position jumps {jump.length:.4g} m in {jump.duration:.4g} s at t = '
+        f'{source}: the position jumps {jump.length:.4g} {unit} in {jump.duration:.4g} s at t = '
         f'{jump.stamp - origin:.3f} s (stamp {jump.stamp:.6f} s); {why}. Only a jump between '
         'two rests with a gap in the stamps (a paused recording) splits demonstrations; a '
         'tracking glitch or a clock jump? Leave it out with time_windows or repair the '
@@ -598,7 +601,8 @@ def _jump_error(source: str, jump: PositionJump, origin: float, why: str) -> Dem
 
 
 def estimate_goal(runs: Sequence[Demonstration], tolerance: float, align: bool,
-                  goal: Sequence[float] | np.ndarray | None = None) -> GoalEstimate:
+                  goal: Sequence[float] | np.ndarray | None = None, *,
+                  units: str = 'm') -> GoalEstimate:
     """Find the goal x*, keep the runs that end there as demonstrations, drop the others.
 
     The rules are in the module docstring (*Runs and demonstrations*).
@@ -614,6 +618,8 @@ def estimate_goal(runs: Sequence[Demonstration], tolerance: float, align: bool,
         Keep every run and translate each to end at x* (``align_goals``).
     goal : array, shape (n_dims,), optional
         x* given by the user (``goal``); None or empty: decided from the end points.
+    units : str
+        Unit of the positions, for the messages (``m``; ``rad`` in joint space).
 
     Returns
     -------
@@ -656,19 +662,20 @@ def estimate_goal(runs: Sequence[Demonstration], tolerance: float, align: bool,
     else:
         target, members = _most_shared_end_point(end_points, tolerance)
         chosen_by = (f'the end point shared by most runs: {int(members.sum())} of {len(runs)} '
-                     f'within goal_tolerance {tolerance:g}')
+                     f'within goal_tolerance {tolerance:g} {units}')
     distances = np.linalg.norm(end_points - target, axis=1)
     dropped = tuple(DroppedRun(
         run=run, number=number, distance=float(distances[number]),
-        reason=(f'ends {distances[number]:.4g} from the goal {_fmt(target)} (more than '
-                f'goal_tolerance {tolerance:g}): not a demonstration (a move back to a start?)'))
+        reason=(f'ends {distances[number]:.4g} {units} from the goal {_fmt(target)} (more '
+                f'than goal_tolerance {tolerance:g} {units}): not a demonstration (a move back '
+                'to a start?)'))
         for number, run in enumerate(runs) if not members[number])
     if not members.any() or (dropped and int(members.sum()) < 2):
         listing = '; '.join(describe_run(number, run) for number, run in enumerate(runs))
         raise DemonstrationError(
             f'the runs end at different places: fewer than 2 demonstrations left: '
             f'{int(members.sum())} of the {len(runs)} runs between rests end within '
-            f'goal_tolerance {tolerance:g} of the goal {_fmt(target)} ({chosen_by}); runs: '
+            f'goal_tolerance {tolerance:g} {units} of the goal {_fmt(target)} ({chosen_by}); runs: '
             f'{listing}. Record more demonstrations to one goal, give the goal (goal:=[...]), '
             'raise goal_tolerance, or set align_goals:=true to translate every run onto the '
             'mean goal')
@@ -679,8 +686,9 @@ def estimate_goal(runs: Sequence[Demonstration], tolerance: float, align: bool,
         listing = '; '.join(describe_run(number, run) for number, run in enumerate(runs)
                             if members[number])
         raise DemonstrationError(
-            f'the demonstrations end at different places: spread {spread:.4g} > goal_tolerance '
-            f'{tolerance:.4g} (worst #{worst}); goal {_fmt(target)}; {listing}. '
+            f'the demonstrations end at different places: spread {spread:.4g} {units} > '
+            f'goal_tolerance {tolerance:.4g} {units} (worst #{worst}); goal {_fmt(target)}; '
+            f'{listing}. '
             'Set align_goals:=true to translate them onto the mean goal, or raise goal_tolerance')
     return GoalEstimate(goal=target, end_points=end_points[members], spread=spread,
                         aligned=False, demonstrations=kept, dropped=dropped,

@@ -6,7 +6,8 @@ Used by the trainer node and by Python callers alike::
     outcome = train_from_recordings(TrainerConfig(bags=('demo_bag',), output='model.json'))
 
 Steps: check the outputs can be written (an existing model is never replaced unless
-``overwrite``); read every recording (:mod:`~stable_vf_ros.recordings.reader`); cut,
+``overwrite``); choose the space (``space:=auto``: joint or task, from what the recordings
+hold); read every recording (:mod:`~stable_vf_ros.recordings.reader`); cut,
 differentiate and check them (:mod:`~stable_vf_ros.trainer.demonstrations`); estimate the goal
 and goal orientation; learn with :func:`stable_vf_ros.fit`; roll out from the demonstration
 starts; stage the model, the YAML report and the PNG as temporary files next to their targets
@@ -16,6 +17,7 @@ On any failure the temporary files are removed and nothing is left behind.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 import pathlib
@@ -160,6 +162,8 @@ def load_training_data(config: TrainerConfig, log: LogFunction | None = None) ->
     differentiation = DifferentiationOptions(
         savgol_window=config.savgol_window, savgol_order=config.savgol_order,
         resample_rate=config.resample_rate)
+    space, notes = choose_space(config, log)
+    config = dataclasses.replace(config, space=space)
     if config.space == 'joint' and config.orientation == 'learned':
         raise ConfigError('orientation:=learned applies to task space (poses), not to '
                           f'space:={config.space}')
@@ -168,7 +172,7 @@ def load_training_data(config: TrainerConfig, log: LogFunction | None = None) ->
     else:
         tracks, axes, axis_columns = _read_pose_tracks(config)
 
-    runs, notes, found_runs = [], [], []
+    runs, found_runs = [], []
     frames: dict[str, list[str]] = {}
     for bag, track in zip(config.bags, tracks, strict=True):
         frame = (config.frame_id if config.space == 'joint'
@@ -188,7 +192,9 @@ def load_training_data(config: TrainerConfig, log: LogFunction | None = None) ->
         listing = '; '.join(f'{frame!r}: {", ".join(paths)}' for frame, paths in frames.items())
         raise ConfigError(f'the recordings are in different frames ({listing}); '
                           'record all demonstrations in one frame')
-    goal = estimate_goal(runs, config.goal_tolerance, config.align_goals, config.goal)
+    units = tracks[0].units
+    goal = estimate_goal(runs, config.goal_tolerance, config.align_goals, config.goal,
+                         units=units)
     log(f'goal {np.round(goal.goal, 4).tolist()} ({goal.chosen_by}): '
         f'{len(goal.demonstrations)} of {len(runs)} run(s) are demonstrations')
     for dropped in goal.dropped:
@@ -236,8 +242,74 @@ def load_training_data(config: TrainerConfig, log: LogFunction | None = None) ->
         notes.append('no usable orientations recorded: the model has no goal orientation')
     return TrainingData(recordings=tuple(recordings), goal=goal,
                         goal_orientation=goal_orientation, frame_id=next(iter(frames)),
-                        axes=axes, notes=tuple(notes), omega=omega, space=space,
-                        units='rad' if config.space == 'joint' else 'm')
+                        axes=axes, notes=tuple(notes), omega=omega, space=space, units=units)
+
+
+def choose_space(config: TrainerConfig, log: LogFunction) -> tuple[str, list[str]]:
+    """Return the space to learn in (``space:=auto``: from what the recordings hold) and notes.
+
+    ``auto``: task space with ``tf_parent`` / ``tf_child``, or when the ``topic`` parameter
+    names a pose topic; joint space when it names a JointState topic. Without them, each
+    recording decides: a pose topic makes it task space (noted when it also has joint
+    states), joint states without one joint space; all recordings must agree.
+
+    Raises
+    ------
+    RecordingError
+        A recording with neither poses nor joint states (naming what it has).
+    ConfigError
+        Recordings that hold different things.
+    """
+    if config.space != 'auto':
+        return config.space, []
+    if config.tf_parent or config.tf_child:
+        log('space: task (space:=auto: tf_parent/tf_child read the pose from TF)')
+        return 'task', []
+    from stable_vf_ros.recordings.reader import (
+        JOINT_STATE,
+        POSE_TYPES,
+        RecordingError,
+        topic_kinds,
+    )
+
+    chosen: dict[str, list[tuple[str, str]]] = {}  # space -> (recording, why)
+    notes: list[str] = []
+    for bag in config.bags:
+        kinds = topic_kinds(bag)
+        if config.topic:
+            space = 'joint' if config.topic in kinds.joint_states else 'task'
+            why = f'topic {config.topic} is a {"JointState" if space == "joint" else "pose"} topic'
+        elif kinds.poses:
+            space, why = 'task', f'{kinds.poses[0][0]} is a pose topic'
+            if kinds.joint_states:
+                notes.append(f'{bag} also has joint states ({", ".join(kinds.joint_states)}): '
+                             'space:=joint learns them instead of the poses')
+        elif kinds.joint_states:
+            space = 'joint'
+            why = f'{kinds.joint_states[0]} is a JointState topic, and there is no pose topic'
+            if kinds.tf:
+                notes.append(f'{bag} also has TF ({", ".join(kinds.tf)}): tf_parent and '
+                             'tf_child learn the pose of a frame instead of the joints')
+        elif not (kinds.tf or kinds.others):
+            space, why = 'task', 'an empty recording'  # the reader says so, precisely
+        else:
+            hint = ('; it has TF: pass tf_parent and tf_child to learn the pose of a frame'
+                    if kinds.tf else '')
+            raise RecordingError(
+                f'{bag}: no pose topic ({", ".join(POSE_TYPES)}) and no {JOINT_STATE} '
+                f'topic to learn from; it has {kinds.describe()}{hint}')
+        chosen.setdefault(space, []).append((str(bag), why))
+    if len(chosen) > 1:
+        listing = '; '.join(f'{space} space for '
+                            + ', '.join(f'{bag} ({why})' for bag, why in found)
+                            for space, found in chosen.items())
+        raise ConfigError(f'space:=auto: the recordings hold different things: {listing}; set '
+                          'space:=task or space:=joint')
+    ((space, found),) = chosen.items()
+    log(f'space: {space} (space:=auto: {found[0][1]})')
+    for note in notes:
+        log(f'note: {note}')
+    return space, notes
 
 
 def _read_pose_tracks(config: TrainerConfig) -> tuple[list[Any], tuple[str, ...], tuple[int, ...]]:
@@ -417,7 +489,8 @@ def _describe_data(data: TrainingData) -> str:
     demos = data.demonstrations
     return (f'{len(demos)} demonstration(s), {sum(d.n_samples for d in demos)} samples, '
             f'{sum(d.duration for d in demos):.2f} s in frame {data.frame_id!r}; goal '
-            f'{np.round(data.goal.goal, 4).tolist()} (end-point spread {data.goal.spread:.4g} m'
+            f'{np.round(data.goal.goal, 4).tolist()} (end-point spread {data.goal.spread:.4g} '
+            f'{data.units}'
             f'{", aligned" if data.goal.aligned else ""})')
 
 

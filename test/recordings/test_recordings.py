@@ -186,6 +186,12 @@ def test_list_pose_topics(tmp_path: Path) -> None:
     path = write_pose_bag(tmp_path / 'bag', positions, extra=extra)
     assert list_pose_topics(path) == [('/odom', ODOMETRY), ('/pose', POSE_STAMPED),
                                       ('/tf', 'tf2_msgs/msg/TFMessage')]
+    kinds = recordings.topic_kinds(path)
+    assert kinds == recordings.TopicKinds(
+        poses=(('/odom', ODOMETRY), ('/pose', POSE_STAMPED)), joint_states=(), tf=('/tf',),
+        others=(('/chatter', 'std_msgs/msg/String'),))
+    assert kinds.describe() == (f'/chatter [std_msgs/msg/String], /odom [{ODOMETRY}], '
+                                f'/pose [{POSE_STAMPED}], /tf [tf2_msgs/msg/TFMessage]')
 
 
 def write_tf_records(positions: np.ndarray) -> list[BagRecord]:

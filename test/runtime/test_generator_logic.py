@@ -794,7 +794,9 @@ def test_a_jump_latches_the_stale_stop_until_reset() -> None:
     clock.advance(0.01)
     logic.on_pose('world', (0.5, 0.5, 0.0), IDENTITY, stamp=1.1)  # 0.71 > 0.05 * 2.83
     events = logic.drain_events()
-    assert len(events) == 1 and 'jumped' in events[0].message and '~/reset' in events[0].message
+    assert len(events) == 1 and '~/reset' in events[0].message
+    assert 'the state jumped 0.707107 m between two poses (resume_jump bound 0.141421 m)' in (
+        events[0].message)
     feed(logic, clock, [1.2 + 0.1 * k for k in range(5)])
     assert logic.state is GeneratorState.STOPPED and logic.drain_events() == []  # logged once
     assert logic.reset()[0] and logic.state is GeneratorState.RUNNING

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -189,6 +190,7 @@ def test_state_inside_an_obstacle_stops_with_inside_obstacle_and_reset_refuses()
     assert command is not None and command.is_stop
     assert logic.stop_reason is StopReason.INSIDE_OBSTACLE
     assert "'dropped'" in logic.stop_detail
+    assert re.search(r'\(0\.\d+ m inside its inflated surface\)', logic.stop_detail)
     accepted, reason = logic.reset()
     assert not accepted and 'inside_obstacle' in reason
 

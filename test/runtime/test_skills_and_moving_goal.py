@@ -88,7 +88,8 @@ def test_a_moving_goal_is_taken_within_its_speed_and_margin() -> None:
     assert_allclose(logic.workspace[0], [-0.95, -1.0])
     # 0.2 in 1 s is too fast: held, with the reason.
     assert not goal.offer(logic, 'world', np.array([0.75, 0.2, 0.0]), q, 3_000_000_000)
-    assert 'moves at 0.2' in goal.rejected and 'goal_rejected' in goal.rejected
+    assert 'moves at 0.2 m/s' in goal.rejected and 'goal_rejected' in goal.rejected
+    assert goal.rejected.endswith('the speed limit = 0.1 m/s')
     assert_allclose(logic.goal, [0.55, 0.2])
     # The same place later is slow enough from the last valid goal: taken.
     assert goal.offer(logic, 'world', np.array([0.75, 0.2, 0.0]), q, 5_000_000_000)

@@ -3,14 +3,33 @@
 from __future__ import annotations
 
 import pathlib
+import re
 
 import numpy as np
 import pytest
 import yaml
-from demo_bags import GOAL, JOINT_GOAL, JOINT_NAMES, write_demo_bag, write_joint_bag
+from bag_factory import (
+    POSE_TYPES,
+    TfLink,
+    joint_records,
+    pose_records,
+    string_records,
+    write_bag,
+    write_tf_bag,
+)
+from demo_bags import (
+    GOAL,
+    JOINT_GOAL,
+    JOINT_NAMES,
+    joint_demonstrations,
+    synthetic_demonstrations,
+    write_demo_bag,
+    write_joint_bag,
+)
 from numpy.testing import assert_allclose, assert_array_equal
 
 import stable_vf_ros
+from stable_vf_ros.recordings.reader import RecordingError, read_joint_track
 from stable_vf_ros.trainer.demonstrations import DemonstrationError
 from stable_vf_ros.trainer.omega import choose_omega
 from stable_vf_ros.trainer.pipeline import (
@@ -108,7 +127,61 @@ def test_joint_parameters_need_joint_space_and_poses_need_task_space(
     with pytest.raises(Exception, match='no sensor_msgs/msg/JointState topic'):
         load(pose_bag, space='joint')
     with pytest.raises(Exception, match='no pose topic'):
-        load(joint_bag)
+        load(joint_bag, space='task')
+
+
+def both_bag(path: pathlib.Path) -> pathlib.Path:
+    """Poses on /ee_pose and joint states on /joint_states, as a robot's recording has both."""
+    stamps, positions, _ = synthetic_demonstrations()
+    joint_stamps, joints = joint_demonstrations()
+    return write_bag(path, [*pose_records(positions, stamps, topic='/ee_pose'),
+                            *joint_records(joints, joint_stamps, JOINT_NAMES)])
+
+
+def test_space_auto_learns_joints_from_a_recording_without_poses(joint_bag: pathlib.Path) -> None:
+    assert TrainerConfig().space == 'auto'
+    data, lines = load(joint_bag)
+    assert data.space == 'joint' and data.axes == JOINT_NAMES and data.units == 'rad'
+    assert ('space: joint (space:=auto: /joint_states is a JointState topic, and there is no '
+            'pose topic)') in lines
+
+
+def test_space_auto_learns_poses_and_says_that_joint_states_were_there(
+        tmp_path: pathlib.Path) -> None:
+    bag = both_bag(tmp_path / 'both')
+    data, lines = load(bag)
+    assert data.space == 'task' and data.axes == ('x', 'y', 'z')
+    assert 'space: task (space:=auto: /ee_pose is a pose topic)' in lines
+    note = f'{bag} also has joint states (/joint_states): space:=joint learns them instead'
+    assert any(line.startswith(note) for line in data.notes), data.notes
+    assert f'note: {note} of the poses' in lines
+    # The topic parameter decides; space:=joint takes the joints of the same recording.
+    assert load(bag, topic='/joint_states')[0].space == 'joint'
+    assert load(bag, space='joint')[0].axes == JOINT_NAMES
+
+
+def test_space_auto_names_what_a_recording_without_poses_and_joints_has(
+        tmp_path: pathlib.Path) -> None:
+    chatter = write_bag(tmp_path / 'chatter', string_records('/chatter', ['a', 'b']))
+    with pytest.raises(RecordingError) as error:
+        load(chatter)
+    assert str(error.value) == (
+        f'{chatter}: no pose topic ({", ".join(POSE_TYPES)}) and no '
+        'sensor_msgs/msg/JointState topic to learn from; it has /chatter [std_msgs/msg/String]')
+    stamps = np.arange(3) * 0.1 + 1.0
+    tf = write_tf_bag(tmp_path / 'tf', [TfLink('base', 'ee', stamps, np.zeros((3, 3)))])
+    with pytest.raises(RecordingError, match=r'/tf .*; it has TF: pass tf_parent and tf_child'):
+        load(tf)
+
+
+def test_space_auto_refuses_recordings_that_hold_different_things(
+        joint_bag: pathlib.Path, pose_bag: pathlib.Path) -> None:
+    with pytest.raises(ConfigError) as error:
+        load_training_data(TrainerConfig(bags=(str(pose_bag), str(joint_bag))))
+    assert str(error.value) == (
+        'space:=auto: the recordings hold different things: task space for '
+        f'{pose_bag} (/ee_pose is a pose topic); joint space for {joint_bag} (/joint_states '
+        'is a JointState topic, and there is no pose topic); set space:=task or space:=joint')
 
 
 def test_a_joint_model_is_written_with_its_space_joints_and_omega(
@@ -129,3 +202,21 @@ def test_a_joint_model_is_written_with_its_space_joints_and_omega(
     assert model.report['joint_limits'] == {'lower': [-0.5, -2.5, 1.2],
                                             'upper': [1.0, -1.0, 2.8]}
     assert outcome.paths.plot is not None and outcome.paths.plot.stat().st_size > 0
+
+
+def test_joint_space_messages_give_joint_units(tmp_path: pathlib.Path) -> None:
+    """A jump in a joint recording is in rad (and rad/s), not in metres."""
+    stamps, positions = joint_demonstrations(2)
+    stamps[150:] += 0.01  # mid-motion: a sample missing and a 1 rad jump of one joint
+    positions[150:, 0] += 1.0
+    bag = write_joint_bag(tmp_path / 'jump', stamps=stamps, positions=positions)
+    with pytest.raises(RecordingError) as read_error:
+        read_joint_track(bag)
+    with pytest.raises(DemonstrationError) as train_error:
+        load(bag)
+    for text in (str(read_error.value), str(train_error.value)):
+        jumped = re.search(r'the position jumps ([\d.]+) rad in ', text)
+        assert jumped and float(jumped[1]) == pytest.approx(1.0, abs=0.02), text
+        assert ' m ' not in text and 'm/s' not in text, text
+    assert re.search(r' rad/s, over ', str(read_error.value)), read_error.value
+    assert re.search(r'\(\d[.\d]* rad/s >= pause_speed 0\.01 rad/s\)', str(train_error.value))
