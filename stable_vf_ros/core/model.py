@@ -272,8 +272,12 @@ class StableVectorField:
             return 'none (certify is false)'
         if certificate.certified and not self._certified:
             return 'NOT valid (proven for another field: the model was changed after it)'
-        # A pose-space ball mixes metres and radians.
-        return certificate.brief(self.units if self.space != 'pose' else f'{self.units}, rad')
+        return certificate.brief(self.state_units)
+
+    @property
+    def state_units(self) -> str:
+        """Return the unit of distances in the state, for messages (a pose state mixes two)."""
+        return f'{self.units} and rad' if self.space == 'pose' else self.units
 
     def field_digest(self) -> str:
         """Return the sha256 of everything that defines the field, P, x* and Omega."""

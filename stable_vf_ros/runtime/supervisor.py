@@ -177,10 +177,8 @@ class GeneratorLogic:
         self.model = model
         self.config = config
         self._clock = clock
-        space = getattr(model, 'space', 'task')
-        #: The unit of distances in the model state, for messages (a pose state mixes two).
-        self.units = (f'{getattr(model, "units", "m")} and rad' if space == 'pose'
-                      else getattr(model, 'units', 'rad' if space == 'joint' else 'm'))
+        #: The unit of distances in the model state, for messages.
+        self.units = str(getattr(model, 'state_units', 'm'))
         # Checked once: verifying a certificate hashes the field, no work for the 1 Hz path.
         self.certified = bool(model.certified)
         if not self.certified and not config.allow_uncertified:

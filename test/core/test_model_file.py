@@ -57,6 +57,9 @@ def test_the_brief_certificate_line_follows_the_model(tmp_path: pathlib.Path) ->
     rewrite(path, lambda document: document['content']['lyapunov']['P'][0].__setitem__(0, 0.5),
             fix_checksum=True)
     assert load_model(path).certificate_brief().startswith('NOT valid (proven for another field')
+    model.space = 'pose'  # the radius of a pose-space ball mixes metres and radians
+    assert model.state_units == 'm and rad'
+    assert 'ball radius 0.001 m and rad, ' in model.certificate_brief()
     model.certificate = None
     assert model.certificate_brief() == 'none (certify is false)'
 
