@@ -42,7 +42,7 @@ def track(stamps: np.ndarray, positions: np.ndarray, orientations: np.ndarray | 
         orientations = np.tile(IDENTITY, (len(stamps), 1))
     return SimpleNamespace(source=source, topic='/ee_pose', frame_id='base_link', stamps=stamps,
                            positions=positions, orientations=orientations,
-                           time_source='header', notes=(), jumps=())
+                           time_source='header', notes=(), jumps=(), units='m')
 
 
 def rest_move_rest(start: np.ndarray, end: np.ndarray, *, rest_before: float = 0.5,

@@ -84,7 +84,7 @@ def test_a_given_goal_is_the_models_goal_and_must_be_reached(tmp_path: pathlib.P
         hidden_neurons=40, certify=False, plot=False))
     assert_allclose(outcome.model.goal, near, atol=1e-12)
     with pytest.raises(DemonstrationError,
-                       match=r'0 of the 3 runs between rests end within goal_tolerance 0\.01 of '
+                       match=r'0 of the 3 runs between rests end within goal_tolerance 0\.01 m of '
                              r'the goal \[0\.6, 0, 0\.2\] \(the goal parameter\)'):
         load(bag, goal=(0.6, 0.0, 0.2))
     with pytest.raises(DemonstrationError, match=r'goal \[0\.5, 0\] has 2 value\(s\); the '
@@ -107,7 +107,7 @@ def test_fewer_than_two_demonstrations_left_is_an_error_naming_every_run(
         load(bag)
     message = str(error.value)
     assert 'the runs end at different places: fewer than 2 demonstrations left' in message
-    assert '1 of the 2 runs between rests end within goal_tolerance 0.01' in message
+    assert '1 of the 2 runs between rests end within goal_tolerance 0.01 m' in message
     for number, end in enumerate((GOAL, STARTS[1])):
         first = DEFAULT_START_S + number * RUN_PERIOD
         found = re.search(rf'#{number} {re.escape(str(bag))} \(/ee_pose\) ([\d.]+)-([\d.]+) s '
