@@ -198,6 +198,7 @@ class ObstacleAvoidance:
         axes = tuple(model.axes)
         position_axes = axes[:-3] if space == 'pose' else axes
         self.frame_id = str(getattr(model, 'frame_id', '') or '')
+        self.units = str(getattr(model, 'units', 'm'))  # of the positions, for messages
         #: Pose index (0..2) of each position dimension of the model state.
         self.position_axes = [AXIS_INDEX[name] for name in position_axes]
         self.n_pos = len(self.position_axes)
@@ -690,7 +691,7 @@ class ObstacleAvoidance:
             if d < -CONTACT_ROUNDING * entry.influence:
                 return 'inside_obstacle', (
                     f'the state {position} is inside obstacle {entry.obstacle.summary()} '
-                    f'({-d:.4g} inside its inflated surface)')
+                    f'({-d:.4g} {self.units} inside its inflated surface)')
         goal_key = (self._geometry_key, self._version, now if self._any_moving else 0.0)
         if goal_key != self._goal_key:  # x* inside an obstacle: only when either changes
             self._goal_key = goal_key
@@ -702,7 +703,7 @@ class ObstacleAvoidance:
                 if d <= max(self.contact_distance, BLOCKED_FRACTION * entry.influence):
                     return 'goal_blocked', (
                         f'the goal {self._goal} is inside obstacle {entry.obstacle.summary()}: '
-                        f'stopped at its surface ({d:.4g} away)')
+                        f'stopped at its surface ({d:.4g} {self.units} away)')
         return None
 
     def _goal_distances(self, now: float) -> list[float]:
@@ -717,6 +718,10 @@ class ObstacleAvoidance:
             self.changed = False
             return True
         return self._any_moving
+
+    def brief(self) -> str:
+        """Return a few words for the start-up log (obstacles come and go: not counted)."""
+        return 'obstacle avoidance'
 
     def describe(self) -> str:
         """One line for the certificate statement: the obstacles and what still holds."""

@@ -104,6 +104,10 @@ class VectorFieldModel(Protocol):
         """Return one line on the stability guarantee."""
         ...
 
+    def certificate_brief(self) -> str:
+        """Return the guarantee in a few words (for the start-up log)."""
+        ...
+
     def velocity_at(self, point: FloatArray) -> FloatArray:
         """Return the field at one point, shape (n_dims,) -> (n_dims,)."""
         ...
@@ -173,6 +177,8 @@ class GeneratorLogic:
         self.model = model
         self.config = config
         self._clock = clock
+        #: The unit of distances in the model state, for messages.
+        self.units = str(getattr(model, 'state_units', 'm'))
         # Checked once: verifying a certificate hashes the field, no work for the 1 Hz path.
         self.certified = bool(model.certified)
         if not self.certified and not config.allow_uncertified:
@@ -232,6 +238,13 @@ class GeneratorLogic:
         parts = [self.model.certificate_statement()]
         parts += [modifier.describe() for modifier in self.law.modifiers]
         return '; '.join(parts)
+
+    def certificate_brief(self) -> str:
+        """Return the guarantee in a few words and which field modifiers change it."""
+        modifiers = [modifier.brief() for modifier in self.law.modifiers]
+        return self.model.certificate_brief() + (
+            f'; modified by {", ".join(modifiers)} (full statement in diagnostics)'
+            if modifiers else '')
 
     def _modifier_stop(self) -> bool:
         """Stop if a modifier's condition holds at the latest state; return whether it did."""
@@ -448,8 +461,8 @@ class GeneratorLogic:
         if not jump <= bound:
             self._resume_blocked = True
             machine.emit('error', (
-                f'stale_pose stop latched: the state jumped {jump:.6g} between two poses '
-                f'(resume_jump bound {bound:.6g}): call ~/reset'))
+                f'stale_pose stop latched: the state jumped {jump:.6g} {self.units} between '
+                f'two poses (resume_jump bound {bound:.6g} {self.units}): call ~/reset'))
             return
         self._fresh_poses += 1
         if self._fresh_poses < self.config.resume_ticks:
@@ -789,7 +802,7 @@ class GeneratorLogic:
         Returns
         -------
         dict of str to str
-            State, stop reason, goal, workspace and pose age.
+            State, stop reason, goal, workspace, pose age and the full certificate statement.
         """
         machine, tracked = self.machine, self.tracked
         age = self._clock() - tracked.pose_time
@@ -806,6 +819,7 @@ class GeneratorLogic:
             'pose_age_s': f'{age:.3f}' if math.isfinite(age) else 'never',
             'rejected_wrong_frame': str(self._wrong_frame_count),
             'certified': str(self.certified).lower(),
+            'certificate': self.certificate_statement(),
         }
 
 

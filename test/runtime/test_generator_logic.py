@@ -41,6 +41,9 @@ class LinearFieldModel:
     def certificate_statement(self) -> str:
         return 'certified: test double' if self.certified else 'NOT certified: test double'
 
+    def certificate_brief(self) -> str:
+        return 'proven (test double)' if self.certified else 'NOT proven (test double)'
+
     def velocity_at(self, point: np.ndarray) -> np.ndarray:
         return -self.gain_matrix @ (np.asarray(point, dtype=float) - self.goal)
 
@@ -533,6 +536,14 @@ def test_diagnostics_and_certificate_text() -> None:
     logic.on_omega_exit(True)
     values = logic.diagnostics()
     assert values['state'] == 'stopped' and values['stop_reason'] == 'watchdog'
+    # The full statement is in the diagnostics; the start-up log has the brief one.
+    assert values['certificate'] == 'certified: test double'
+    assert logic.certificate_brief() == 'proven (test double)'
+    modified = GeneratorLogic(planar_model(), GeneratorConfig(), clock=FakeClock(),
+                              modifiers=[RecordingModifier((0.0, 0.0))])
+    assert modified.diagnostics()['certificate'] == 'certified: test double; test modifier'
+    assert modified.certificate_brief() == ('proven (test double); modified by the test '
+                                            'modifier (full statement in diagnostics)')
 
 
 # ------------------------------------------------------------------------------ quaternions
@@ -696,6 +707,9 @@ class RecordingModifier:
     def describe(self) -> str:
         return 'test modifier'
 
+    def brief(self) -> str:
+        return 'the test modifier'
+
 
 @pytest.mark.parametrize('output', ['twist', 'pose'])
 def test_field_modifiers_act_after_the_field_and_before_the_limits(output: str) -> None:
@@ -780,7 +794,9 @@ def test_a_jump_latches_the_stale_stop_until_reset() -> None:
     clock.advance(0.01)
     logic.on_pose('world', (0.5, 0.5, 0.0), IDENTITY, stamp=1.1)  # 0.71 > 0.05 * 2.83
     events = logic.drain_events()
-    assert len(events) == 1 and 'jumped' in events[0].message and '~/reset' in events[0].message
+    assert len(events) == 1 and '~/reset' in events[0].message
+    assert 'the state jumped 0.707107 m between two poses (resume_jump bound 0.141421 m)' in (
+        events[0].message)
     feed(logic, clock, [1.2 + 0.1 * k for k in range(5)])
     assert logic.state is GeneratorState.STOPPED and logic.drain_events() == []  # logged once
     assert logic.reset()[0] and logic.state is GeneratorState.RUNNING

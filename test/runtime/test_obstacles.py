@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -190,6 +191,7 @@ def test_state_inside_an_obstacle_stops_with_inside_obstacle_and_reset_refuses()
     assert command is not None and command.is_stop
     assert logic.stop_reason is StopReason.INSIDE_OBSTACLE
     assert "'dropped'" in logic.stop_detail
+    assert re.search(r'\(0\.\d+ m inside its inflated surface\)', logic.stop_detail)
     accepted, reason = logic.reset()
     assert not accepted and 'inside_obstacle' in reason
 
@@ -315,6 +317,8 @@ def test_certificate_statement_names_the_obstacles() -> None:
     statement = logic.certificate_statement()
     assert statement.startswith('certified: test double')
     assert "'pillar' (cylinder" in statement and 'never enters an inflated obstacle' in statement
+    assert logic.certificate_brief() == ('proven (test double); modified by obstacle avoidance '
+                                         '(full statement in diagnostics)')
 
 
 def test_obstacles_yaml_reads_and_names_a_bad_entry() -> None:
