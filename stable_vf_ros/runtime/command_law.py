@@ -101,9 +101,8 @@ class CommandLaw:
         self.demonstrated_speed = demonstrated_speed
         self.modifiers = list(modifiers)
         # Optional hook: what the limits' common factor broke, re-imposed within a budget.
-        self._after_limits: list[Callable[[FloatArray, FloatArray, float], FloatArray]] = [
-            modifier.after_limits for modifier in self.modifiers
-            if hasattr(modifier, 'after_limits')]
+        self._after_limits: list[Any] = [modifier for modifier in self.modifiers
+                                         if hasattr(modifier, 'after_limits')]
         #: Whether the latest computed state was within ``goal_tolerance`` of the goal.
         self.reached = False
         #: Distance of that state to the goal (what ``reached`` was judged on).
@@ -168,9 +167,17 @@ class CommandLaw:
         """Return the executed field at model-axis state x (moved frame), modified, limited."""
         v = self._unlimited_field(x)
         v *= limit_factor(norm(v), self.limits.linear)  # always: a nan factor reaches the check
-        for hook in self._after_limits:
-            v = hook(x, v, self.limits.linear)
+        if self._after_limits_needed():
+            for modifier in self._after_limits:
+                v = modifier.after_limits(x, v, self.limits.linear)
         return v
+
+    def _after_limits_needed(self) -> bool:
+        """Whether a modifier's after-limits hook has work now (a cheap check on every tick)."""
+        for modifier in self._after_limits:
+            if modifier.needs_after_limits:
+                return True
+        return False
 
     def _model_state(self) -> tuple[Command, FloatArray, FloatArray]:
         """Return the command to fill, the pose state and its model axes; set ``reached``."""
@@ -215,7 +222,7 @@ class CommandLaw:
         ratio = limit_factor(math.hypot(vx, vy, vz), self.limits.linear)
         out = command.linear
         out[0], out[1], out[2] = vx * ratio, vy * ratio, vz * ratio
-        if self._after_limits and not self.reached:
+        if not self.reached and self._after_limits_needed():
             self._after_limits_of_twist(x_field, out)
         angular = command.angular
         if cfg.orientation_gain > 0.0:
@@ -237,8 +244,8 @@ class CommandLaw:
         v = np.array([linear[index] for index, _, _ in model_axes])
         off = sum(float(linear[index]) ** 2 for index, _ in self.tracked.off_axes)
         budget = math.sqrt(max(self.limits.linear ** 2 - off, 0.0))
-        for hook in self._after_limits:
-            v = hook(x, v, budget)
+        for modifier in self._after_limits:
+            v = modifier.after_limits(x, v, budget)
         for k, (index, _, _) in enumerate(model_axes):
             linear[index] = v[k]
 
@@ -308,12 +315,12 @@ class CommandLaw:
                      limit_factor(norm(v), limits.hard))
         v *= factor
         angular_velocity *= factor
-        if self._after_limits:
+        if self._after_limits_needed():
             rotation = norm(v[n_pos:])
             budget = min(limits.user_linear,
                          math.sqrt(max(limits.hard * limits.hard - rotation * rotation, 0.0)))
-            for hook in self._after_limits:
-                v = hook(x, v, budget)
+            for modifier in self._after_limits:
+                v = modifier.after_limits(x, v, budget)
         return v, angular_velocity
 
     def _pose_space_command(self) -> Command:

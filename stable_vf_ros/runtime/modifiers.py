@@ -25,6 +25,7 @@ And one the command law calls, :meth:`CommandLaw.field` and the twist laws, afte
 * ``after_limits(x, v, budget) -> v``: the limits scale the whole command by one factor, which
   may break what a modifier needs the motion to do (keep ahead of a moving obstacle); the hook
   re-imposes it with the position part within ``budget`` (the linear speed the limits allow).
+  Called while its ``needs_after_limits`` attribute is true (read on every tick: keep it cheap).
 """
 
 from __future__ import annotations

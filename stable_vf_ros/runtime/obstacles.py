@@ -521,6 +521,11 @@ class ObstacleAvoidance:
                                      active)
         return v
 
+    @property
+    def needs_after_limits(self) -> bool:
+        """Whether :meth:`after_limits` has work: only moving obstacles' rows need it."""
+        return self._any_moving
+
     def after_limits(self, x: FloatArray, v: FloatArray, budget: float) -> FloatArray:
         """Re-impose moving obstacles' rows on the limited velocity v (shape (d,)), in place.
 
@@ -530,8 +535,6 @@ class ObstacleAvoidance:
         The rows are projected again and the position part is kept within ``budget`` (the
         linear speed the limits allow it) by shortening what the rows do not need.
         """
-        if not self._any_moving:
-            return v
         n = self.n_pos
         position = x[:n].tolist()
         active = [item for item in self._geometry(position, self._clock())
