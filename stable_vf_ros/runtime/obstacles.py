@@ -559,8 +559,10 @@ class ObstacleAvoidance:
         nx, ny, nz = nearest[1], nearest[2], nearest[3]
         along = u[0] * nx + u[1] * ny + u[2] * nz
         kept = min(along, budget)
-        if along > budget:  # the obstacle is faster than the budget: an assumption broken
+        vx, vy, vz = nearest[7].velocity
+        if vx * nx + vy * ny + vz * nz > budget:  # the obstacle outruns the limit: counted
             self.violations += 1
+        # (a grown buffer asks for more than the budget too: then it is left more slowly)
         tx, ty, tz = u[0] - along * nx, u[1] - along * ny, u[2] - along * nz
         tangential = math.sqrt(tx * tx + ty * ty + tz * tz)
         room = math.sqrt(max(budget * budget - kept * kept, 0.0))

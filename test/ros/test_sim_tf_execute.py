@@ -109,7 +109,8 @@ def test_the_arm_runs_from_tf_through_the_lifecycle_and_the_execute_action(
                            {'initial_positions': NEW_STARTS[0]}) as arm:
         script.watcher.wait_ready(arm)
         parameters = {'model_path': model_path, **GENERATOR_PARAMETERS, 'autostart': False,
-                      'pose_source': 'tf', 'ee_frame': 'ee', 'goal_tolerance': 0.005}
+                      'pose_source': 'tf', 'ee_frame': 'ee', 'goal_tolerance': 0.005,
+                      'tf_timeout': 0.5}  # a loaded 2-core machine delays /tf by 0.2-0.3 s
         with installed_process('generator', tmp_path / 'generator.log', parameters,
                                remaps=[f'__node:={NODE}']) as generator:
             log = tmp_path / 'generator.log'
