@@ -59,6 +59,7 @@ The table is printed and written to ``--output`` (default
 from __future__ import annotations
 
 import argparse
+import collections
 import contextlib
 import dataclasses
 import datetime
@@ -679,6 +680,17 @@ def lpv_tables(records: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def mean_sd(values: np.ndarray) -> str:
+    """``mean ± sample standard deviation`` of per-shape figures (0 for a single one)."""
+    return f'{values.mean():.0f} ± {values.std(ddof=1) if len(values) > 1 else 0.0:.0f}'
+
+
+def chosen_counts(rows: Sequence[dict[str, Any]]) -> str:
+    """How often each stage was chosen, ``name count`` by name."""
+    chosen = collections.Counter(r['chosen'] for r in rows)
+    return ', '.join(f'{name} {count}' for name, count in sorted(chosen.items()))
+
+
 def dtwd_tables(records: list[dict[str, Any]]) -> list[str]:
     """Per-candidate summary with the LPV-DS / SEDS anchors, and DTWD per shape."""
     records = [r for r in records if r.get('embedding', 'plane') == 'plane']
@@ -706,12 +718,9 @@ def dtwd_tables(records: list[dict[str, Any]]) -> list[str]:
         worst = max(dtwd, key=lambda shape: dtwd[shape])
         fit = [r['fit_seconds'] for r in rows]
         proof = [r['certificate_seconds'] for r in rows]
-        chosen: dict[str, int] = {}
-        for r in rows:
-            chosen[r['chosen']] = chosen.get(r['chosen'], 0) + 1
         lines.append('| ' + ' | '.join([
             candidate,
-            f'{values.mean():.0f} ± {values.std(ddof=1) if len(values) > 1 else 0.0:.0f}',
+            mean_sd(values),
             f'{worst} ({dtwd[worst]:.0f})',
             str(int(np.count_nonzero(values > SHAPE_DTWD_LIMIT))),
             f'{np.mean(list(per_shape(candidate, "test_rmse").values())):.2f}',
@@ -723,7 +732,7 @@ def dtwd_tables(records: list[dict[str, Any]]) -> list[str]:
             str(sum(r['left_workspace'] for r in rows)),
             f'{np.median(fit):.2f} / {np.max(fit):.2f}',
             f'{np.median(proof):.3f} / {np.max(proof):.3f}',
-            ', '.join(f'{name} {count}' for name, count in sorted(chosen.items()))]) + ' |')
+            chosen_counts(rows)]) + ' |')
     for name, anchor in (('LPV-DS (Figueroa & Billard 2018)', LPV_DS_BEST),
                          ('SEDS (as reported there)', SEDS)):
         lines.append(f'| {name} | {anchor["dtwd"]:.0f} ± {anchor["dtwd_std"]:.0f} | | | '
@@ -822,12 +831,9 @@ def embedding_tables(records: list[dict[str, Any]], failures: Sequence[dict[str,
                     f'{np.mean([r["filter_omega"] for r in filtered]):.3%} '
                     f'(max {np.max([r["filter_omega"] for r in filtered]):.3%})')
         fit = [r['fit_seconds'] for r in rows]
-        chosen: dict[str, int] = {}
-        for r in rows:
-            chosen[r['chosen']] = chosen.get(r['chosen'], 0) + 1
         lines.append('| ' + ' | '.join([
             candidate,
-            f'{values.mean():.0f} ± {values.std(ddof=1) if len(values) > 1 else 0.0:.0f}',
+            mean_sd(values),
             f'{flat_mean:.0f}' if both else 'n/a',
             f'{tilted_mean / flat_mean:.2f}' if both else 'n/a',
             f'{worst} ({per_shape[worst]:.0f})',
@@ -843,7 +849,7 @@ def embedding_tables(records: list[dict[str, Any]], failures: Sequence[dict[str,
             f'{np.median(fit):.2f} / {np.max(fit):.2f}',
             f'{np.median(fit) / np.median(quadratic_fit):.2f}' if quadratic_fit else 'n/a',
             f'{np.median([r["fit_seconds"] for r in flat]):.2f}' if flat else 'n/a',
-            ', '.join(f'{name} {count}' for name, count in sorted(chosen.items()))]) + ' |')
+            chosen_counts(rows)]) + ' |')
         if n_rotations > 1:
             means, deviation = frame_independence(rows)
             frame_lines.append(
