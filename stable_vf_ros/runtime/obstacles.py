@@ -235,6 +235,7 @@ class ObstacleAvoidance:
         self._any_moving = False
         self._cache_key: tuple[float, ...] = ()
         self._cache: list[_Near] = []
+        self._modified_at = 0.0  # the clock's time of the latest modify()
         self._goal_key: tuple[Any, ...] = ()
         self._goal_holders: list[bool] = []
         #: Set when the obstacles change; the coordinator recomputes the command then.
@@ -499,7 +500,7 @@ class ObstacleAvoidance:
         """Return the modulated velocity at model state x (shape (d,)); v (shape (d,)) in place."""
         if not self._compiled:
             return v
-        now = self._clock()
+        now = self._modified_at = self._clock()
         if now >= self._next_expiry:
             self._expire(now)
         n = self.n_pos
@@ -537,7 +538,8 @@ class ObstacleAvoidance:
         """
         n = self.n_pos
         position = x[:n].tolist()
-        active = [item for item in self._geometry(position, self._clock())
+        # The instant modify() judged this state at: its geometry is cached, not recomputed.
+        active = [item for item in self._geometry(position, self._modified_at)
                   if item[0] < item[7].influence]
         if not any(item[7].moving for item in active):
             return v
